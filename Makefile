@@ -1,0 +1,51 @@
+# Set-up and the project's main jobs. Every target installs what it needs
+# first (system packages through apt-get, Python packages into .venv), so a
+# bare machine needs nothing but `make demo` or `make test`.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+export PYOPENGL_PLATFORM ?= egl
+# One BLAS/OpenMP thread per process: joblib supplies the parallelism.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+
+.PHONY: all setup system-deps demo test model eval bench clean-venv
+
+all: demo
+
+# Debian packages for headless EGL rendering (Mesa's software rasterizer).
+system-deps:
+	@if ! ldconfig -p | grep -q 'libEGL.so.1' || ! ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; then \
+		echo "installing libegl1 libgl1-mesa-dri libegl-mesa0 (EGL for offscreen rendering)"; \
+		if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libegl1 libgl1-mesa-dri libegl-mesa0 >/dev/null; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+setup: system-deps $(STAMP)
+
+demo: setup
+	$(BIN)/synth demo --out out/demo
+
+test: setup
+	$(PY) -m pytest tests
+
+model: setup
+	$(BIN)/forest make-model --config configs/forest/default.toml --work data/model --out models/forest.onnx
+
+eval: setup
+	$(BIN)/runtime eval-suite --out reports/eval
+
+bench: setup
+	$(PY) benchmarks/bench_synth.py
+
+clean-venv:
+	rm -rf $(VENV)

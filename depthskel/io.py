@@ -1,0 +1,127 @@
+"""Safe file writing and 16-bit depth PNGs.
+
+Everything the project writes goes through a temporary name in the target
+folder and an atomic rename, so an interrupted job never leaves a half-written
+file under its final name.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from depthskel.errors import DataError
+
+
+def _atomic_write(path: str | os.PathLike, write) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    return _atomic_write(path, lambda fh: fh.write(data))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically."""
+    return atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=False) + "\n")
+
+
+def atomic_savez(path: str | os.PathLike, compress: bool = True, **arrays) -> Path:
+    """Write arrays to an ``.npz`` file atomically (compressed by default)."""
+    buf = io.BytesIO()
+    (np.savez_compressed if compress else np.savez)(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def check_writable_dir(path: str | os.PathLike, what: str = "output folder") -> Path:
+    """Create ``path`` if needed and make sure files can be written in it."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise DataError(f"{path}: {what} is not writable ({exc.strerror or exc})") from None
+    return path
+
+
+def write_depth_png(path: str | os.PathLike, depth_units: np.ndarray) -> Path:
+    """Write a 16-bit single-channel PNG atomically.
+
+    Parameters
+    ----------
+    depth_units : (h, w) uint16
+        Depth divided by the camera's depth_scale; 0 = no measurement.
+    """
+    import cv2
+
+    depth_units = np.asarray(depth_units)
+    if depth_units.ndim != 2 or depth_units.dtype != np.uint16:
+        raise ValueError(
+            f"depth_units: expected (h, w) uint16, got {depth_units.shape} {depth_units.dtype}"
+        )
+    ok, buf = cv2.imencode(".png", depth_units)
+    if not ok:
+        raise DataError(f"{path}: PNG encoding failed")
+    return atomic_write_bytes(path, buf.tobytes())
+
+
+def read_depth_png(path: str | os.PathLike, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Read a 16-bit single-channel depth PNG.
+
+    Parameters
+    ----------
+    path : path
+    shape : (height, width), optional
+        Required image size.
+
+    Returns
+    -------
+    (h, w) uint16
+
+    Raises
+    ------
+    DataError
+        Unreadable file, not 16-bit single channel, or the wrong size.
+    """
+    import cv2
+
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise DataError(f"{path}: not a readable PNG image")
+    if image.ndim != 2 or image.dtype != np.uint16:
+        kind = f"{image.dtype} with {1 if image.ndim == 2 else image.shape[2]} channel(s)"
+        raise DataError(f"{path}: expected a 16-bit single-channel depth PNG, got {kind}")
+    if shape is not None and image.shape != tuple(shape):
+        raise DataError(
+            f"{path}: expected a {shape[1]}x{shape[0]} image (width x height), "
+            f"got {image.shape[1]}x{image.shape[0]}"
+        )
+    return image

@@ -1,0 +1,1 @@
+"""The per-pixel body-part random forest: features, training, ONNX export, evaluation."""

@@ -1,0 +1,1 @@
+"""The multi-camera runtime: detection, fusion, frontalization, virtual view, classification, joints, tracking."""

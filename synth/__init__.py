@@ -1,0 +1,1 @@
+"""Synthetic data: procedural bodies, poses, BVH motion, rendering, sensor noise, datasets and recordings."""
