@@ -1,0 +1,112 @@
+"""Benchmark: classify one 640x480 frame (one person at ~2.5 m, ~25,000 foreground
+pixels) through onnxruntime on ONE thread. Warm-up, repeats, median in ms.
+
+    .venv/bin/python benchmarks/bench_forest.py [--model models/forest.onnx] [--data DATASET]
+
+The frame is the dataset image whose distance is closest to 2.5 m (``--data``),
+else a hand-made person (forest.testdata) at 2.5 m. Without a model file a
+depth-20 forest is trained on hand-made data first (its size is printed; the
+shipped model's node count is what matters for speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_MS = 25.0
+TARGET_PIXELS = 25_000
+
+
+def frame_from_dataset(folder: Path) -> np.ndarray:
+    from depthskel.dataset import Dataset
+    from forest.sampling import depth_metres, foreground
+
+    ds = Dataset(folder)
+    best = None
+    for _, arrays in ds.iter_shards():
+        for i in range(len(arrays["depth"])):
+            fg = foreground(arrays["labels"][i], arrays["depth"][i]).sum()
+            score = abs(float(arrays["distance_m"][i]) - 2.5) + abs(fg - TARGET_PIXELS) / 1e5
+            if best is None or score < best[0]:
+                best = (score, depth_metres(arrays["depth"][i], ds.depth_scale))
+        break  # the first shard is enough
+    return best[1]
+
+
+def toy_model(path: Path) -> None:
+    from depthskel.camera import KINECT_V1
+    from forest import features, onnx_export, testdata
+    from forest.model import PartForest
+
+    rng = np.random.default_rng(0)
+    off = features.draw_offsets(200, 129.0, 0.25, rng)
+    X, y = [], []
+    for _ in range(40):
+        d, lab = testdata.toy_image(KINECT_V1, rng.uniform(1.5, 4.0), rng.uniform(100, 540), rng)
+        pix = np.argwhere(lab > 0)
+        pix = pix[rng.choice(len(pix), min(len(pix), 3000), replace=False)]
+        X.append(features.depth_features(d, pix, off))
+        y.append(lab[pix[:, 0], pix[:, 1]])
+    f = PartForest(offsets=off, max_depth=20, min_samples_leaf=1, random_state=0).fit(np.concatenate(X), np.concatenate(y))
+    m = onnx_export.build_model(f.tables_, off, {"training_view": "{}"})
+    path.write_bytes(m.SerializeToString())
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default=str(ROOT / "models" / "forest.onnx"))
+    ap.add_argument("--data", default=None, help="dataset to take the frame from")
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--warmup", type=int, default=5)
+    args = ap.parse_args(argv)
+    from depthskel.camera import KINECT_V1
+    from forest import testdata
+    from forest.classifier import PartClassifier
+
+    model = Path(args.model)
+    if not model.is_file():
+        model = Path(tempfile.mkdtemp()) / "toy.onnx"
+        print(f"{args.model} not found: training a depth-20 toy forest -> {model}")
+        toy_model(model)
+    if args.data:
+        depth = frame_from_dataset(Path(args.data))
+        source = f"dataset {args.data}"
+    else:
+        depth, _ = testdata.toy_image(KINECT_V1, 2.5, 320.0, np.random.default_rng(0))
+        source = "hand-made person at 2.5 m"
+    pixels = np.argwhere(depth > 0).astype(np.int64)
+    clf = PartClassifier(model, threads=1)
+    for _ in range(args.warmup):
+        clf.predict(depth, pixels)
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        clf.predict(depth, pixels)
+        times.append(time.perf_counter() - t0)
+    times = np.asarray(times) * 1e3
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip()
+    except OSError:
+        commit = "?"
+    meta = clf.metadata
+    print(f"machine: {platform.platform()}, {os.cpu_count()} cpus, python {sys.version.split()[0]}; commit {commit}")
+    print(f"model: {model} ({model.stat().st_size / 2**20:.1f} MB, {meta.get('n_trees')} trees, depth "
+          f"{meta.get('depth')}, {int(meta.get('n_nodes', 0)):,} nodes)")
+    print(f"frame: 640x480, {source}, {len(pixels):,} foreground pixels")
+    print(f"classify (onnxruntime, 1 thread): median {np.median(times):.1f} ms, min {times.min():.1f} ms, "
+          f"max {times.max():.1f} ms over {args.repeats} runs (target {TARGET_MS:.0f} ms)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,101 @@
+"""Benchmark of the runtime pipeline: per-stage ms and frames per second for 1, 2 and 4 cameras.
+
+A fixed recording is made from code (one mannequin turning and walking in a
+ring of four Kinect v1 cameras, 640x480, 2.5 m high, Kinect depth noise),
+written as ``depth-rig/1`` and read back. The classifier is
+``models/forest.onnx`` when it exists, else the stand-in
+``runtime.mannequin.SilhouetteClassifier`` (printed in the header: its cost is
+not the forest's). Each camera count runs ``--warmup`` frames, then
+``--repeats`` passes over the recording; the figures are medians over frames.
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_runtime.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from depthskel.config import load
+from depthskel.rig import Recording
+from runtime.classify import DEFAULT_MODEL, load_classifier
+from runtime.config import RuntimeConfig
+from runtime.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording
+from runtime.timing import StageTimes
+from runtime.tracker import Tracker
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def make_recording(folder: Path, frames: int) -> Path:
+    """The fixed benchmark recording: 4 cameras, one person turning while walking."""
+    rig = ring_rig(4, radius=3.2)
+    scenes = [Scene(people=[Mannequin(-0.5 + 1.0 * k / frames, 0.2 * np.sin(k / 5), -90 + 9.0 * k)])
+              for k in range(frames)]
+    return write_recording(folder, rig, scenes, noise=True, random_state=7)
+
+
+def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: int) -> StageTimes:
+    cfg = load(RuntimeConfig, None, {"cameras": cameras})
+    frames = [rec.frame(i, cameras) for i in range(rec.n_frames)]
+    tracker = Tracker(rec.rig, classifier, cfg)
+    for i in range(warmup):
+        tracker.process(frames[i % len(frames)], i, i / rec.rig.fps)
+    timed = StageTimes()
+    for r in range(repeats):
+        tracker = Tracker(rec.rig, classifier, cfg)  # fresh tracks each pass: births are timed too
+        for i, depth in enumerate(frames):
+            tracker.process(depth, i, i / rec.rig.fps)
+        timed.frames.extend(tracker.times.frames)
+    return timed
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--model", default=str(DEFAULT_MODEL))
+    args = ap.parse_args(argv)
+    if Path(args.model).is_file():
+        classifier, kind = load_classifier(args.model), f"forest {args.model}"
+    else:
+        classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
+    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cpus, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
+    print(f"commit: {_commit()}   classifier: {kind}")
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Recording(make_recording(Path(tmp) / "rec", args.frames))
+        import time
+
+        t = time.perf_counter()
+        for i in range(rec.n_frames):
+            rec.frame(i)
+        read_ms = (time.perf_counter() - t) / rec.n_frames / len(rec.rig.cameras) * 1e3
+        print(f"recording: {rec.n_frames} frames x {len(rec.rig.cameras)} cameras 640x480; "
+              f"PNG read {read_ms:.1f} ms per camera-frame (not in the figures below)")
+        for n in (1, 2, 4):
+            times = run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats)
+            med = times.median_ms()
+            total = float(np.median(times.total_ms()))
+            stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())
+            print(f"{n} camera(s): {stages}  | total {total:.1f} ms/frame = {1e3 / total:.1f} fps "
+                  f"(median of {len(times.frames)} frames)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,150 @@
+"""Run an exported forest with onnxruntime: the runtime's per-pixel classifier.
+
+Contract (the runtime codes against it)::
+
+    PartClassifier(path, threads=1)
+        .predict_proba(depth (h, w) float32 m, pixels (n, 2) int64) -> (n, 24) float32
+        .predict(depth, pixels) -> (labels (n,) uint8 1..24, probs (n, 24) float32)
+        .metadata -> dict, .training_view -> dict
+    classify_image(classifier, depth) -> (h, w) uint8 labels
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from depthskel.errors import DataError
+from depthskel.parts import N_PARTS
+from forest import features
+from forest.onnx_export import FORMAT
+
+JSON_KEYS = ("training_view", "labels", "offsets", "offset_columns", "report")
+"""Metadata values stored as JSON text (parsed by :attr:`PartClassifier.metadata`)."""
+
+
+def read_metadata(path: str | os.PathLike) -> dict:
+    """metadata_props of a model file, checked to be one of ours, JSON values parsed."""
+    import onnx
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: model file not found")
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as exc:  # onnx raises DecodeError and others for non-ONNX bytes
+        raise DataError(f"{path}: not an ONNX model ({type(exc).__name__})") from None
+    return _parse_metadata({p.key: p.value for p in model.metadata_props}, path)
+
+
+def _parse_metadata(props: dict, path) -> dict:
+    if props.get("format") != FORMAT:
+        raise DataError(
+            f"{path}: not a depthskel forest model (metadata 'format' is {props.get('format')!r}; "
+            f"expected '{FORMAT}'; make one with 'forest train')"
+        )
+    meta = dict(props)
+    for key in JSON_KEYS:
+        if key in meta:
+            try:
+                meta[key] = json.loads(meta[key])
+            except json.JSONDecodeError:
+                raise DataError(f"{path}: metadata '{key}' is not valid JSON") from None
+    if "training_view" not in meta:
+        raise DataError(f"{path}: metadata lacks 'training_view'")
+    return meta
+
+
+class PartClassifier:
+    """Per-pixel body-part classifier backed by onnxruntime.
+
+    Parameters
+    ----------
+    path : path of a ``.onnx`` model written by ``forest train``
+    threads : int
+        onnxruntime intra-op threads (1 for the real-time runtime; 0 = all cores).
+
+    Raises
+    ------
+    DataError
+        Missing file, not ONNX, or an ONNX model that is not one of ours.
+    """
+
+    def __init__(self, path: str | os.PathLike, threads: int = 1):
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        self.metadata = read_metadata(self.path)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+
+    @property
+    def training_view(self) -> dict:
+        """Median distance_m, camera_height_m, pitch_deg and the intrinsics of the training images."""
+        return self.metadata["training_view"]
+
+    def predict_proba(self, depth: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """Part probabilities of pixels.
+
+        Parameters
+        ----------
+        depth : (h, w) float32, metres, 0 = no measurement
+        pixels : (n, 2) int64, (row, col) inside the image
+
+        Returns
+        -------
+        (n, 24) float32 : column k is part k + 1; rows sum to 1.
+        """
+        return self._run(depth, pixels)[0]
+
+    def predict(self, depth: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Most probable part of pixels.
+
+        Returns
+        -------
+        labels : (n,) uint8, part ids 1..24
+        probs : (n, 24) float32
+        """
+        probs, labels = self._run(depth, pixels)
+        return labels.astype(np.uint8), probs
+
+    def _run(self, depth, pixels):
+        depth = np.ascontiguousarray(depth, dtype=np.float32)
+        if depth.ndim != 2:
+            raise ValueError(f"depth: expected shape (h, w), got {depth.shape}")
+        pixels = np.ascontiguousarray(pixels, dtype=np.int64).reshape(-1, 2)
+        features.check_pixels(pixels, depth.shape)
+        if len(pixels) == 0:
+            return np.zeros((0, N_PARTS), np.float32), np.zeros(0, np.uint8)
+        probs, labels = self._session.run(None, {"depth": depth, "pixels": pixels})
+        return probs, labels
+
+
+def classify_image(classifier: PartClassifier, depth: np.ndarray) -> np.ndarray:
+    """Label every pixel with depth > 0 (previews).
+
+    Parameters
+    ----------
+    classifier : PartClassifier
+    depth : (h, w) float32, metres
+
+    Returns
+    -------
+    labels : (h, w) uint8, 0 where depth is not > 0, else part ids 1..24
+    """
+    depth = np.asarray(depth, dtype=np.float32)
+    if depth.ndim != 2:
+        raise ValueError(f"depth: expected shape (h, w), got {depth.shape}")
+    out = np.zeros(depth.shape, dtype=np.uint8)
+    with np.errstate(invalid="ignore"):
+        pixels = np.argwhere(depth > 0).astype(np.int64)
+    if len(pixels):
+        labels, _ = classifier.predict(depth, pixels)
+        out[pixels[:, 0], pixels[:, 1]] = labels
+    return out

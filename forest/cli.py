@@ -1,0 +1,94 @@
+"""The ``forest`` command: train, eval, make-model, bench-free inspection (info)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from depthskel import config as dsconfig
+from depthskel.errors import ProjectError
+from forest.config import ForestConfig
+
+
+def _config(args) -> ForestConfig:
+    return dsconfig.load(ForestConfig, args.config)
+
+
+def _train(args) -> None:
+    from forest import train
+
+    train.main(_config(args), args.data, args.out, backend=args.backend, scheduler=args.scheduler,
+               progress=not args.quiet)
+
+
+def _eval(args) -> None:
+    from forest import evaluate
+
+    evaluate.main(_config(args), args.model, args.data, args.out, progress=not args.quiet)
+
+
+def _make_model(args) -> None:
+    from forest import make_model
+
+    make_model.main(_config(args), args.work, args.out, backend=args.backend, scheduler=args.scheduler,
+                    progress=not args.quiet)
+
+
+def _info(args) -> None:
+    from forest.classifier import read_metadata
+
+    meta = read_metadata(args.model)
+    meta.pop("offsets", None)
+    print(json.dumps(meta, indent=2))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="forest", description="Per-pixel 24-part random forest on depth images.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p, backend=True):
+        p.add_argument("--config", default=None, help="forest config TOML (default: built-in defaults)")
+        p.add_argument("--quiet", action="store_true", help="no progress bars")
+        if backend:
+            p.add_argument("--backend", default="loky", choices=("loky", "threading", "dask"),
+                           help="joblib backend of tree building")
+            p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address (with --backend dask)")
+
+    p = sub.add_parser("train", help="train a forest on datasets and export it to ONNX")
+    p.add_argument("--data", action="append", required=True, help="dataset folder (repeatable)")
+    p.add_argument("--out", required=True, help="model path, e.g. models/NAME.onnx")
+    common(p)
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("eval", help="score a model on every foreground pixel of datasets")
+    p.add_argument("--model", required=True)
+    p.add_argument("--data", action="append", required=True)
+    p.add_argument("--out", required=True, help="report folder")
+    common(p, backend=False)
+    p.set_defaults(func=_eval)
+
+    p = sub.add_parser("make-model", help="generate data with synth, train, export and evaluate the shipped model")
+    p.add_argument("--work", required=True, help="work folder for the generated datasets")
+    p.add_argument("--out", required=True, help="model path, e.g. models/forest.onnx")
+    common(p)
+    p.set_defaults(func=_make_model)
+
+    p = sub.add_parser("info", help="print a model's metadata")
+    p.add_argument("--model", required=True)
+    p.set_defaults(func=_info)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except ProjectError as exc:
+        print(f"forest: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,137 @@
+"""The ``runtime`` command.
+
+- ``runtime track RECORDING --out DIR [...]``: skeletons of a recording;
+- ``runtime eval RECORDING --out DIR [--methods ...] [--model M]``: every method scored against ``gt.jsonl``;
+- ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
+- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from depthskel.config import load
+from depthskel.errors import ProjectError
+from runtime.config import RuntimeConfig
+
+
+def _track(args) -> int:
+    from runtime import track
+
+    overrides = {
+        "recording": args.recording,
+        "out": args.out,
+        "model": args.model,
+        "cameras": [c for c in args.cameras.split(",") if c] if args.cameras else None,
+        "video": True if args.video else None,
+        "fuse.icp": True if args.icp else None,
+        "frontalize.enabled": False if args.no_frontalize else None,
+        "max_frames": args.max_frames,
+    }
+    if args.single_view:
+        overrides["method"] = "single_detect"
+        overrides["single_view"] = args.single_view
+    if args.method:
+        overrides["method"] = args.method
+    config = load(RuntimeConfig, args.config, overrides)
+    track.main(config)
+    return 0
+
+
+def _methods_arg(value: str | None) -> list[str] | None:
+    from runtime.evaluate import check_methods
+
+    if value is None:
+        return None
+    names = [m.strip() for m in value.split(",") if m.strip()]
+    check_methods(names, "command line", "--methods")
+    return names
+
+
+def _eval(args) -> int:
+    from runtime import evaluate
+
+    overrides = {
+        "recording": args.recording,
+        "out": args.out,
+        "methods": _methods_arg(args.methods),
+        "model": args.model,
+        "pred": args.pred,
+        "name": args.name,
+        "max_frames": args.max_frames,
+    }
+    evaluate.main(evaluate.load_eval_config(args.config, overrides))
+    return 0
+
+
+def _eval_suite(args) -> int:
+    from runtime import evaluate
+
+    overrides = {
+        "out": args.out,
+        "model": args.model,
+        "methods": _methods_arg(args.methods),
+        "recordings": [r for r in args.recordings.split(",") if r] if args.recordings else None,
+        "frames": args.frames,
+        "work": args.work,
+    }
+    evaluate.suite_main(evaluate.load_suite_config(args.config, overrides))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="runtime", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("track", help="track skeletons in a depth-rig/1 recording")
+    t.add_argument("recording", help="recording folder (with rig.json)")
+    t.add_argument("--out", required=True, help="output folder")
+    t.add_argument("--config", help="TOML config (default: built-in defaults, see configs/runtime/default.toml)")
+    t.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
+    t.add_argument("--cameras", help="comma-separated cameras to use (default: all)")
+    t.add_argument("--single-view", metavar="CAM", help="run the chain on this camera alone")
+    t.add_argument("--method", choices=("multi_fused", "single_detect", "single_raw"), help="pipeline variant")
+    t.add_argument("--no-frontalize", action="store_true", help="view people from the reference camera's side")
+    t.add_argument("--icp", action="store_true", help="refine each camera's cloud with ICP before fusing")
+    t.add_argument("--video", action="store_true", help="also write video.mp4")
+    t.add_argument("--max-frames", type=int, help="stop after this many frames")
+    t.set_defaults(handler=_track)
+
+    from runtime.evaluate import METHOD_NAMES
+
+    e = sub.add_parser("eval", help="score methods (or a skeletons/1 file) against a recording's gt.jsonl")
+    e.add_argument("recording", help="recording folder (with rig.json and gt.jsonl)")
+    e.add_argument("--out", required=True, help="report folder (report.md, report.json, PNG plots)")
+    e.add_argument("--methods", help="comma-separated methods (default: all): " + ", ".join(METHOD_NAMES))
+    e.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
+    e.add_argument("--pred", metavar="SKELETONS", help="score this skeletons/1 file instead of running methods")
+    e.add_argument("--name", help="row name of --pred in the report (default: prediction)")
+    e.add_argument("--config", help="TOML config of runtime.evaluate.EvalConfig (runtime, scorer settings)")
+    e.add_argument("--max-frames", type=int, help="evaluate only the first this many frames")
+    e.set_defaults(handler=_eval)
+
+    s = sub.add_parser("eval-suite", help="render the evaluation suite, evaluate every recording, summarise")
+    s.add_argument("--config", help="suite TOML (default: configs/eval/suite.toml of the repository)")
+    s.add_argument("--out", help="report folder (default: the config's, reports/eval)")
+    s.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
+    s.add_argument("--methods", help="comma-separated methods (default: the config's)")
+    s.add_argument("--recordings", help="comma-separated recording config names (default: the config's)")
+    s.add_argument("--frames", type=int, help="frames of every recording (default: the config's)")
+    s.add_argument("--work", help="folder of the rendered recordings (default: the config's, data/eval)")
+    s.set_defaults(handler=_eval_suite)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except ProjectError as exc:
+        print(f"runtime: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

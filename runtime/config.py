@@ -1,0 +1,197 @@
+"""Configuration of every runtime stage: one dataclass per stage.
+
+Each field is a :func:`depthskel.config.option` with its unit and range; the
+whole tree is :class:`RuntimeConfig`, loaded from TOML with
+``depthskel.config.load(RuntimeConfig, path, overrides)`` and saved beside every
+output. ``configs/runtime/default.toml`` lists every key with its default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from depthskel.config import option
+from depthskel.errors import ConfigError, bad_value
+
+
+@dataclass
+class CloudConfig:
+    """Stage 1: depth image to world-frame point cloud."""
+
+    pixel_stride: int = option(3, "use every n-th pixel of each row and column of the camera images", lo=1, hi=8)
+    min_depth: float = option(0.4, "metres: nearer measurements are dropped (sensor minimum range)", lo=0.0, hi=5.0)
+    max_depth: float = option(6.5, "metres: farther measurements are dropped (too noisy for people)", lo=0.5, hi=20.0)
+
+
+@dataclass
+class FloorConfig:
+    """Stage 2a: the floor plane, from the calibration (z = 0) refined by a plane fit."""
+
+    refine: bool = option(True, "refit the floor plane on points near z = 0 when the calibration is off")
+    band: float = option(0.12, "metres: points within this height of z = 0 are floor candidates", lo=0.01, hi=0.5)
+    min_points: int = option(500, "fewest floor candidates for a refit (else keep z = 0)", lo=10)
+    max_tilt_deg: float = option(5.0, "degrees: largest tilt of a refitted floor accepted", lo=0.0, hi=30.0)
+    max_offset: float = option(0.10, "metres: largest height offset of a refitted floor accepted", lo=0.0, hi=0.5)
+    refit_every: int = option(30, "frames between floor refits of a camera (the floor does not move)", lo=1)
+
+
+@dataclass
+class DetectConfig:
+    """Stage 2b: depth-only people detection on each camera's cloud."""
+
+    floor_clearance: float = option(0.03, "metres: points lower than this above the floor are floor", lo=0.0, hi=0.3)
+    voxel: float = option(0.02, "metres: leaf of the voxel grid of each detection's cloud (paper: 2 cm)", lo=0.005, hi=0.1)
+    cluster_cell: float = option(0.06, "metres: cell of the occupancy grid that clusters are connected on", lo=0.02, hi=0.3)
+    min_cluster_points: int = option(60, "fewest voxels of a cluster (smaller ones are noise)", lo=1)
+    attach_distance: float = option(
+        0.15, "metres: a small cluster this close to a person (an arm cut off by occlusion) joins it", lo=0.0, hi=1.0
+    )
+    min_height: float = option(1.0, "metres: shortest person (top of the cluster above the floor)", lo=0.3, hi=2.5)
+    max_height: float = option(2.3, "metres: tallest person", lo=0.5, hi=3.5)
+    min_width: float = option(0.15, "metres: narrowest person (largest horizontal extent)", lo=0.0, hi=2.0)
+    max_width: float = option(1.3, "metres: widest person (largest horizontal extent)", lo=0.2, hi=4.0)
+    head_cell: float = option(0.05, "metres: cell of the height map searched for heads", lo=0.01, hi=0.2)
+    head_separation: float = option(0.3, "metres: least distance between two heads on the floor plane", lo=0.1, hi=1.5)
+    head_drop: float = option(0.45, "metres: a head is at most this far below the cluster's top", lo=0.05, hi=2.0)
+    reject_objects: bool = option(True, "reject person-sized objects by the shape of the cluster")
+    head_width_range: list[float] = option(
+        [0.08, 0.34], "metres: allowed horizontal extent of the top 22 cm (the head)", lo=0.0, hi=2.0, length=2
+    )
+    shoulder_width_range: list[float] = option(
+        [0.25, 0.9], "metres: allowed extent 28-45 cm below the top (the shoulders)", lo=0.0, hi=3.0, length=2
+    )
+    max_head_shoulder_ratio: float = option(
+        0.8, "head extent / shoulder extent above this is not a person (boxes, plants)", lo=0.1, hi=2.0
+    )
+    min_torso_width: float = option(0.15, "metres: narrowest torso slice (rejects poles and stands)", lo=0.0, hi=1.0)
+    min_width_variation: float = option(
+        0.12, "coefficient of variation of slice extents below this is a prism, not a person", lo=0.0, hi=1.0
+    )
+    max_flat_fraction: float = option(
+        0.7, "fraction of torso slices lying on one straight line above this is a flat face", lo=0.0, hi=1.0
+    )
+    flat_tolerance: float = option(0.008, "metres: RMS distance from a line for a slice to count as flat", lo=0.0, hi=0.1)
+
+    def validate(self, where: str) -> None:
+        if self.min_height >= self.max_height:
+            raise ConfigError(bad_value(where, "detect.min_height", self.min_height, f"< max_height ({self.max_height})"))
+        if self.min_width >= self.max_width:
+            raise ConfigError(bad_value(where, "detect.min_width", self.min_width, f"< max_width ({self.max_width})"))
+
+
+@dataclass
+class FuseConfig:
+    """Stage 3: association of detections across cameras and cloud fusion."""
+
+    gate: float = option(0.6, "metres: farthest floor distance between detections of one person", lo=0.05, hi=3.0)
+    voxel: float = option(0.02, "metres: leaf of the voxel grid of the fused cloud", lo=0.005, hi=0.1)
+    icp: bool = option(False, "refine each camera's cloud against the reference camera's with ICP")
+    icp_iterations: int = option(8, "ICP iterations", lo=1, hi=100)
+    icp_max_distance: float = option(0.06, "metres: farthest point pair used by ICP", lo=0.005, hi=0.5)
+    icp_max_rotation_deg: float = option(5.0, "degrees: largest ICP rotation accepted", lo=0.0, hi=45.0)
+    icp_max_translation: float = option(0.08, "metres: largest ICP translation accepted", lo=0.0, hi=1.0)
+    icp_min_pairs: int = option(100, "fewest point pairs for an ICP step", lo=3)
+
+
+@dataclass
+class FrontalizeConfig:
+    """Stage 4: rotation about z so that the person faces the virtual camera."""
+
+    enabled: bool = option(True, "frontalize (false: view the person from the reference camera's side)")
+    birth_facing: str = option(
+        "forest",
+        "front/back choice of a new track: classify both candidates and keep the surer one ('forest'), "
+        "the side the feet point to ('feet') or the side facing the reference camera ('camera')",
+        choices=("forest", "feet", "camera"),
+    )
+    walking_speed: float = option(
+        0.4, "metres/second: above this the walking direction decides the front", lo=0.0, hi=5.0
+    )
+    torso_band: list[float] = option(
+        [0.45, 0.8], "fractions of the person's height between which the shoulder axis is measured",
+        lo=0.0, hi=1.0, length=2,
+    )
+
+
+@dataclass
+class VirtualConfig:
+    """Stage 5: the virtual frontal depth image."""
+
+    intrinsics: str = option(
+        "reference", "virtual camera intrinsics: the reference camera's (paper) or the forest's training view's",
+        choices=("reference", "training"),
+    )
+    hole_radius_px: float = option(4.0, "pixels: empty pixels take the nearest projected depth within this (eq. 10)",
+                                   lo=0.0, hi=20.0)
+    occlusion_window_px: int = option(7, "pixels: window of the see-through test (points behind a hole)", lo=1, hi=31)
+    occlusion_margin: float = option(0.08, "metres: a pixel this far behind its window's nearest is a see-through",
+                                     lo=0.01, hi=1.0)
+    margin_px: int = option(8, "pixels: border kept around the person's box when rendering", lo=0, hi=64)
+
+
+@dataclass
+class ClassifyConfig:
+    """Stage 6: per-pixel classification of the virtual image."""
+
+    stride: int = option(2, "classify every n-th foreground pixel of each row and column", lo=1, hi=8)
+    threads: int = option(1, "onnxruntime threads", lo=1, hi=64)
+
+
+@dataclass
+class JointsConfig:
+    """Stage 7: joints from the labelled virtual image."""
+
+    blob_cell: float = option(0.04, "metres: cell of the grid that part blobs are connected on", lo=0.01, hi=0.2)
+    min_blob_points: int = option(4, "fewest labelled points of a part blob", lo=1)
+    full_confidence_points: int = option(40, "labelled points at which a blob's size no longer lowers confidence", lo=1)
+    limb_tolerance: float = option(0.5, "relative: a blob farther than (1 + this) x the expected length is rejected",
+                                   lo=0.05, hi=5.0)
+    shoulder_band: float = option(0.10, "metres: shoulders from the top of the chest blob within this (fallback)",
+                                  lo=0.01, hi=0.5)
+    hip_band: float = option(0.08, "metres: hips from the lowest part of the hip blob within this", lo=0.01, hi=0.5)
+    end_fraction: float = option(0.2, "fraction of a hand/foot blob nearest the forearm/shin taken as its end",
+                                 lo=0.01, hi=1.0)
+    push_inside: bool = option(True, "push surface centroids along the view ray to joint centres")
+
+
+@dataclass
+class TrackConfig:
+    """Stage 8: identities and alpha-beta smoothing (Algorithm 1 of the paper)."""
+
+    gate: float = option(0.8, "metres: farthest floor distance between a track and its detection", lo=0.05, hi=5.0)
+    birth_hits: int = option(2, "consecutive hits before a track is reported", lo=1, hi=100)
+    death_misses: int = option(10, "consecutive misses after which a track is dropped", lo=1, hi=1000)
+    alpha: float = option(0.6, "alpha-beta filter position gain of the joints", lo=0.0, hi=1.0)
+    beta: float = option(0.15, "alpha-beta filter velocity gain of the joints", lo=0.0, hi=2.0)
+    hand_alpha: float = option(0.8, "position gain of the wrists (hands move fast)", lo=0.0, hi=1.0)
+    hand_beta: float = option(0.3, "velocity gain of the wrists", lo=0.0, hi=2.0)
+    joint_gate: float = option(0.5, "metres: a joint measurement this far from its prediction is an outlier",
+                               lo=0.01, hi=5.0)
+    max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
+    coast_confidence: float = option(0.5, "confidence factor per frame of prediction without measurement",
+                                     lo=0.0, hi=1.0)
+
+
+@dataclass
+class RuntimeConfig:
+    """The whole runtime: inputs, mode, outputs and every stage's settings."""
+
+    recording: str = option("", "the depth-rig/1 recording folder")
+    out: str = option("", "output folder (skeletons.jsonl, config.toml, video.mp4)")
+    model: str = option("", "forest ONNX model; empty: models/forest.onnx of the repository")
+    method: str = option(
+        "multi_fused", "the pipeline variant", choices=("multi_fused", "single_detect", "single_raw")
+    )
+    cameras: list[str] = option([], "cameras to use (empty: all of the rig)")
+    single_view: str = option("", "single_detect: the one camera to use (empty: the reference camera)")
+    video: bool = option(False, "write video.mp4 with the skeletons over the reference camera's depth")
+    max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
+    cloud: CloudConfig = option(CloudConfig(), "depth to point cloud")
+    floor: FloorConfig = option(FloorConfig(), "floor plane")
+    detect: DetectConfig = option(DetectConfig(), "people detection")
+    fuse: FuseConfig = option(FuseConfig(), "multi-camera fusion")
+    frontalize: FrontalizeConfig = option(FrontalizeConfig(), "frontalization")
+    virtual: VirtualConfig = option(VirtualConfig(), "virtual frontal depth image")
+    classify: ClassifyConfig = option(ClassifyConfig(), "per-pixel classification")
+    joints: JointsConfig = option(JointsConfig(), "joint extraction")
+    track: TrackConfig = option(TrackConfig(), "tracking")

@@ -1,0 +1,375 @@
+"""Stage 2: depth-only people detection in one camera's world-frame cloud.
+
+Floor removal (the floor is z = 0 once :func:`runtime.cloud.fit_floor`'s
+correction is applied), a 2 cm voxel grid, Euclidean clustering of the
+voxels (connected components of an occupancy grid whose cell is the
+clustering tolerance), height and width limits, head-based sub-clustering
+(maxima of the height map on the floor plane, each voxel going to its
+nearest head so that two people standing close are two detections) and a
+shape test that rejects person-sized objects from their depth alone.
+
+The shape test measures the cluster in horizontal slices, in the frame of its
+principal horizontal axes: a person has a head clearly narrower than the
+shoulders below it, a torso no thinner than a pole, a width that varies along
+the height, and slices that are curved rather than straight (flat faces are
+boxes and walls). Every threshold is a field of :class:`DetectConfig`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from depthskel.errors import check_shape
+from runtime.cloud import CameraCloud, voxel_downsample
+from runtime.config import DetectConfig
+
+HEAD_SLICE = (0.0, 0.22)
+"""metres below the top: the slice measured as the head."""
+SHOULDER_SLICE = (0.28, 0.45)
+"""metres below the top: the slice measured as the shoulders."""
+PROFILE_STEP = 0.1
+"""metres: height of the slices of the width profile."""
+PROFILE_LIMITS = (0.3, 0.3)
+"""metres: the width profile runs from this high above the floor to this far below the top."""
+TORSO_BAND = (0.5, 0.75)
+"""Fractions of the top height between which slices are torso slices."""
+EXTENT_PERCENTILES = (2.0, 98.0)
+"""Extents are robust: between these percentiles of the coordinates."""
+MIN_SLICE_POINTS = 8
+"""Fewest voxels of a slice that is measured at all."""
+HEAD_SUPPORT_RADIUS = 0.12
+"""metres: floor radius of the cylinder under a height-map peak counted as its head."""
+HEAD_SUPPORT_DEPTH = 0.25
+"""metres: depth of that cylinder below the peak."""
+MIN_HEAD_SUPPORT = 12
+"""Fewest voxels in that cylinder for a peak to be a head (a raised hand has fewer)."""
+
+
+@dataclass
+class Detection:
+    """One person found in one camera.
+
+    Attributes
+    ----------
+    camera : str
+    cloud : (m, 3) float64, metres, world frame
+        Voxelized cloud (one point per occupied leaf of ``DetectConfig.voxel``).
+    points_cam : (k, 3) float64, metres, camera frame
+        The camera-frame points the detection came from.
+    pixels : (k, 2) int64
+        Their (row, col) in the camera image.
+    centroid : (3,) float64, metres, world frame
+    height : float, metres
+        Top of the cloud above the floor.
+    descriptors : dict of str to float
+        Shape measures of the object test (see :func:`shape_descriptors`).
+    """
+
+    camera: str
+    cloud: np.ndarray
+    points_cam: np.ndarray
+    pixels: np.ndarray
+    centroid: np.ndarray
+    height: float
+    descriptors: dict = field(default_factory=dict)
+
+    @property
+    def floor_xy(self) -> np.ndarray:
+        """(2,) float64, metres: position on the floor plane."""
+        return self.centroid[:2]
+
+
+def cluster_voxels(voxels: np.ndarray, cell: float) -> np.ndarray:
+    """Euclidean clustering: connected components of the occupied cells.
+
+    Parameters
+    ----------
+    voxels : (m, 3) float, metres
+    cell : float, metres
+        Clustering tolerance: voxels in the same or touching (26-connected)
+        cells of this size are in one cluster.
+
+    Returns
+    -------
+    labels : (m,) int64, 0..k-1 cluster of each voxel
+    """
+    check_shape("voxels", voxels, (None, 3))
+    if len(voxels) == 0:
+        return np.zeros(0, np.int64)
+    ijk = np.floor((voxels - voxels.min(axis=0)) / cell).astype(np.int64)
+    grid = np.zeros(ijk.max(axis=0) + 1, dtype=bool)
+    grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+    lab, _ = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+    return lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]].astype(np.int64) - 1
+
+
+def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
+    """Heads of a cluster: maxima of its height map on the floor plane.
+
+    A cell of the height map (``config.head_cell``) is a head when it is the
+    highest within ``config.head_separation``, no more than
+    ``config.head_drop`` below the cluster's top, and carried by enough
+    voxels just below it (:data:`MIN_HEAD_SUPPORT`: a raised hand is not).
+
+    Parameters
+    ----------
+    voxels : (m, 3) float, metres, world frame, floor at z = 0
+    config : DetectConfig
+
+    Returns
+    -------
+    heads : (k, 3) float64, metres
+        Top point of each head, highest first (k >= 1 for a non-empty cluster).
+    """
+    check_shape("voxels", voxels, (None, 3))
+    xy_min = voxels[:, :2].min(axis=0)
+    ij = np.floor((voxels[:, :2] - xy_min) / config.head_cell).astype(np.int64)
+    shape = ij.max(axis=0) + 1
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    hmap = np.full(shape[0] * shape[1], -np.inf)
+    np.maximum.at(hmap, flat, voxels[:, 2])
+    hmap = hmap.reshape(shape)
+    window = max(1, int(round(config.head_separation / config.head_cell)))
+    peaks = (hmap == ndimage.maximum_filter(hmap, size=2 * window + 1, mode="constant", cval=-np.inf))
+    peaks &= hmap >= voxels[:, 2].max() - config.head_drop
+    pi, pj = np.nonzero(peaks)
+    order = np.argsort(-hmap[pi, pj])
+    heads: list[np.ndarray] = []
+    for k in order:
+        sel = flat == pi[k] * shape[1] + pj[k]
+        top = voxels[sel][np.argmax(voxels[sel, 2])]
+        if any(np.linalg.norm(top[:2] - h[:2]) < config.head_separation for h in heads):
+            continue
+        near = np.linalg.norm(voxels[:, :2] - top[:2], axis=1) < HEAD_SUPPORT_RADIUS
+        near &= voxels[:, 2] > top[2] - HEAD_SUPPORT_DEPTH
+        if near.sum() >= MIN_HEAD_SUPPORT:
+            heads.append(top)
+    if not heads:  # nothing passed the support test: the top is the only head
+        heads.append(voxels[np.argmax(voxels[:, 2])])
+    return np.array(heads)
+
+
+def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> np.ndarray:
+    """Robust extent of ``values`` within each slice (NaN for sparse slices).
+
+    Parameters
+    ----------
+    values : (m,) float, metres
+    slice_ids : (m,) int64, slice of each value (outside [0, n_slices) is ignored)
+    n_slices : int
+
+    Returns
+    -------
+    (n_slices,) float64, metres: spread between :data:`EXTENT_PERCENTILES`
+    """
+    inside = (slice_ids >= 0) & (slice_ids < n_slices)
+    values, slice_ids = values[inside], slice_ids[inside]
+    order = np.lexsort((values, slice_ids))
+    values, slice_ids = values[order], slice_ids[order]
+    counts = np.bincount(slice_ids, minlength=n_slices)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = np.full(n_slices, np.nan)
+    ok = counts >= MIN_SLICE_POINTS
+    lo = starts[ok] + np.floor(EXTENT_PERCENTILES[0] / 100 * (counts[ok] - 1)).astype(np.int64)
+    hi = starts[ok] + np.ceil(EXTENT_PERCENTILES[1] / 100 * (counts[ok] - 1)).astype(np.int64)
+    out[ok] = values[hi] - values[lo]
+    return out
+
+
+def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
+    """Measures of a cluster's shape for the person/object test.
+
+    Parameters
+    ----------
+    voxels : (m, 3) float, metres, world frame, floor at z = 0
+    config : DetectConfig
+        Only ``flat_tolerance`` is read.
+
+    Returns
+    -------
+    dict
+        ``top`` (m), ``width`` (m, largest horizontal extent), ``head_width``
+        and ``shoulder_width`` (m, larger horizontal extent of the head and
+        shoulder slices; NaN if a slice is too sparse),
+        ``torso_min_width`` (m), ``width_variation`` (std / mean of the
+        extents of the slices of the width profile) and ``flat_fraction``
+        (torso slices within ``flat_tolerance`` RMS of a straight line).
+    """
+    check_shape("voxels", voxels, (None, 3))
+    z = voxels[:, 2]
+    top = float(z.max())
+    xy = voxels[:, :2] - voxels[:, :2].mean(axis=0)
+    _, _, vt = np.linalg.svd(xy, full_matrices=False)
+    uw = xy @ vt.T  # coordinates along the main and second horizontal axes
+    whole = _slice_extents(np.concatenate([uw[:, 0], uw[:, 1]]), np.repeat([0, 1], len(uw)), 2)
+    below = top - z
+    # head and shoulders: the larger of the two horizontal extents (a side view shows the depth of the body)
+    head_ids = np.where(below <= HEAD_SLICE[1], 0, -1)
+    head = np.fmax(_slice_extents(uw[:, 0], head_ids, 1), _slice_extents(uw[:, 1], head_ids, 1))[0]
+    sh_ids = np.where((below >= SHOULDER_SLICE[0]) & (below < SHOULDER_SLICE[1]), 0, -1)
+    shoulder = np.fmax(_slice_extents(uw[:, 0], sh_ids, 1), _slice_extents(uw[:, 1], sh_ids, 1))[0]
+    n_prof = max(0, int(np.floor((top - PROFILE_LIMITS[1] - PROFILE_LIMITS[0]) / PROFILE_STEP)))
+    profile = _slice_extents(uw[:, 0], np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64), n_prof)
+    profile = profile[np.isfinite(profile)]
+    variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
+    t0 = TORSO_BAND[0] * top
+    n_torso = max(1, int(np.floor((TORSO_BAND[1] - TORSO_BAND[0]) * top / PROFILE_STEP)))
+    tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
+    torso = _slice_extents(uw[:, 0], tid, n_torso)
+    flat = []
+    for k in np.nonzero(np.isfinite(torso))[0]:
+        s = voxels[tid == k, :2]
+        sv = np.linalg.svd(s - s.mean(axis=0), compute_uv=False)
+        flat.append(sv[-1] / np.sqrt(len(s)) < config.flat_tolerance)  # RMS distance from the best line
+    torso = torso[np.isfinite(torso)]
+    return {
+        "top": top,
+        "width": float(np.nanmax(whole)) if np.isfinite(whole).any() else 0.0,
+        "head_width": float(head),
+        "shoulder_width": float(shoulder),
+        "torso_min_width": float(torso.min()) if len(torso) else np.nan,
+        "width_variation": variation,
+        "flat_fraction": float(np.mean(flat)) if flat else np.nan,
+    }
+
+
+def person_test(desc: dict, config: DetectConfig) -> tuple[bool, str]:
+    """Whether shape descriptors are those of a person.
+
+    Returns
+    -------
+    ok : bool
+    reason : str
+        Empty when ok, else the first failed test (for logs and tests).
+    """
+    if not config.min_height <= desc["top"] <= config.max_height:
+        return False, f"height {desc['top']:.2f} m"
+    if not config.min_width <= desc["width"] <= config.max_width:
+        return False, f"width {desc['width']:.2f} m"
+    if not config.reject_objects:
+        return True, ""
+    head, shoulder = desc["head_width"], desc["shoulder_width"]
+    if not np.isfinite(head) or not config.head_width_range[0] <= head <= config.head_width_range[1]:
+        return False, f"head width {head:.2f} m"
+    if not np.isfinite(shoulder) or not config.shoulder_width_range[0] <= shoulder <= config.shoulder_width_range[1]:
+        return False, f"shoulder width {shoulder:.2f} m"
+    if head / shoulder > config.max_head_shoulder_ratio:
+        return False, f"head/shoulder ratio {head / shoulder:.2f}"
+    if np.isfinite(desc["torso_min_width"]) and desc["torso_min_width"] < config.min_torso_width:
+        return False, f"torso width {desc['torso_min_width']:.2f} m"
+    if np.isfinite(desc["width_variation"]) and desc["width_variation"] < config.min_width_variation:
+        return False, f"width variation {desc['width_variation']:.2f}"
+    if np.isfinite(desc["flat_fraction"]) and desc["flat_fraction"] > config.max_flat_fraction:
+        return False, f"flat faces {desc['flat_fraction']:.2f}"
+    return True, ""
+
+
+def split_by_heads(voxels: np.ndarray, heads: np.ndarray) -> np.ndarray:
+    """(m,) int64: index of the nearest head (on the floor plane) of each voxel."""
+    check_shape("voxels", voxels, (None, 3))
+    d = np.linalg.norm(voxels[:, None, :2] - heads[None, :, :2], axis=2)
+    return np.argmin(d, axis=1)
+
+
+def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
+    """Every person in one camera's floor-corrected cloud.
+
+    Parameters
+    ----------
+    cloud : CameraCloud
+        World points with the floor at z = 0.
+    config : DetectConfig
+
+    Returns
+    -------
+    list of Detection
+    """
+    pts = cloud.points_world
+    keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + 0.3))[0]
+    if len(keep) < config.min_cluster_points:
+        return []
+    voxels, inverse = voxel_downsample(pts[keep], config.voxel)
+    labels = cluster_voxels(voxels, config.cluster_cell)
+    counts = np.bincount(labels)
+    people: list[tuple[np.ndarray, dict]] = []  # voxel indices and descriptors of each person
+    for lab in np.nonzero(counts >= config.min_cluster_points)[0]:
+        members = np.nonzero(labels == lab)[0]
+        vox = voxels[members]
+        if vox[:, 2].max() < config.min_height:
+            continue
+        groups, descs = _split_until_people(vox, find_heads(vox, config), config)
+        people.extend((members[g], d) for g, d in zip(groups, descs))
+    people = _attach_fragments(voxels, labels, people, config.attach_distance)
+    out: list[Detection] = []
+    for sel_vox, desc in people:
+        chosen = np.zeros(len(voxels), dtype=bool)
+        chosen[sel_vox] = True
+        raw = keep[chosen[inverse]]
+        cl = voxels[sel_vox]
+        out.append(
+            Detection(
+                camera=cloud.camera,
+                cloud=cl,
+                points_cam=cloud.points_cam[raw],
+                pixels=cloud.pixels[raw],
+                centroid=cl.mean(axis=0),
+                height=desc["top"],
+                descriptors=desc,
+            )
+        )
+    return out
+
+
+def _attach_fragments(voxels, labels, people, distance):
+    """Give each voxel of a cluster that is no person to the person within ``distance``, if any."""
+    if not people or distance <= 0:
+        return people
+    taken = np.zeros(len(voxels), dtype=bool)
+    for sel, _ in people:
+        taken[sel] = True
+    free = np.nonzero(~taken)[0]
+    if len(free) == 0:
+        return people
+    trees = [cKDTree(voxels[sel]) for sel, _ in people]
+    dist = np.stack([t.query(voxels[free], distance_upper_bound=distance)[0] for t in trees], axis=1)
+    nearest = np.argmin(dist, axis=1)
+    close = np.isfinite(dist[np.arange(len(free)), nearest])
+    # a fragment joins whole: its cluster goes to the person most of its close voxels touch
+    out = [list(p) for p in people]
+    for lab in np.unique(labels[free[close]]):
+        in_frag = labels[free] == lab
+        votes = np.bincount(nearest[in_frag & close], minlength=len(people))
+        k = int(np.argmax(votes))
+        if in_frag.sum() > 0.5 * len(out[k][0]):  # too big to be a cut-off limb
+            continue
+        out[k][0] = np.concatenate([out[k][0], free[in_frag]])
+    return [tuple(p) for p in out]
+
+
+def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig):
+    """Split a cluster among its heads, dropping heads whose part is no person.
+
+    Returns the index arrays of the parts that pass :func:`person_test` and
+    their descriptors. A dropped head's voxels go to the remaining heads.
+    """
+    while True:
+        owner = split_by_heads(vox, heads) if len(heads) > 1 else np.zeros(len(vox), np.int64)
+        groups, descs, bad = [], [], []
+        for h in range(len(heads)):
+            g = np.nonzero(owner == h)[0]
+            desc = shape_descriptors(vox[g], config) if len(g) >= config.min_cluster_points else None
+            if desc is not None and person_test(desc, config)[0]:
+                groups.append(g)
+                descs.append(desc)
+            else:
+                bad.append(h)
+        if not bad:
+            return groups, descs
+        if len(heads) == 1:
+            return [], []
+        remaining = np.delete(heads, bad, axis=0)
+        heads = remaining if len(remaining) else heads[:1]  # try the cluster as one person

@@ -1,0 +1,149 @@
+"""Stage 4: frontalization (section 3.4 of the paper) and the virtual camera's pose.
+
+The principal axes of the person's torso points projected on the floor give
+the shoulder line; the person faces one of the two horizontal directions
+perpendicular to it. Rather than rotating the cloud, the virtual camera is
+placed in front of the person along the chosen facing direction (at the
+training view's distance and height, pitched down like it), which is the same
+rotation about z seen from the other side: ``virtual_from_world`` maps the
+cloud into the frontal view and ``world_from_virtual`` brings joints back.
+
+The paper leaves the 180-degree ambiguity open. Here (see RUNTIME.md) the
+choice is, in order: the heading carried by the person's track (the
+candidate nearest it, so a person turning round is followed through every
+angle); the walking direction when the track moves faster than
+``walking_speed``; and for a new track the ``birth_facing`` rule: classify
+both candidates and keep the one the forest is surer of ('forest'), the side
+the feet point to ('feet'), or the side facing the reference camera
+('camera').
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from depthskel.camera import invert_rigid, world_from_camera_look_at
+from depthskel.errors import check_shape
+
+FOOT_HEIGHT = 0.12
+"""metres: points below this are feet for the 'feet' rule."""
+SHIN_BAND = (0.2, 0.4)
+"""metres: heights of the shins the feet are compared against."""
+MIN_RULE_POINTS = 5
+"""Fewest points of the feet or the shins for the 'feet' rule to decide."""
+
+
+@dataclass
+class Frontal:
+    """Result of frontalization.
+
+    Attributes
+    ----------
+    facing : (2,) float64
+        Unit horizontal direction the person faces, world frame.
+    centre : (2,) float64, metres
+        Floor position the virtual camera looks at.
+    world_from_virtual : (4, 4) float64
+        Pose of the virtual camera (OpenCV convention).
+    """
+
+    facing: np.ndarray
+    centre: np.ndarray
+    world_from_virtual: np.ndarray
+
+    @property
+    def yaw_deg(self) -> float:
+        """Facing direction as an angle about z, degrees in (-180, 180]."""
+        return float(np.degrees(np.arctan2(self.facing[1], self.facing[0])))
+
+    @property
+    def virtual_from_world(self) -> np.ndarray:
+        return invert_rigid(self.world_from_virtual)
+
+
+def facing_candidates(cloud: np.ndarray, torso_band: tuple[float, float] = (0.45, 0.8)) -> np.ndarray:
+    """The two directions perpendicular to the shoulder line.
+
+    Parameters
+    ----------
+    cloud : (m, 3) float, metres, world frame, floor at z = 0
+    torso_band : (2,) float
+        Fractions of the cloud's height whose points define the shoulder
+        line (the torso with the arms beside it; legs and head excluded).
+
+    Returns
+    -------
+    candidates : (2, 2) float64
+        Unit facing directions, the second the opposite of the first.
+    """
+    check_shape("cloud", cloud, (None, 3))
+    top = cloud[:, 2].max()
+    sel = (cloud[:, 2] >= torso_band[0] * top) & (cloud[:, 2] <= torso_band[1] * top)
+    xy = cloud[sel, :2] if sel.sum() >= 3 else cloud[:, :2]
+    xy = xy - xy.mean(axis=0)
+    _, _, vt = np.linalg.svd(xy, full_matrices=False)
+    major = vt[0]
+    front = np.array([-major[1], major[0]])
+    return np.stack([front, -front])
+
+
+def choose_by_heading(candidates: np.ndarray, heading: np.ndarray) -> int:
+    """Index of the candidate nearest a carried heading or walking direction (2,)."""
+    return int(np.argmax(candidates @ np.asarray(heading, dtype=np.float64)))
+
+
+def choose_by_feet(cloud: np.ndarray, candidates: np.ndarray) -> int | None:
+    """Index of the candidate the feet point to, None if the feet are not seen.
+
+    Feet stick out in front of the shins: the mean of the points below
+    :data:`FOOT_HEIGHT` lies ahead of the mean of the shin points.
+    """
+    check_shape("cloud", cloud, (None, 3))
+    feet = cloud[cloud[:, 2] < FOOT_HEIGHT, :2]
+    shins = cloud[(cloud[:, 2] >= SHIN_BAND[0]) & (cloud[:, 2] < SHIN_BAND[1]), :2]
+    if len(feet) < MIN_RULE_POINTS or len(shins) < MIN_RULE_POINTS:
+        return None
+    ahead = feet.mean(axis=0) - shins.mean(axis=0)
+    return int(np.argmax(candidates @ ahead))
+
+
+def choose_by_camera(candidates: np.ndarray, centre: np.ndarray, camera_xy: np.ndarray) -> int:
+    """Index of the candidate facing a camera at floor position ``camera_xy``."""
+    return choose_by_heading(candidates, np.asarray(camera_xy, dtype=np.float64) - centre)
+
+
+def choose_by_confidence(scores: np.ndarray) -> int:
+    """Index of the candidate whose classification is surer (larger mean max-probability)."""
+    return int(np.argmax(scores))
+
+
+def virtual_pose(centre: np.ndarray, facing: np.ndarray, view: dict) -> np.ndarray:
+    """Pose of the virtual camera in front of a person.
+
+    Parameters
+    ----------
+    centre : (2,) float, metres, floor position of the person
+    facing : (2,) float, unit direction the person faces
+    view : dict
+        ``distance_m`` (horizontal distance), ``camera_height_m`` and
+        ``pitch_deg`` (positive looks down) of the forest's training view.
+
+    Returns
+    -------
+    world_from_virtual : (4, 4) float64
+    """
+    facing = np.asarray(facing, dtype=np.float64)
+    facing = facing / np.linalg.norm(facing)
+    pitch = np.radians(view["pitch_deg"])
+    pos = np.array([*(np.asarray(centre) + view["distance_m"] * facing), view["camera_height_m"]])
+    forward = np.array([-facing[0] * np.cos(pitch), -facing[1] * np.cos(pitch), -np.sin(pitch)])
+    return world_from_camera_look_at(pos, pos + forward)
+
+
+def frontalize(cloud: np.ndarray, facing: np.ndarray, view: dict) -> Frontal:
+    """The frontal view of a person facing ``facing`` (2,), looking at the cloud's floor centre."""
+    check_shape("cloud", cloud, (None, 3))
+    centre = cloud[:, :2].mean(axis=0)
+    return Frontal(np.asarray(facing, dtype=np.float64), centre, virtual_pose(centre, facing, view))

@@ -1,0 +1,175 @@
+"""Stage 3: associate detections of one person across cameras and fuse their clouds.
+
+Detections are matched on the floor plane, camera after camera (the reference
+camera first), by :func:`scipy.optimize.linear_sum_assignment` on the
+distance between a group's mean floor position and each new detection, with
+a gate. A group's clouds, already in the world frame, are united (equation 2
+of the paper) and voxelized again. Optional ICP (:func:`icp_point_to_point`)
+refines each camera's cloud against the reference camera's first, accepting
+only a small correction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from depthskel.camera import transform_points
+from depthskel.errors import check_shape
+from runtime.cloud import voxel_downsample
+from runtime.config import FuseConfig
+from runtime.detect import Detection
+
+
+@dataclass
+class FusedPerson:
+    """One person seen by one or more cameras in one frame.
+
+    Attributes
+    ----------
+    cloud : (m, 3) float64, metres, world frame
+        Union of the detections' clouds, voxelized.
+    detections : list of Detection
+        One per camera that saw the person.
+    corrections : dict of str to (4, 4) float64
+        ICP correction applied to each camera's cloud (identity without ICP).
+    """
+
+    cloud: np.ndarray
+    detections: list[Detection]
+    corrections: dict = field(default_factory=dict)
+
+    @property
+    def floor_xy(self) -> np.ndarray:
+        """(2,) float64, metres: mean floor position of the cloud."""
+        return self.cloud[:, :2].mean(axis=0)
+
+    @property
+    def height(self) -> float:
+        return float(self.cloud[:, 2].max())
+
+    @property
+    def cameras(self) -> list[str]:
+        return [d.camera for d in self.detections]
+
+
+def associate(detections: dict[str, list[Detection]], order: list[str], gate: float) -> list[list[Detection]]:
+    """Group detections of the same person from different cameras.
+
+    Parameters
+    ----------
+    detections : dict of camera name to list of Detection
+    order : list of str
+        Cameras in the order they are matched (reference first).
+    gate : float, metres
+        Farthest floor distance of a match.
+
+    Returns
+    -------
+    list of groups, each a list of Detection with at most one per camera
+    """
+    groups: list[list[Detection]] = []
+    for cam in order:
+        dets = detections.get(cam, [])
+        if not dets:
+            continue
+        if not groups:
+            groups = [[d] for d in dets]
+            continue
+        centres = np.array([np.mean([d.floor_xy for d in g], axis=0) for g in groups])
+        cost = np.linalg.norm(centres[:, None, :] - np.array([d.floor_xy for d in dets])[None], axis=2)
+        rows, cols = linear_sum_assignment(cost)
+        matched = set()
+        for r, c in zip(rows, cols):
+            if cost[r, c] <= gate:
+                groups[r].append(dets[c])
+                matched.add(c)
+        groups.extend([d] for k, d in enumerate(dets) if k not in matched)
+    return groups
+
+
+def icp_point_to_point(
+    source: np.ndarray, target: np.ndarray, iterations: int, max_distance: float, min_pairs: int = 3
+) -> np.ndarray:
+    """Rigid transform that moves ``source`` onto ``target`` (point-to-point ICP).
+
+    Each iteration pairs every source point with its nearest target point
+    (cKDTree), drops pairs farther than ``max_distance`` and solves the
+    best rotation and translation in closed form (SVD of the covariance).
+
+    Parameters
+    ----------
+    source, target : (n, 3), (m, 3) float, metres, same frame
+    iterations : int
+    max_distance : float, metres
+    min_pairs : int
+        Stop when fewer pairs remain.
+
+    Returns
+    -------
+    target_from_source : (4, 4) float64
+    """
+    check_shape("source", source, (None, 3))
+    check_shape("target", target, (None, 3))
+    total = np.eye(4)
+    if len(source) < min_pairs or len(target) < min_pairs:
+        return total
+    tree = cKDTree(target)
+    moved = source.copy()
+    for _ in range(iterations):
+        dist, idx = tree.query(moved, distance_upper_bound=max_distance)
+        ok = np.isfinite(dist)
+        if ok.sum() < min_pairs:
+            break
+        p, q = moved[ok], target[idx[ok]]
+        pc, qc = p.mean(axis=0), q.mean(axis=0)
+        u, _, vt = np.linalg.svd((p - pc).T @ (q - qc))
+        d = np.sign(np.linalg.det(vt.T @ u.T))
+        rot = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+        step = np.eye(4)
+        step[:3, :3] = rot
+        step[:3, 3] = qc - rot @ pc
+        moved = transform_points(step, moved)
+        total = step @ total
+    return total
+
+
+def small_enough(transform: np.ndarray, max_rotation_deg: float, max_translation: float) -> bool:
+    """Whether a rigid correction is within the accepted rotation and translation."""
+    angle = np.degrees(np.arccos(np.clip((np.trace(transform[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    return bool(angle <= max_rotation_deg and np.linalg.norm(transform[:3, 3]) <= max_translation)
+
+
+def fuse_group(group: list[Detection], config: FuseConfig, reference: str | None = None) -> FusedPerson:
+    """Unite the clouds of one person's detections in the world frame (equation 2).
+
+    Parameters
+    ----------
+    group : list of Detection
+    config : FuseConfig
+        ``voxel`` and the ICP settings.
+    reference : str, optional
+        Camera whose cloud the others are aligned to with ICP (default: the
+        group's first detection).
+    """
+    ref = next((d for d in group if d.camera == reference), group[0])
+    clouds, corrections = [], {}
+    for det in group:
+        corr = np.eye(4)
+        if config.icp and det is not ref:
+            corr = icp_point_to_point(det.cloud, ref.cloud, config.icp_iterations,
+                                      config.icp_max_distance, config.icp_min_pairs)
+            if not small_enough(corr, config.icp_max_rotation_deg, config.icp_max_translation):
+                corr = np.eye(4)  # a large "correction" means ICP slid off: keep the calibration
+        corrections[det.camera] = corr
+        clouds.append(transform_points(corr, det.cloud) if det is not ref else det.cloud)
+    cloud, _ = voxel_downsample(np.concatenate(clouds), config.voxel)
+    return FusedPerson(cloud=cloud, detections=list(group), corrections=corrections)
+
+
+def fuse(detections: dict[str, list[Detection]], order: list[str], config: FuseConfig) -> list[FusedPerson]:
+    """Associate and fuse every person of one frame (stage 3)."""
+    return [fuse_group(g, config, order[0] if order else None) for g in associate(detections, order, config.gate)]

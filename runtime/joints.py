@@ -1,0 +1,354 @@
+"""Stage 7: the 15 joints from the labelled points of the virtual view (section 3.6).
+
+Labelled pixels of the virtual image are back-projected to 3D and grouped
+per part into blobs (connected components on a grid of ``blob_cell``). A
+tree of parts rooted at the neck, with the expected distance between the
+centroids of neighbouring parts (scaled by the person's height), chooses
+among competing blobs of a part: the blob scored best by size, mean
+probability and agreement of its distance to the chosen neighbour with the
+expected one. Joints then follow the paper's rules:
+
+- head, elbows, knees: the centroid of their blob;
+- neck: the lower half of the neck blob (the joint is at its base);
+- shoulders: the shoulder blob, else the top of the chest blob within
+  ``shoulder_band`` (the paper's rule, whose part set has no shoulder part);
+- hips: the lowest part of the hip blob (within ``hip_band`` of its bottom);
+- elbows without an elbow blob: the upper-arm point farthest from the shoulder;
+- wrists / ankles: the end of the hand / foot blob nearest the forearm / shin
+  (else the far end of the forearm / shin);
+- torso: the midpoint of the neck and the centre of the hips (the spec).
+
+Surface points are then pushed along the virtual view ray by a per-joint
+depth offset (about half the limb's thickness), since joint centres are
+inside the body. Everything is in the world frame; parts are the person's
+own left and right, so nothing is mirrored here. Joints that cannot be
+estimated are NaN with confidence 0.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from depthskel.errors import check_shape
+from depthskel.joints import JOINT_IDS, N_JOINTS
+from depthskel.parts import N_PARTS, PART_IDS
+from runtime.config import JointsConfig
+
+REFERENCE_HEIGHT = 1.75
+"""metres: body height the lengths below are given for."""
+
+PART_TREE: tuple[tuple[str, str, float], ...] = (
+    ("neck", "head", 0.16),
+    ("neck", "shoulder_left", 0.20),
+    ("neck", "shoulder_right", 0.20),
+    ("neck", "chest_left", 0.25),
+    ("neck", "chest_right", 0.25),
+    ("chest_left", "hip_left", 0.30),
+    ("chest_right", "hip_right", 0.30),
+    ("shoulder_left", "upperarm_left", 0.16),
+    ("shoulder_right", "upperarm_right", 0.16),
+    ("upperarm_left", "elbow_left", 0.14),
+    ("upperarm_right", "elbow_right", 0.14),
+    ("elbow_left", "forearm_left", 0.14),
+    ("elbow_right", "forearm_right", 0.14),
+    ("forearm_left", "hand_left", 0.18),
+    ("forearm_right", "hand_right", 0.18),
+    ("hip_left", "thigh_left", 0.27),
+    ("hip_right", "thigh_right", 0.27),
+    ("thigh_left", "knee_left", 0.20),
+    ("thigh_right", "knee_right", 0.20),
+    ("knee_left", "shin_left", 0.20),
+    ("knee_right", "shin_right", 0.20),
+    ("shin_left", "foot_left", 0.25),
+    ("shin_right", "foot_right", 0.25),
+)
+"""(part, neighbour, expected distance of their blob centroids in metres at
+:data:`REFERENCE_HEIGHT`): the tree of parts the blobs are chosen along."""
+
+ROOT_PARTS: tuple[str, ...] = ("neck", "head", "chest_left", "chest_right", "hip_left", "hip_right")
+"""Root of the tree: the first of these that has a blob."""
+
+LENGTH_SPREAD = 0.35
+"""Relative spread of a neighbour's distance around its expected length (score weight)."""
+
+JOINT_DEPTH_OFFSET: dict[str, float] = {
+    "head": 0.08,
+    "neck": 0.05,
+    "shoulder": 0.05,
+    "elbow": 0.035,
+    "wrist": 0.025,
+    "hip": 0.07,
+    "knee": 0.05,
+    "ankle": 0.035,
+}
+"""metres at :data:`REFERENCE_HEIGHT`: how far a joint centre lies behind the
+visible surface along the view ray (about half the limb's thickness)."""
+
+FALLBACK_CONFIDENCE = 0.5
+"""Factor on the confidence of a joint estimated by a fallback rule."""
+
+
+@dataclass
+class Blob:
+    """One connected group of points labelled with one part.
+
+    Attributes
+    ----------
+    part : int, part id
+    index : (k,) int64, the points of the blob
+    centroid : (3,) float64, metres, world frame
+    mean_prob : float
+    """
+
+    part: int
+    index: np.ndarray
+    centroid: np.ndarray
+    mean_prob: float
+
+    @property
+    def size(self) -> int:
+        return len(self.index)
+
+
+def part_blobs(
+    points: np.ndarray, labels: np.ndarray, prob: np.ndarray, cell: float, min_points: int
+) -> dict[int, list[Blob]]:
+    """Connected components of the points of each part.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres
+    labels : (n,) uint8, part ids
+    prob : (n,) float, probability of each point's label
+    cell : float, metres
+        Points in touching cells (26-connected) are connected.
+    min_points : int
+        Smaller blobs are dropped.
+
+    Returns
+    -------
+    dict of part id to list of Blob, largest first
+    """
+    check_shape("points", points, (None, 3))
+    check_shape("labels", labels, (len(points),))
+    out: dict[int, list[Blob]] = {}
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(N_PARTS + 2))
+    for part in range(1, N_PARTS + 1):
+        idx = order[bounds[part]:bounds[part + 1]]
+        if len(idx) < min_points:
+            continue
+        ijk = np.floor((points[idx] - points[idx].min(axis=0)) / cell).astype(np.int64)
+        grid = np.zeros(ijk.max(axis=0) + 1, dtype=bool)
+        grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+        lab, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+        comp = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]] - 1
+        blobs = []
+        for c in range(n):
+            sel = idx[comp == c]
+            if len(sel) >= min_points:
+                blobs.append(Blob(part, sel, points[sel].mean(axis=0), float(prob[sel].mean())))
+        if blobs:
+            out[part] = sorted(blobs, key=lambda b: -b.size)
+    return out
+
+
+def _tree() -> dict[int, list[tuple[int, float]]]:
+    adj: dict[int, list[tuple[int, float]]] = {p: [] for p in range(1, N_PARTS + 1)}
+    for a, b, length in PART_TREE:
+        adj[PART_IDS[a]].append((PART_IDS[b], length))
+        adj[PART_IDS[b]].append((PART_IDS[a], length))
+    return adj
+
+
+_ADJ = _tree()
+
+
+def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -> dict[int, Blob]:
+    """One blob per part, chosen along the part tree.
+
+    The root (:data:`ROOT_PARTS`) takes its best-scored blob; every other part,
+    visited outward from it, takes the blob whose distance to the nearest
+    already-chosen part of the tree agrees best with the expected length
+    (the sum of the tree's lengths between them when parts in between are
+    missing); blobs beyond (1 + tolerance) times that length are rejected.
+
+    Parameters
+    ----------
+    blobs : dict of part id to list of Blob
+    scale : float
+        Person's height / :data:`REFERENCE_HEIGHT`.
+    tolerance : float
+        Relative slack on the expected length.
+    """
+    root = next((PART_IDS[p] for p in ROOT_PARTS if PART_IDS[p] in blobs), None)
+    if root is None:
+        return {}
+    chosen = {root: max(blobs[root], key=lambda b: b.size * b.mean_prob)}
+    parent: dict[int, tuple[int, float]] = {root: (-1, 0.0)}
+    queue = deque([root])
+    while queue:  # breadth-first over the whole tree, present parts or not
+        part = queue.popleft()
+        for nb, length in _ADJ[part]:
+            if nb in parent:
+                continue
+            parent[nb] = (part, length)
+            queue.append(nb)
+            if nb not in blobs:
+                continue
+            anchor, expected, hops = part, length, 1
+            while anchor not in chosen:
+                up, up_len = parent[anchor]
+                anchor, expected, hops = up, expected + up_len, hops + 1
+            expected *= scale
+            best, best_score = None, -np.inf
+            for b in blobs[nb]:
+                d = float(np.linalg.norm(b.centroid - chosen[anchor].centroid))
+                if d > expected * (1 + tolerance):
+                    continue
+                # one hop: the distance should match; more hops: a bent chain is shorter than the sum
+                miss = abs(d - expected) if hops == 1 else max(0.0, d - expected)
+                score = b.size * b.mean_prob * np.exp(-0.5 * (miss / (LENGTH_SPREAD * expected)) ** 2)
+                if score > best_score:
+                    best, best_score = b, score
+            if best is not None:
+                chosen[nb] = best
+    return chosen
+
+
+def _conf(blob: Blob, full: int) -> float:
+    return float(np.clip(blob.mean_prob * min(1.0, blob.size / full), 0.0, 1.0))
+
+
+def extract_joints(
+    points: np.ndarray,
+    labels: np.ndarray,
+    probs: np.ndarray,
+    view_origin: np.ndarray,
+    config: JointsConfig,
+    scale: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The 15 joints of one person from labelled points.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, world frame (floor at z = 0)
+        Back-projected classified pixels of the virtual image.
+    labels : (n,) uint8, part ids 1..24
+    probs : (n, 24) or (n,) float
+        Part probabilities, or the probability of each point's label.
+    view_origin : (3,) float, metres, world frame
+        Position of the camera the points were seen from (the pushes inside
+        the body go along its rays).
+    config : JointsConfig
+    scale : float
+        Person's height / :data:`REFERENCE_HEIGHT` (limb lengths and offsets).
+
+    Returns
+    -------
+    joints : (15, 3) float64, metres, world frame; NaN rows are not estimated
+    confidence : (15,) float64 in [0, 1]; 0 where NaN
+    """
+    check_shape("points", points, (None, 3))
+    labels = np.asarray(labels, dtype=np.uint8)
+    check_shape("labels", labels, (len(points),))
+    probs = np.asarray(probs, dtype=np.float64)
+    if probs.ndim == 2:
+        check_shape("probs", probs, (len(points), N_PARTS))
+        valid = (labels >= 1) & (labels <= N_PARTS)
+        prob = np.zeros(len(points))
+        prob[valid] = probs[np.nonzero(valid)[0], labels[valid].astype(np.int64) - 1]
+    else:
+        check_shape("probs", probs, (len(points),))
+        prob = probs
+    joints = np.full((N_JOINTS, 3), np.nan)
+    conf = np.zeros(N_JOINTS)
+    blobs = part_blobs(points, labels, prob, config.blob_cell, config.min_blob_points)
+    chosen = choose_blobs(blobs, scale, config.limb_tolerance)
+    full = config.full_confidence_points
+
+    def get(name: str) -> Blob | None:
+        return chosen.get(PART_IDS[name])
+
+    def pts(blob: Blob) -> np.ndarray:
+        return points[blob.index]
+
+    def set_joint(name: str, value, c: float) -> None:
+        if value is not None and np.all(np.isfinite(value)):
+            joints[JOINT_IDS[name]] = value
+            conf[JOINT_IDS[name]] = c
+
+    def end_near(blob: Blob, target: np.ndarray) -> np.ndarray:
+        p = pts(blob)
+        d = np.linalg.norm(p - target, axis=1)
+        k = max(1, int(np.ceil(config.end_fraction * len(p))))
+        return p[np.argsort(d)[:k]].mean(axis=0)
+
+    def end_far(blob: Blob, target: np.ndarray) -> np.ndarray:
+        p = pts(blob)
+        d = np.linalg.norm(p - target, axis=1)
+        k = max(1, int(np.ceil(config.end_fraction * len(p))))
+        return p[np.argsort(-d)[:k]].mean(axis=0)
+
+    if (b := get("head")) is not None:
+        set_joint("head", b.centroid, _conf(b, full))
+    if (b := get("neck")) is not None:
+        p = pts(b)
+        set_joint("neck", p[p[:, 2] <= np.median(p[:, 2])].mean(axis=0), _conf(b, full))
+    for side in ("left", "right"):
+        if (b := get(f"shoulder_{side}")) is not None:
+            set_joint(f"shoulder_{side}", b.centroid, _conf(b, full))
+        elif (b := get(f"chest_{side}")) is not None:
+            p = pts(b)
+            set_joint(f"shoulder_{side}", p[p[:, 2] >= p[:, 2].max() - config.shoulder_band * scale].mean(axis=0),
+                      FALLBACK_CONFIDENCE * _conf(b, full))
+        if (b := get(f"hip_{side}")) is not None:
+            p = pts(b)
+            bottom = np.percentile(p[:, 2], 5)
+            set_joint(f"hip_{side}", p[p[:, 2] <= bottom + config.hip_band * scale].mean(axis=0), _conf(b, full))
+        shoulder = joints[JOINT_IDS[f"shoulder_{side}"]]
+        if (b := get(f"elbow_{side}")) is not None:
+            set_joint(f"elbow_{side}", b.centroid, _conf(b, full))
+        elif (b := get(f"upperarm_{side}")) is not None and np.all(np.isfinite(shoulder)):
+            p = pts(b)
+            set_joint(f"elbow_{side}", p[np.argmax(np.linalg.norm(p - shoulder, axis=1))],
+                      FALLBACK_CONFIDENCE * _conf(b, full))
+        elbow = joints[JOINT_IDS[f"elbow_{side}"]]
+        fore, hand = get(f"forearm_{side}"), get(f"hand_{side}")
+        if hand is not None and (fore is not None or np.all(np.isfinite(elbow))):
+            set_joint(f"wrist_{side}", end_near(hand, fore.centroid if fore is not None else elbow), _conf(hand, full))
+        elif fore is not None and np.all(np.isfinite(elbow)):
+            set_joint(f"wrist_{side}", end_far(fore, elbow), FALLBACK_CONFIDENCE * _conf(fore, full))
+        hip = joints[JOINT_IDS[f"hip_{side}"]]
+        if (b := get(f"knee_{side}")) is not None:
+            set_joint(f"knee_{side}", b.centroid, _conf(b, full))
+        elif (b := get(f"thigh_{side}")) is not None and np.all(np.isfinite(hip)):
+            set_joint(f"knee_{side}", end_far(b, hip), FALLBACK_CONFIDENCE * _conf(b, full))
+        knee = joints[JOINT_IDS[f"knee_{side}"]]
+        shin, foot = get(f"shin_{side}"), get(f"foot_{side}")
+        if foot is not None and (shin is not None or np.all(np.isfinite(knee))):
+            set_joint(f"ankle_{side}", end_near(foot, shin.centroid if shin is not None else knee), _conf(foot, full))
+        elif shin is not None and np.all(np.isfinite(knee)):
+            set_joint(f"ankle_{side}", end_far(shin, knee), FALLBACK_CONFIDENCE * _conf(shin, full))
+
+    if config.push_inside:
+        origin = np.asarray(view_origin, dtype=np.float64)
+        for name, k in JOINT_IDS.items():
+            if name == "torso" or not np.all(np.isfinite(joints[k])):
+                continue
+            ray = joints[k] - origin
+            joints[k] += JOINT_DEPTH_OFFSET[name.split("_")[0]] * scale * ray / np.linalg.norm(ray)
+
+    neck = joints[JOINT_IDS["neck"]]
+    hips = joints[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]]
+    have = np.isfinite(hips).all(axis=1)
+    if np.all(np.isfinite(neck)) and have.any():
+        c = min(conf[JOINT_IDS["neck"]], *conf[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]][have])
+        set_joint("torso", 0.5 * (neck + hips[have].mean(axis=0)), c * (1.0 if have.all() else FALLBACK_CONFIDENCE))
+    conf[~np.isfinite(joints).all(axis=1)] = 0.0
+    return joints, conf
+

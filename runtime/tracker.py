@@ -1,0 +1,373 @@
+"""The runtime pipeline as one object: synchronized depth frames in, tracked skeletons out.
+
+:class:`Tracker` chains the stages (cloud, detection, fusion, track
+association, frontalization, virtual view, classification, joints, alpha-beta
+smoothing) for every person of every frame; ``runtime.track.main`` runs it
+over a recording and ``runtime.methods`` builds its variants. Identities are
+kept by :class:`TrackSet`: assignment on the floor plane with a gate, birth
+after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from depthskel.camera import Intrinsics, transform_points
+from depthskel.config import load
+from depthskel.errors import ConfigError, DataError, bad_value
+from depthskel.joints import JOINT_IDS, N_JOINTS
+from depthskel.rig import Rig
+from depthskel.skeletons import Person
+from runtime.alphabeta import AlphaBetaFilter
+from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
+from runtime.cloud import camera_cloud, fit_floor
+from runtime.config import RuntimeConfig, TrackConfig
+from runtime.detect import detect_people
+from runtime.frontalize import (
+    choose_by_camera,
+    choose_by_confidence,
+    choose_by_feet,
+    choose_by_heading,
+    facing_candidates,
+    frontalize,
+)
+from runtime.fuse import FusedPerson, fuse
+from runtime.joints import REFERENCE_HEIGHT, extract_joints
+from runtime.timing import StageTimes
+from runtime.virtual import VirtualView, render_virtual
+
+log = logging.getLogger(__name__)
+
+HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
+"""Joints filtered with the hand alpha and beta."""
+
+
+@dataclass
+class Track:
+    """One person's identity over time.
+
+    Attributes
+    ----------
+    id : int
+    position : AlphaBetaFilter
+        Of the floor position (1 row, 2 columns).
+    joints : AlphaBetaFilter
+        Of the 15 joints.
+    hits, misses : int
+        Consecutive frames matched / unmatched.
+    confirmed : bool
+        Reported (after ``birth_hits`` hits).
+    heading : (2,) float64 or None
+        Facing direction carried over time.
+    """
+
+    id: int
+    position: AlphaBetaFilter
+    joints: AlphaBetaFilter
+    hits: int = 0
+    misses: int = 0
+    confirmed: bool = False
+    heading: np.ndarray | None = None
+    xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(2,) float64, metres/second, floor velocity."""
+        return np.zeros(2) if self.position.v is None else self.position.v[0].copy()
+
+
+class TrackSet:
+    """Tracks of people on the floor plane.
+
+    Parameters
+    ----------
+    config : TrackConfig
+    """
+
+    def __init__(self, config: TrackConfig):
+        self.config = config
+        self.tracks: list[Track] = []
+        self._next_id = 0
+
+    def _new(self, xy: np.ndarray) -> Track:
+        c = self.config
+        alpha = np.full(N_JOINTS, c.alpha)
+        beta = np.full(N_JOINTS, c.beta)
+        alpha[list(HAND_JOINTS)] = c.hand_alpha
+        beta[list(HAND_JOINTS)] = c.hand_beta
+        track = Track(
+            id=self._next_id,
+            position=AlphaBetaFilter([c.alpha], [c.beta], gate=np.inf, max_coast=c.death_misses),
+            joints=AlphaBetaFilter(alpha, beta, gate=c.joint_gate, max_coast=c.max_coast,
+                                   coast_confidence=c.coast_confidence),
+            xy=np.asarray(xy, dtype=np.float64),
+        )
+        self._next_id += 1
+        self.tracks.append(track)
+        return track
+
+    def step(self, positions: np.ndarray, dt: float) -> list[Track]:
+        """Match this frame's floor positions to tracks, creating and dropping tracks.
+
+        Parameters
+        ----------
+        positions : (k, 2) float, metres, floor positions of the people seen
+        dt : float, seconds since the previous frame
+
+        Returns
+        -------
+        list of Track, the track of each position (in order)
+        """
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        out: list[Track | None] = [None] * len(positions)
+        if self.tracks and len(positions):
+            pred = np.array([t.position.predict(dt)[0] if t.position.live[0] else t.xy for t in self.tracks])
+            cost = np.linalg.norm(pred[:, None] - positions[None], axis=2)
+            for r, c in zip(*linear_sum_assignment(cost)):
+                if cost[r, c] <= self.config.gate:
+                    out[c] = self.tracks[r]
+        matched = {id(t) for t in out if t is not None}
+        for t in self.tracks:
+            if id(t) not in matched:
+                t.misses += 1
+                t.hits = 0
+                t.position.update(np.full((1, 2), np.nan), None, dt)
+        self.tracks = [t for t in self.tracks if t.misses < self.config.death_misses]
+        for k, xy in enumerate(positions):
+            track = out[k] if out[k] is not None else self._new(xy)
+            track.position.update(xy[None], None, dt)
+            track.xy = xy
+            track.hits += 1
+            track.misses = 0
+            track.confirmed |= track.hits >= self.config.birth_hits
+            out[k] = track
+        return out
+
+
+def _intrinsics_from_view(view: dict) -> Intrinsics:
+    i = view["intrinsics"]
+    return Intrinsics(width=int(i["width"]), height=int(i["height"]), fx=float(i["fx"]), fy=float(i["fy"]),
+                      cx=float(i["cx"]), cy=float(i["cy"]))
+
+
+@dataclass
+class ViewResult:
+    """What one person's virtual view gave (kept for the video and for tests)."""
+
+    track_id: int
+    view: VirtualView
+    labels: np.ndarray
+    """(h, w) uint8 part ids of the classified pixels (0 elsewhere)."""
+    joints: np.ndarray
+    """(15, 3) float64, metres, world: the raw (unfiltered) joints."""
+    confidence: np.ndarray
+    facing: np.ndarray
+
+
+class Tracker:
+    """Tracked 3D skeletons from synchronized depth frames of a calibrated rig.
+
+    Parameters
+    ----------
+    rig : Rig
+    classifier : PartClassifierLike
+    config : RuntimeConfig, optional
+        ``method`` chooses the variant: ``multi_fused`` (the paper: every
+        camera, fused), ``single_detect`` (the chain on ``single_view`` alone)
+        or ``single_raw`` (every valid pixel of the reference camera
+        classified directly, no detection).
+
+    Attributes
+    ----------
+    times : StageTimes
+        Milliseconds per stage of every processed frame.
+    last_views : list of ViewResult
+        The virtual views of the last frame.
+    """
+
+    def __init__(self, rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None):
+        self.config = config if config is not None else load(RuntimeConfig, None)
+        check_training_view(getattr(classifier, "training_view", None), "classifier")
+        self.classifier = classifier
+        cfg = self.config
+        names = list(cfg.cameras) or rig.names
+        for n in names:
+            rig.camera(n)  # raises naming the unknown camera
+        if cfg.method == "single_detect":
+            names = [cfg.single_view or (rig.reference if rig.reference in names else names[0])]
+            rig.camera(names[0])
+        elif cfg.method == "single_raw":
+            names = [rig.reference if rig.reference in names else names[0]]
+        self.rig = rig.subset(names)
+        self.cameras = names
+        self.order = [self.rig.reference] + [n for n in names if n != self.rig.reference]
+        view = classifier.training_view
+        self.training_view = view
+        self.virtual_intrinsics = (
+            _intrinsics_from_view(view) if cfg.virtual.intrinsics == "training" else self.rig.reference_camera.intrinsics
+        )
+        self.tracks = TrackSet(cfg.track)
+        self.times = StageTimes()
+        self.floor_correction: dict[str, np.ndarray] = {}
+        self._floor_age: dict[str, int] = {}
+        self._last_time: float | None = None
+        self.last_views: list[ViewResult] = []
+
+    # -- stages ---------------------------------------------------------------------------------
+    def _clouds(self, depth_by_camera: dict[str, np.ndarray]):
+        clouds = {}
+        for name in self.cameras:
+            depth = depth_by_camera.get(name)
+            if depth is None:
+                continue  # dropped frame: this camera sits out
+            cam = self.rig.camera(name)
+            if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
+                raise DataError(
+                    f"camera '{name}': depth is {depth.shape[1]}x{depth.shape[0]}; expected "
+                    f"{cam.intrinsics.width}x{cam.intrinsics.height} as the rig says"
+                )
+            pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
+            cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud)
+            if self.config.floor.refine and self._floor_age.get(name, 0) <= 0:
+                corr = fit_floor(cloud.points_world, self.config.floor)
+                self._floor_age[name] = self.config.floor.refit_every
+                if corr is not None:
+                    self.floor_correction[name] = corr @ self.floor_correction.get(name, np.eye(4))
+                    cloud.points_world = transform_points(corr, cloud.points_world)
+            self._floor_age[name] = self._floor_age.get(name, 0) - 1
+            clouds[name] = cloud
+        return clouds
+
+    def _render_and_classify(self, person: FusedPerson, facing: np.ndarray):
+        with self.times("frontalize"):
+            frontal = frontalize(person.cloud, facing, self.training_view)
+        with self.times("virtual"):
+            view = render_virtual(person.cloud, frontal.world_from_virtual, self.virtual_intrinsics, self.config.virtual)
+        with self.times("classify"):
+            pixels = foreground_pixels(view.depth, self.config.classify.stride)
+            labels, probs = classify_pixels(self.classifier, view.depth, pixels)
+        return frontal, view, pixels, labels, probs
+
+    def _facing(self, person: FusedPerson, track) -> tuple[np.ndarray, tuple | None]:
+        """The facing direction, and the classification already made for it (or None)."""
+        fcfg = self.config.frontalize
+        centre = person.floor_xy
+        ref_xy = self.rig.reference_camera.world_from_camera[:2, 3]
+        if not fcfg.enabled:
+            d = ref_xy - centre
+            return d / max(np.linalg.norm(d), 1e-9), None
+        with self.times("frontalize"):
+            cands = facing_candidates(person.cloud, tuple(fcfg.torso_band))
+        speed = np.linalg.norm(track.velocity) if track is not None else 0.0
+        if track is not None and track.hits > 2 and speed > fcfg.walking_speed:
+            return cands[choose_by_heading(cands, track.velocity)], None
+        if track is not None and track.heading is not None:
+            return cands[choose_by_heading(cands, track.heading)], None
+        if fcfg.birth_facing == "feet":
+            k = choose_by_feet(person.cloud, cands)
+            return cands[k if k is not None else choose_by_camera(cands, centre, ref_xy)], None
+        if fcfg.birth_facing == "camera":
+            return cands[choose_by_camera(cands, centre, ref_xy)], None
+        results = [self._render_and_classify(person, c) for c in cands]
+        scores = [float(r[4].max(axis=1).mean()) if len(r[4]) else 0.0 for r in results]
+        k = choose_by_confidence(np.array(scores))
+        return cands[k], results[k]
+
+    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale):
+        intr = view.intrinsics
+        z = view.depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
+        cam = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
+        world = transform_points(view.world_from_virtual, cam)
+        return extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
+
+    # -- the frame ------------------------------------------------------------------------------
+    def process(self, depth_by_camera: dict[str, np.ndarray], frame_index: int, time: float) -> list[Person]:
+        """One synchronized set of depth frames in, that frame's tracked persons out.
+
+        Parameters
+        ----------
+        depth_by_camera : dict of camera name to (h, w) float32, metres, 0 = no measurement
+            Cameras that dropped the frame are simply absent.
+        frame_index : int
+        time : float, seconds
+
+        Returns
+        -------
+        list of Person (confirmed tracks seen in this frame)
+        """
+        dt = 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
+        self._last_time = float(time)
+        self.last_views = []
+        if self.config.method == "single_raw":
+            persons = self._process_raw(depth_by_camera, dt)
+            self.times.end_frame()
+            return persons
+        with self.times("cloud"):
+            clouds = self._clouds(depth_by_camera)
+        with self.times("detect"):
+            detections = {n: detect_people(c, self.config.detect) for n, c in clouds.items()}
+        with self.times("fuse"):
+            people = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
+        with self.times("track"):
+            tracks = self.tracks.step(np.array([p.floor_xy for p in people]).reshape(-1, 2), dt)
+        persons = []
+        for person, track in zip(people, tracks):
+            facing, done = self._facing(person, track)
+            track.heading = facing
+            frontal, view, pixels, labels, probs = done or self._render_and_classify(person, facing)
+            with self.times("joints"):
+                joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT)
+            persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing))
+        self.times.end_frame()
+        return persons
+
+    def _emit(self, track, joints, conf, dt, view, pixels, labels, facing) -> list[Person]:
+        with self.times("track"):
+            smooth, sconf = track.joints.update(joints, conf, dt)
+        img = np.zeros(view.depth.shape, np.uint8)
+        if len(pixels):
+            img[pixels[:, 0], pixels[:, 1]] = labels
+        self.last_views.append(ViewResult(track.id, view, img, joints, conf, facing))
+        if not track.confirmed:
+            return []
+        return [Person(id=track.id, joints=smooth, confidence=sconf)]
+
+    def _process_raw(self, depth_by_camera, dt) -> list[Person]:
+        """single_raw: classify every valid pixel of the one camera, no detection."""
+        name = self.cameras[0]
+        depth = depth_by_camera.get(name)
+        with self.times("track"):
+            if depth is None:
+                self.tracks.step(np.zeros((0, 2)), dt)
+                return []
+        cam = self.rig.camera(name)
+        with self.times("classify"):
+            pixels = foreground_pixels(depth, self.config.classify.stride)
+            labels, probs = classify_pixels(self.classifier, depth, pixels)
+        with self.times("joints"):
+            z = depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
+            intr = cam.intrinsics
+            pc = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
+            world = transform_points(cam.world_from_camera, pc)
+            joints, conf = extract_joints(world, labels, probs, cam.world_from_camera[:3, 3], self.config.joints)
+        if not np.isfinite(joints).all(axis=1).any():
+            with self.times("track"):
+                self.tracks.step(np.zeros((0, 2)), dt)
+            return []
+        with self.times("track"):
+            xy = np.nanmean(joints[:, :2], axis=0)
+            (track,) = self.tracks.step(xy[None], dt)
+        view = VirtualView(depth, intr, cam.world_from_camera, (0, intr.height, 0, intr.width))
+        return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
+
+
+def check_method(config: RuntimeConfig, rig: Rig, where: str = "<config>") -> None:
+    """Raise ConfigError for a camera selection the rig cannot satisfy."""
+    for n in list(config.cameras) + ([config.single_view] if config.single_view else []):
+        if n not in rig.names:
+            raise ConfigError(bad_value(where, "cameras" if n in config.cameras else "single_view", n,
+                                        "one of " + ", ".join(rig.names)))

@@ -1,0 +1,1015 @@
+"""Procedural human bodies: shape parameters, a labelled skinned mesh, posing.
+
+A body is built in code from a :class:`BodyShape` (no downloaded mesh): a
+signed-distance field of the rest pose is made as a smooth union of tapered
+capsules, ellipsoids and stacked-ellipse profiles (torso with waist, chest,
+buttocks and bust, head with jaw and nose, flattened hands with a thumb,
+wedge feet, clothing as extra shells), meshed by marching cubes on a ~1.2 cm
+grid and lightly Taubin-smoothed. Every face gets one of the 24 parts of
+:mod:`depthskel.parts` from the rest skeleton following the spec's part
+extents; every vertex gets linear-blend-skinning weights on up to
+:data:`MAX_INFLUENCES` bones. :meth:`BodyModel.pose` then only runs forward
+kinematics and one sparse blend, a few milliseconds.
+
+Frames: the body frame of :mod:`synth.skeleton` (faces +x, own left +y, z up,
+soles on z = 0); posed bodies are in the world frame (z up, floor z = 0),
+rotated by the pose heading about z and moved to the pose's floor position.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, fields
+from typing import Callable
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+from depthskel.errors import check_shape
+from depthskel.parts import PART_IDS
+from synth import skeleton as sk
+from synth.pose import Pose, rot_z
+
+# ------------------------------------------------------------------ shape
+LOWER_GARMENTS: tuple[str, ...] = ("trousers", "shorts", "skirt", "dress")
+"""Kinds of lower garment; skirt and dress are one flared volume around both thighs."""
+
+
+@dataclass(frozen=True)
+class BodyShape:
+    """Parameters of one procedural body (see ``synth/BODY.md`` for ranges).
+
+    Attributes
+    ----------
+    stature_m : float, metres, 1.45..2.00
+        Height of the top of the skull above the soles (hair excluded).
+    sex : float, 0..1
+        0 = female proportions (narrower shoulders, wider hips, narrower
+        waist, bust), 1 = male; values in between blend.
+    bmi : float, kg/m^2, 16..40
+        Body-mass index: girth of trunk and limbs, belly.
+    shoulder_width, hip_width : float, ratio 0.88..1.12
+        Joint spans relative to the anthropometric mean for the sex.
+    arm_length, leg_length : float, ratio 0.93..1.07
+        Limb lengths relative to stature (the trunk absorbs the leg change).
+    torso_depth : float, ratio 0.85..1.20
+        Front-back depth of the trunk.
+    head_scale : float, ratio 0.92..1.08
+        Head size (its top stays at the stature).
+    bust : float, 0..1
+        Bust volume (0 = none).
+    top_bulk_m : float, metres, 0..0.05
+        Loose top: extra thickness over trunk and sleeves.
+    sleeve_length : float, 0..1
+        Sleeve length as a fraction of the arm (0 sleeveless, 1 to the wrist).
+    lower_garment : str
+        One of :data:`LOWER_GARMENTS`.
+    garment_bulk_m : float, metres, 0..0.03
+        Looseness of trousers / shorts.
+    hem_height : float, fraction of stature, 0.10..0.48
+        Height of the shorts / skirt / dress hem above the soles.
+    skirt_flare : float, 0..1
+        How far a skirt or dress flares out at the hem.
+    hair_volume : float, 0..1
+        0 = bald, 1 = voluminous hair.
+    hair_length_m : float, metres, 0..0.40
+        Length of hair hanging below the back of the skull.
+    foot_length : float, ratio 0.92..1.08
+        Foot length relative to stature (shoes).
+    """
+
+    stature_m: float = 1.75
+    sex: float = 1.0
+    bmi: float = 23.0
+    shoulder_width: float = 1.0
+    hip_width: float = 1.0
+    arm_length: float = 1.0
+    leg_length: float = 1.0
+    torso_depth: float = 1.0
+    head_scale: float = 1.0
+    bust: float = 0.0
+    top_bulk_m: float = 0.01
+    sleeve_length: float = 0.35
+    lower_garment: str = "trousers"
+    garment_bulk_m: float = 0.01
+    hem_height: float = 0.40
+    skirt_flare: float = 0.3
+    hair_volume: float = 0.3
+    hair_length_m: float = 0.03
+    foot_length: float = 1.0
+
+    def __post_init__(self):
+        for name, (lo, hi) in SHAPE_RANGES.items():
+            v = getattr(self, name)
+            if not (lo <= v <= hi):
+                raise ValueError(f"BodyShape: field '{name}' is {v!r}; expected a number in [{lo}, {hi}]")
+        if self.lower_garment not in LOWER_GARMENTS:
+            raise ValueError(
+                f"BodyShape: field 'lower_garment' is {self.lower_garment!r}; expected one of {LOWER_GARMENTS}"
+            )
+
+    def to_dict(self) -> dict:
+        """The parameters as a plain JSON-able dict (for image metadata)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+SHAPE_RANGES: dict[str, tuple[float, float]] = {
+    "stature_m": (1.45, 2.00),
+    "sex": (0.0, 1.0),
+    "bmi": (16.0, 40.0),
+    "shoulder_width": (0.88, 1.12),
+    "hip_width": (0.88, 1.12),
+    "arm_length": (0.93, 1.07),
+    "leg_length": (0.93, 1.07),
+    "torso_depth": (0.85, 1.20),
+    "head_scale": (0.92, 1.08),
+    "bust": (0.0, 1.0),
+    "top_bulk_m": (0.0, 0.05),
+    "sleeve_length": (0.0, 1.0),
+    "garment_bulk_m": (0.0, 0.03),
+    "hem_height": (0.10, 0.48),
+    "skirt_flare": (0.0, 1.0),
+    "hair_volume": (0.0, 1.0),
+    "hair_length_m": (0.0, 0.40),
+    "foot_length": (0.92, 1.08),
+}
+"""Allowed [lo, hi] of every numeric :class:`BodyShape` field."""
+
+
+def _clipped_normal(rng, mean, sd, name):
+    lo, hi = SHAPE_RANGES[name]
+    return float(np.clip(rng.normal(mean, sd), lo, hi))
+
+
+def sample_shape(rng: np.random.Generator) -> BodyShape:
+    """A random, realistic body shape with correlated parameters.
+
+    Sex is bimodal (mostly near 0 or 1); stature and widths follow it; BMI is
+    log-normal around 25 and widens the hips; clothing and hair depend on sex
+    the way they commonly do (skirts and long hair more often for female
+    shapes) but every combination occurs.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    BodyShape
+    """
+    male = rng.random() < 0.5
+    sex = float(np.clip((0.88 if male else 0.12) + rng.normal(0, 0.1), 0.0, 1.0))
+    stature = _clipped_normal(rng, 1.63 + 0.13 * sex, 0.075, "stature_m")
+    bmi = float(np.clip(np.exp(rng.normal(np.log(24.5), 0.17)), *SHAPE_RANGES["bmi"]))
+    fat = (bmi - 24.0) / 10.0
+    garments = ("trousers", "shorts", "skirt", "dress")
+    p_garment = [0.75, 0.22, 0.015, 0.015] if male else [0.42, 0.13, 0.2, 0.25]
+    lower = str(rng.choice(garments, p=p_garment))
+    if lower == "shorts":
+        hem = float(rng.uniform(0.33, 0.46))
+    elif lower == "skirt":
+        hem = float(rng.uniform(0.20, 0.45))
+    elif lower == "dress":
+        hem = float(rng.uniform(0.12, 0.40))
+    else:
+        hem = 0.40
+    top_kind = rng.random()
+    top_bulk = float(rng.uniform(0.0, 0.01) if top_kind < 0.35 else rng.uniform(0.01, 0.025)
+                     if top_kind < 0.8 else rng.uniform(0.025, 0.05))
+    sleeve = float(rng.choice([0.0, 0.3, 0.45, 1.0], p=[0.1, 0.3, 0.15, 0.45]))
+    bald = rng.random() < (0.12 if male else 0.01)
+    hair_volume = 0.0 if bald else float(rng.uniform(0.05, 0.6) if male else rng.uniform(0.3, 1.0))
+    hair_length = 0.0 if bald else float(rng.uniform(0.0, 0.08) if male or rng.random() < 0.2
+                                          else rng.uniform(0.05, 0.40))
+    return BodyShape(
+        stature_m=stature,
+        sex=sex,
+        bmi=bmi,
+        shoulder_width=_clipped_normal(rng, 1.0, 0.04, "shoulder_width"),
+        hip_width=_clipped_normal(rng, 1.0 + 0.1 * fat, 0.04, "hip_width"),
+        arm_length=_clipped_normal(rng, 1.0, 0.025, "arm_length"),
+        leg_length=_clipped_normal(rng, 1.0, 0.025, "leg_length"),
+        torso_depth=_clipped_normal(rng, 1.0 + 0.08 * fat, 0.06, "torso_depth"),
+        head_scale=_clipped_normal(rng, 1.0, 0.03, "head_scale"),
+        bust=float(rng.uniform(0.2, 1.0)) if sex < 0.5 else 0.0,
+        top_bulk_m=top_bulk,
+        sleeve_length=sleeve,
+        lower_garment=lower,
+        garment_bulk_m=float(rng.uniform(0.0, 0.03)),
+        hem_height=hem,
+        skirt_flare=float(rng.uniform(0.0, 1.0)),
+        hair_volume=hair_volume,
+        hair_length_m=hair_length,
+        foot_length=_clipped_normal(rng, 1.0, 0.03, "foot_length"),
+    )
+
+
+# --------------------------------------------------------- mesh constants
+VOXEL_M = 0.013
+"""metres: marching-cubes grid spacing (about 25k-40k faces per body)."""
+BAND_M = 0.05
+"""metres: the distance field is only resolved this far from the surface."""
+SMOOTH_ITERATIONS = 4
+"""Taubin smoothing passes on the marching-cubes mesh."""
+BLEND_TRUNK_M = 0.025
+"""metres: smooth-union radius where limbs, neck and trunk meet."""
+BLEND_LIMB_M = 0.015
+"""metres: smooth-union radius between parts of one limb."""
+BLEND_GARMENT_M = 0.006
+"""metres: small blend so garment hems stay visible as a step."""
+MAX_INFLUENCES = 4
+"""Bones per vertex in the skinning weights."""
+SKIN_FALLOFF = 0.014
+"""Fraction of stature: width of the skinning-weight falloff with distance."""
+SHOULDER_PART_RADIUS_M = 0.08
+"""metres: shoulder part = surface within this of the shoulder joint centre (spec)."""
+ELBOW_PART_RADIUS_M = 0.06
+"""metres: elbow part radius about the elbow joint centre (spec)."""
+KNEE_PART_RADIUS_M = 0.08
+"""metres: knee part radius about the knee joint centre (spec)."""
+HIP_THIGH_BORDER = 0.025
+"""Fraction of stature: the hip/thigh part border (groin line) below the hip joint centre."""
+GARMENT_SURFACE_M = 0.004
+"""metres: a vertex this close to a garment/hair surface and outside the
+bare body is garment/hair (for labels and skinning)."""
+
+# Trunk profile: (level u on the hip-centre(0)..shoulder-top(1) span,
+# half width female, male, front depth female, male, back depth female, male),
+# fractions of stature at BMI 22.
+TRUNK_PROFILE = np.array(
+    [
+        (-0.13, 0.080, 0.072, 0.045, 0.045, 0.055, 0.050),
+        (-0.05, 0.096, 0.084, 0.052, 0.052, 0.068, 0.060),
+        (0.05, 0.101, 0.091, 0.055, 0.055, 0.072, 0.064),
+        (0.17, 0.096, 0.088, 0.054, 0.055, 0.064, 0.058),
+        (0.32, 0.076, 0.082, 0.050, 0.054, 0.050, 0.050),
+        (0.50, 0.080, 0.088, 0.055, 0.060, 0.050, 0.054),
+        (0.68, 0.086, 0.097, 0.060, 0.066, 0.055, 0.060),
+        (0.85, 0.088, 0.103, 0.052, 0.058, 0.058, 0.062),
+        (1.00, 0.072, 0.086, 0.034, 0.038, 0.046, 0.050),
+    ]
+)
+TRUNK_TOP_U = 1.03
+"""Trunk profile cut level (the neck and shoulders close the top)."""
+
+
+# --------------------------------------------------------------- SDF parts
+def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial smooth minimum of two distance fields; blend radius ``k`` metres."""
+    if k <= 0:
+        return np.minimum(a, b)
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * k * 0.25
+
+
+def smooth_max(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+    """Polynomial smooth maximum (smooth intersection); radius ``k`` metres."""
+    return -smooth_min(-a, -b, k)
+
+
+def _frame(axis: np.ndarray, e1_hint: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    if e1_hint is None:
+        e1_hint = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = e1_hint - axis * np.dot(e1_hint, axis)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(axis, e1)
+
+
+def tapered_capsule(points, a, b, ra, rb, e1=None, aspect=1.0) -> np.ndarray:
+    """Approximate signed distance to a tapered capsule with elliptic section.
+
+    Parameters
+    ----------
+    points : (n, 3) float64, metres
+    a, b : (3,) float64, metres
+        Axis end points.
+    ra, rb : float, metres
+        Radius along ``e1`` at ``a`` and at ``b`` (linear in between, round caps).
+    e1 : (3,) float64, optional
+        Direction of the first section axis (projected perpendicular to the axis).
+    aspect : float
+        Second section radius / first.
+
+    Returns
+    -------
+    (n,) float64, metres, negative inside
+    """
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    ab = b - a
+    length = np.linalg.norm(ab)
+    axis = ab / length
+    u1, u2 = _frame(axis, None if e1 is None else np.asarray(e1, float))
+    q = points - a
+    t = q @ axis
+    tc = np.clip(t, 0.0, length)
+    c1 = q @ u1
+    c2 = (q @ u2) / aspect
+    r = ra + (rb - ra) * (tc / length)
+    return (np.sqrt(c1 * c1 + c2 * c2 + (t - tc) ** 2) - r) * min(1.0, aspect)
+
+
+def ellipsoid(points, centre, radii, rotation=None) -> np.ndarray:
+    """Approximate signed distance to an ellipsoid (the gradient-scaled estimate).
+
+    Parameters
+    ----------
+    points : (n, 3) float64, metres
+    centre : (3,) float64, metres
+    radii : (3,) float64, metres
+        Semi-axes along the columns of ``rotation`` (body axes by default).
+    rotation : (3, 3) float64, optional
+
+    Returns
+    -------
+    (n,) float64, metres
+    """
+    q = points - np.asarray(centre, float)
+    if rotation is not None:
+        q = q @ np.asarray(rotation, float)
+    r = np.asarray(radii, float)
+    k0 = np.linalg.norm(q / r, axis=1)
+    k1 = np.linalg.norm(q / (r * r), axis=1)
+    return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+
+
+def profile_solid(points, z_levels, half_width, front, back, x_centre=0.0, y_centre=0.0,
+                  cap_blend=0.03, z_cut=None) -> np.ndarray:
+    """Signed distance to a vertical stack of ellipses (trunk, skirt).
+
+    Parameters
+    ----------
+    points : (n, 3) float64, metres, body frame
+    z_levels : (m,) float64, metres, increasing
+    half_width, front, back : (m,) float64, metres
+        Semi-axis along y, toward +x and toward -x at each level (linear in between).
+    x_centre, y_centre : float, metres
+    cap_blend : float, metres
+        Rounding of the bottom and top cuts.
+    z_cut : (float, float), optional
+        Bottom and top cut heights (default: the first and last level).
+
+    Returns
+    -------
+    (n,) float64, metres
+    """
+    z = points[:, 2]
+    w = np.interp(z, z_levels, half_width)
+    f = np.interp(z, z_levels, front)
+    bk = np.interp(z, z_levels, back)
+    x = points[:, 0] - x_centre
+    y = points[:, 1] - y_centre
+    d = np.where(x > 0, f, bk)
+    k0 = np.sqrt((x / d) ** 2 + (y / w) ** 2)
+    k1 = np.sqrt((x / (d * d)) ** 2 + (y / (w * w)) ** 2)
+    dist = k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+    lo, hi = z_cut if z_cut is not None else (z_levels[0], z_levels[-1])
+    dist = smooth_max(dist, lo - z, cap_blend)
+    return smooth_max(dist, z - hi, cap_blend)
+
+
+@dataclass
+class _Primitive:
+    """One solid of the body's distance field."""
+
+    tag: str  # body segment class, or "garment" / "hair"
+    group: str  # "core", "leg_l", "leg_r", "garment", "hair"
+    sdf: Callable[[np.ndarray], np.ndarray]
+    lo: np.ndarray  # (3,) bounding box, metres
+    hi: np.ndarray
+    blend: float
+
+
+def _box_of_segment(a, b, r):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return np.minimum(a, b) - r, np.maximum(a, b) + r
+
+
+def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
+    """The solids of one body, in its rest pose."""
+    H = shape.stature_m
+    P = skel.position
+    g = np.sqrt(shape.bmi / 22.0)  # girth factor: cross-section area ~ BMI
+    fem = 1.0 - shape.sex
+    limb_g = 1.0 + 0.75 * (g - 1.0)
+    prims: list[_Primitive] = []
+
+    def add(tag, group, fn, lo, hi, blend):
+        prims.append(_Primitive(tag, group, fn, np.asarray(lo, float), np.asarray(hi, float), blend))
+
+    def capsule(tag, group, a, b, ra, rb, blend, e1=None, aspect=1.0):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        lo, hi = _box_of_segment(a, b, max(ra, rb) * max(1.0, aspect))
+        add(tag, group, lambda p: tapered_capsule(p, a, b, ra, rb, e1, aspect), lo, hi, blend)
+
+    def blob(tag, group, c, radii, blend, rotation=None):
+        c = np.asarray(c, float)
+        radii = np.asarray(radii, float)
+        R = max(radii)
+        add(tag, group, lambda p: ellipsoid(p, c, radii, rotation), c - R, c + R, blend)
+
+    # ---- trunk: stacked ellipses
+    hip_z = P("hip_l")[2]
+    span = skel.shoulder_top_z - hip_z
+    tp = TRUNK_PROFILE
+    u = tp[:, 0]
+    zl = hip_z + u * span
+    width = (fem * tp[:, 1] + shape.sex * tp[:, 2]) * H
+    front = (fem * tp[:, 3] + shape.sex * tp[:, 4]) * H
+    back = (fem * tp[:, 5] + shape.sex * tp[:, 6]) * H
+    # bone-structure widths (shoulders, pelvis) follow the skeleton, soft tissue follows BMI
+    upper = np.clip((u - 0.4) / 0.6, 0.0, 1.0)
+    lower = np.clip((0.3 - u) / 0.3, 0.0, 1.0)
+    width *= 1.0 + (shape.shoulder_width - 1.0) * upper + (shape.hip_width - 1.0) * lower
+    width *= 1.0 + 0.85 * (g - 1.0) * (1.0 - 0.5 * upper)
+    belly = 0.045 * H * max(0.0, shape.bmi - 24.0) / 14.0 * np.exp(-(((u - 0.3) / 0.22) ** 2))
+    front = front * (1.0 + 0.9 * (g - 1.0)) * shape.torso_depth + belly
+    back = back * (1.0 + 0.7 * (g - 1.0)) * shape.torso_depth
+    top_z = hip_z + TRUNK_TOP_U * span
+    trunk_levels = (zl, width, front, back)
+    t_lo = np.array([-back.max(), -width.max(), zl[0] - 0.03])
+    t_hi = np.array([front.max(), width.max(), top_z + 0.03])
+    add("torso", "core", lambda p: profile_solid(p, zl, width, front, back, cap_blend=0.035,
+                                                 z_cut=(zl[0], top_z)), t_lo, t_hi, 0.0)
+    # buttocks and bust
+    bz = hip_z + 0.0 * span
+    for s in (1, -1):
+        blob("torso", "core", (-np.interp(bz, zl, back) * 0.5, s * 0.042 * H, bz - 0.010 * H),
+             np.array([0.046, 0.050, 0.062]) * H * (1.0 + 0.6 * (g - 1.0)) * (1.0 + 0.1 * fem), 0.045)
+    if shape.bust > 0.0:
+        cz = hip_z + 0.70 * span
+        r = (0.022 + 0.022 * shape.bust) * H * (1.0 + 0.5 * (g - 1.0))
+        for s in (1, -1):
+            c = (np.interp(cz, zl, front) - 0.75 * r, s * 0.046 * H, cz)
+            blob("torso", "core", c, (r, r, r * 0.95), BLEND_TRUNK_M)
+    # ---- neck and head
+    hs = shape.head_scale
+    neck_r = (0.030 * fem + 0.034 * shape.sex) * H * (1.0 + 0.5 * (g - 1.0))
+    nb = P("neck_base")
+    capsule("neck", "core", nb - np.array([0.0, 0.0, 0.04 * H]), P("head") + np.array([-0.004 * H, 0, 0]),
+            neck_r * 1.08, neck_r, BLEND_TRUNK_M, e1=(1.0, 0.0, 0.0), aspect=1.05)
+    cranium_c = np.array([-0.004 * H, 0.0, H - 0.062 * H * hs])
+    cranium_r = np.array([0.057, 0.047, 0.062]) * H * hs
+    blob("head", "core", cranium_c, cranium_r, 0.0)
+    jaw_c = np.array([0.024 * H * hs, 0.0, skel.chin_z + 0.040 * H * hs])
+    blob("head", "core", jaw_c, np.array([0.040, 0.036 + 0.002 * shape.sex, 0.040]) * H * hs, 0.02)
+    eye_z = H - 0.064 * H * hs
+    capsule("head", "core", (0.050 * H * hs, 0.0, eye_z - 0.002 * H), (0.064 * H * hs, 0.0, eye_z - 0.026 * H * hs),
+            0.006 * H, 0.009 * H, 0.012)
+    for s in (1, -1):  # ears: small flat blobs, a side cue for the head's orientation
+        blob("head", "core", (-0.004 * H, s * 0.047 * H * hs, eye_z - 0.01 * H), np.array([0.014, 0.008, 0.02]) * H,
+             0.008)
+    # ---- arms
+    top = shape.top_bulk_m
+    for s, t in ((1, "l"), (-1, "r")):
+        sh, el, wr, he = P(f"shoulder_{t}"), P(f"elbow_{t}"), P(f"wrist_{t}"), P(f"hand_end_{t}")
+        d = sk.rest_arm_direction(s)
+        across = np.cross(d, [1.0, 0.0, 0.0])  # palm normal direction (the hand is flat in x-d plane)
+        arm_g = limb_g * (0.92 + 0.08 * shape.sex)
+        r_sh, r_el, r_fa, r_wr = 0.028 * H * arm_g, 0.021 * H * arm_g, 0.022 * H * arm_g, 0.0145 * H * arm_g
+        capsule("torso", "core", (nb[0], s * 0.03 * H, skel.shoulder_top_z - 0.022 * H),
+                sh + np.array([0.0, -s * 0.01 * H, 0.006 * H]), 0.030 * H * limb_g, 0.036 * H * limb_g,
+                BLEND_TRUNK_M)
+        blob(f"upperarm_{t}", "core", sh + d * 0.01 * H + np.array([0.0, s * 0.006 * H, 0.0]),
+             np.array([0.040, 0.036, 0.040]) * H * arm_g, BLEND_TRUNK_M)
+        capsule(f"upperarm_{t}", "core", sh, el, r_sh, r_el, BLEND_LIMB_M)
+        mid = el + 0.25 * (wr - el)
+        capsule(f"forearm_{t}", "core", el, mid, r_el, r_fa, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.85)
+        capsule(f"forearm_{t}", "core", mid, wr, r_fa, r_wr, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.75)
+        hand_len = np.linalg.norm(he - wr)
+        palm_end = wr + d * 0.50 * hand_len
+        hw = 0.024 * H * arm_g ** 0.3
+        capsule(f"hand_{t}", "core", wr + d * 0.1 * hand_len, palm_end, hw * 0.85, hw, 0.012,
+                e1=(1.0, 0.0, 0.0), aspect=0.45)
+        capsule(f"hand_{t}", "core", palm_end, he - d * 0.012 * H, hw * 0.95, hw * 0.7, 0.01,
+                e1=(1.0, 0.0, 0.0), aspect=0.4)
+        thumb_a = wr + d * 0.18 * hand_len + np.array([0.015 * H, 0, 0]) - across * 0.004 * H
+        thumb_b = wr + d * 0.55 * hand_len + np.array([0.034 * H, 0, 0]) - across * 0.008 * H
+        capsule(f"hand_{t}", "core", thumb_a, thumb_b, 0.0085 * H, 0.0065 * H, 0.01)
+        # sleeves of the top: a shell over the upper arm (and forearm for long sleeves)
+        if shape.sleeve_length > 0.0 and top > 0.0:
+            arm_len = np.linalg.norm(wr - sh)
+            end = sh + d * arm_len * shape.sleeve_length
+            r_end = np.interp(shape.sleeve_length * arm_len, [0, np.linalg.norm(el - sh), arm_len],
+                              [r_sh, r_el, r_wr])
+            capsule("garment", "garment", sh + np.array([0, 0, 0.005 * H]), end, r_sh + top * 0.9,
+                    r_end + top * 0.7, BLEND_GARMENT_M)
+    # ---- legs
+    leg_g = limb_g * (1.0 + 0.04 * fem)
+    for s, t in ((1, "l"), (-1, "r")):
+        hp, kn, an, to, te = (P(f"{n}_{t}") for n in ("hip", "knee", "ankle", "toe", "toe_end"))
+        grp = f"leg_{t}"
+        r_th, r_kn, r_ca, r_an = 0.050 * H * leg_g, 0.032 * H * leg_g, 0.031 * H * leg_g, 0.0185 * H * leg_g ** 0.5
+        thigh_top = hp + np.array([0.0, s * 0.012 * H, -0.012 * H])
+        capsule(f"thigh_{t}", grp, thigh_top, kn, r_th, r_kn, BLEND_LIMB_M)
+        capsule(f"shin_{t}", grp, kn, an, r_kn * 0.98, r_an, BLEND_LIMB_M)
+        calf_c = kn + 0.32 * (an - kn) + np.array([-0.010 * H, 0.0, 0.0])
+        blob(f"shin_{t}", grp, calf_c, (r_ca, r_ca * 0.95, 0.075 * H), BLEND_LIMB_M)
+        # wedge foot: a 2D tapered footprint from heel to toe, cut by the sole and a sloped instep
+        fl = shape.foot_length
+        heel = an + np.array([-sk.HEEL_BACK * H * fl + 0.024 * H, 0.0, 0.0])
+        tip = te + np.array([-0.026 * H, 0.0, 0.0])
+        heel[2] = tip[2] = 0.0
+        heel_h, toe_h = 0.062 * H, 0.022 * H
+        r_heel, r_ball = 0.022 * H, 0.028 * H
+
+        def foot(p, heel=heel, tip=tip, heel_h=heel_h, toe_h=toe_h, r_heel=r_heel, r_ball=r_ball):
+            flat = p.copy()
+            flat[:, 2] = 0.0
+            d2 = tapered_capsule(flat, heel, tip, r_heel, r_ball)
+            frac = np.clip((p[:, 0] - heel[0]) / (tip[0] - heel[0]), 0.0, 1.0)
+            roof = heel_h + (toe_h - heel_h) * frac
+            return smooth_max(smooth_max(d2, -p[:, 2], 0.008), p[:, 2] - roof, 0.02)
+
+        lo = np.array([heel[0] - r_heel, min(heel[1], tip[1]) - r_ball, 0.0]) - 0.01
+        hi = np.array([tip[0] + r_ball, max(heel[1], tip[1]) + r_ball, heel_h]) + 0.01
+        add(f"foot_{t}", grp, foot, lo, hi, BLEND_LIMB_M)
+        # trousers / shorts: a shell over the leg down to the hem
+        if shape.lower_garment in ("trousers", "shorts"):
+            gb = shape.garment_bulk_m
+            if shape.lower_garment == "trousers":
+                capsule("garment", grp, thigh_top, kn, r_th + gb + 0.003, r_kn + gb + 0.003, BLEND_GARMENT_M)
+                capsule("garment", grp, kn, an + np.array([0, 0, 0.012 * H]), r_kn + gb + 0.003,
+                        r_an + 0.6 * gb + 0.006, BLEND_GARMENT_M)
+            else:
+                hem_z = shape.hem_height * H
+                f = np.clip((thigh_top[2] - hem_z) / (thigh_top[2] - kn[2]), 0.1, 1.0)
+                end = thigh_top + f * (kn - thigh_top)
+                r_end = r_th + f * (r_kn - r_th)
+                capsule("garment", grp, thigh_top, end, r_th + gb + 0.004, r_end + gb + 0.004,
+                        BLEND_GARMENT_M)
+    # ---- top: a shell over the trunk from the hem to the shoulders
+    if top > 0.0:
+        hem_u = 0.0 if shape.lower_garment != "dress" else -0.13
+        sel = u >= hem_u - 0.2
+        zt, wt, ft, bt = zl[sel], width[sel] + top, front[sel] + top, back[sel] + top
+        lo_z = hip_z + hem_u * span
+        t_lo2 = t_lo - top
+        t_lo2[2] = lo_z - 0.02
+        add("garment", "garment", lambda p: profile_solid(p, zt, wt, ft, bt, cap_blend=0.01,
+                                                          z_cut=(lo_z, top_z - 0.01 * H)),
+            t_lo2, t_hi + top, BLEND_GARMENT_M)
+    # ---- skirt / dress: one flared volume around both thighs
+    if shape.lower_garment in ("skirt", "dress"):
+        waist_z = hip_z + 0.30 * span
+        hem_z = min(shape.hem_height * H, hip_z - 0.04 * H)
+        thigh_out = P("hip_l")[1] + 0.053 * H * leg_g
+        z_s = np.array([hem_z, hip_z - 0.05 * span, hip_z + 0.05 * span, waist_z])
+        flare = (0.01 + 0.09 * shape.skirt_flare) * H * np.clip((hip_z - hem_z) / (0.3 * H), 0.2, 1.0)
+        ws = np.array([max(thigh_out, np.interp(hip_z, zl, width)) + 0.01 + flare,
+                       np.interp(hip_z - 0.05 * span, zl, width) + 0.012,
+                       np.interp(hip_z + 0.05 * span, zl, width) + 0.012,
+                       np.interp(waist_z, zl, width) + 0.006]) + shape.garment_bulk_m * 0.5
+        fs = np.array([np.interp(hip_z, zl, front) + 0.6 * flare + 0.02, np.interp(hip_z, zl, front) + 0.012,
+                       np.interp(hip_z, zl, front) + 0.012, np.interp(waist_z, zl, front) + 0.006])
+        bs = np.array([np.interp(hip_z, zl, back) + 0.6 * flare + 0.02, np.interp(hip_z, zl, back) + 0.015,
+                       np.interp(hip_z, zl, back) + 0.015, np.interp(waist_z, zl, back) + 0.006])
+        s_lo = np.array([-bs.max(), -ws.max(), hem_z]) - 0.02
+        s_hi = np.array([fs.max(), ws.max(), waist_z]) + 0.02
+        add("skirt", "garment", lambda p: profile_solid(p, z_s, ws, fs, bs, cap_blend=0.006,
+                                                          z_cut=(hem_z, waist_z)), s_lo, s_hi, BLEND_GARMENT_M)
+    # ---- hair: a shell over the skull (not the face), long hair hanging at the back
+    if shape.hair_volume > 0.0:
+        th = 0.004 + 0.03 * shape.hair_volume
+        cr = cranium_r + np.array([th, th, th * 0.6])
+        cc = cranium_c + np.array([-0.3 * th, 0.0, 0.0])
+        brow_z = eye_z + 0.012 * H * hs
+        face_x = cranium_c[0] + 0.35 * cranium_r[0]
+
+        def hair(p, cc=cc, cr=cr, brow_z=brow_z, face_x=face_x):
+            d = ellipsoid(p, cc, cr)
+            # keep the face free: cut away the front below the brow
+            face = np.minimum(p[:, 0] - face_x, brow_z - p[:, 2])
+            return smooth_max(d, face, 0.012)
+
+        lo = cc - cr - 0.01
+        hi = cc + cr + 0.01
+        add("hair", "hair", hair, lo, hi, 0.01)
+        if shape.hair_length_m > 0.02:
+            a = cranium_c + np.array([-0.6 * cranium_r[0], 0.0, -0.1 * cranium_r[2]])
+            b = a + np.array([-0.01 * H - 0.02 * shape.hair_volume, 0.0, -shape.hair_length_m])
+            ra = 0.7 * cranium_r[1] + th
+            capsule("hair", "hair", a, b, ra, 0.55 * ra + 0.02 * shape.hair_volume, 0.02,
+                    e1=(0.0, 1.0, 0.0), aspect=0.45)
+    return prims
+
+
+# ------------------------------------------------------------ grid + mesh
+def _evaluate_grid(prims: list[_Primitive], origin: np.ndarray, shape3: tuple[int, int, int], h: float):
+    """Narrow-band distance field on a grid: each solid only inside its box."""
+    groups = {g: np.full(shape3, BAND_M, dtype=np.float64) for g in ("core", "leg_l", "leg_r", "garment", "hair")}
+    axes = [origin[i] + h * np.arange(shape3[i]) for i in range(3)]
+    for pr in prims:
+        pad = pr.blend + 2 * h
+        i0 = np.maximum(np.floor((pr.lo - pad - origin) / h).astype(int), 0)
+        i1 = np.minimum(np.ceil((pr.hi + pad - origin) / h).astype(int) + 1, np.array(shape3))
+        if np.any(i1 <= i0):
+            continue
+        X, Y, Z = np.meshgrid(axes[0][i0[0]:i1[0]], axes[1][i0[1]:i1[1]], axes[2][i0[2]:i1[2]], indexing="ij")
+        pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+        d = np.minimum(pr.sdf(pts).reshape(X.shape), BAND_M)
+        block = groups[pr.group][i0[0]:i1[0], i0[1]:i1[1], i0[2]:i1[2]]
+        block[...] = smooth_min(block, d, pr.blend)
+    body = smooth_min(groups["core"], np.minimum(groups["leg_l"], groups["leg_r"]), BLEND_TRUNK_M)
+    body = smooth_min(body, groups["hair"], 0.01)
+    return smooth_min(body, groups["garment"], BLEND_GARMENT_M)
+
+
+def _evaluate_points(prims: list[_Primitive], points: np.ndarray):
+    """(n, len(prims)) float64, metres: distance of each point to every solid."""
+    D = np.stack([pr.sdf(points) for pr in prims], axis=1)
+    return D
+
+
+def _taubin(vertices: np.ndarray, faces: np.ndarray, iterations: int, lam=0.5, mu=-0.53) -> np.ndarray:
+    n = len(vertices)
+    i = faces[:, [0, 1, 2, 1, 2, 0]].ravel()
+    j = faces[:, [1, 2, 0, 0, 1, 2]].ravel()
+    A = scipy.sparse.csr_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    A.data[:] = 1.0
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    L = scipy.sparse.diags(1.0 / np.maximum(deg, 1)) @ A
+    v = vertices.copy()
+    for _ in range(iterations):
+        v = v + lam * (L @ v - v)
+        v = v + mu * (L @ v - v)
+    return v
+
+
+def _marching_cubes(field: np.ndarray, origin: np.ndarray, h: float):
+    from skimage.measure import marching_cubes
+
+    verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h), allow_degenerate=False)
+    verts = verts + origin
+    faces = faces.astype(np.int64)  # skimage's default winding is outward for a negative-inside field
+    # keep the largest connected piece (drops stray specks of hair/garment)
+    n = len(verts)
+    i = faces[:, [0, 1, 2]].ravel()
+    j = faces[:, [1, 2, 0]].ravel()
+    graph = scipy.sparse.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    ncomp, comp = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    if ncomp > 1:
+        counts = np.bincount(comp[faces[:, 0]], minlength=ncomp)
+        keep_v = comp == int(np.argmax(counts))
+        remap = np.cumsum(keep_v) - 1
+        faces = remap[faces[keep_v[faces[:, 0]]]]
+        verts = verts[keep_v]
+    return verts, faces
+
+
+# --------------------------------------------------------------- labels
+_CENTRAL = ("head", "neck", "torso")
+
+
+def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(((points - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+def _label_points(points: np.ndarray, tags: np.ndarray, skel: sk.Skeleton, shape: BodyShape,
+                  clothing: np.ndarray) -> np.ndarray:
+    """Part id (1..24) of rest-pose surface points from their segment tag and the skeleton.
+
+    ``clothing`` (n,) metres is how far each point lies outside the bare body
+    (garment, skirt or hair thickness); the joint-sphere tests use the skin
+    point underneath, so clothes take the part of the body they cover.
+    """
+    P = skel.position
+    H = shape.stature_m
+    z = points[:, 2]
+    out = np.zeros(len(points), dtype=np.uint8)
+    ids = PART_IDS
+    left = points[:, 1] >= 0.0
+    central = np.isin(tags, _CENTRAL)
+    out[central & (z > skel.chin_z)] = ids["head"]
+    out[central & (z <= skel.chin_z) & (z > skel.shoulder_top_z)] = ids["neck"]
+    trunk = central & (z <= skel.shoulder_top_z)
+    above = z > skel.navel_z
+    out[trunk & above & left] = ids["chest_left"]
+    out[trunk & above & ~left] = ids["chest_right"]
+    out[trunk & ~above & left] = ids["hip_left"]
+    out[trunk & ~above & ~left] = ids["hip_right"]
+    g = np.sqrt(shape.bmi / 22.0)
+    girth = float(np.clip(1.0 + 0.75 * (g - 1.0), 0.9, 1.4))
+    for t, side in (("l", "left"), ("r", "right")):
+        sh, el, wr = P(f"shoulder_{t}"), P(f"elbow_{t}"), P(f"wrist_{t}")
+        d = (wr - el) / np.linalg.norm(wr - el)
+        arm = np.isin(tags, [f"upperarm_{t}", f"forearm_{t}", f"hand_{t}"])
+        te = (points - el) @ d
+        tw = (points - wr) @ d
+        out[arm & (te < 0)] = ids[f"upperarm_{side}"]
+        out[arm & (te >= 0)] = ids[f"forearm_{side}"]
+        out[arm & ((tw >= 0) | (tags == f"hand_{t}"))] = ids[f"hand_{side}"]
+        near_el = np.linalg.norm(points - el, axis=1) - clothing < ELBOW_PART_RADIUS_M * girth
+        sel = near_el & np.isin(out, [ids[f"upperarm_{side}"], ids[f"forearm_{side}"]])
+        out[sel] = ids[f"elbow_{side}"]
+        near_sh = np.linalg.norm(points - sh, axis=1) - clothing < SHOULDER_PART_RADIUS_M * girth
+        sel = near_sh & np.isin(out, [ids[f"upperarm_{side}"], ids[f"chest_{side}"], ids[f"elbow_{side}"]])
+        out[sel] = ids[f"shoulder_{side}"]
+        kn, an = P(f"knee_{t}"), P(f"ankle_{t}")
+        leg = np.isin(tags, [f"thigh_{t}", f"shin_{t}", f"foot_{t}"])
+        out[leg & (z > kn[2])] = ids[f"thigh_{side}"]
+        # the top of the thigh solid reaches into the pelvis: above the groin line it is hip
+        out[leg & (z > P(f"hip_{t}")[2] - HIP_THIGH_BORDER * H)] = ids[f"hip_{side}"]
+        out[leg & (z <= kn[2])] = ids[f"shin_{side}"]
+        near_kn = np.linalg.norm(points - kn, axis=1) - clothing < KNEE_PART_RADIUS_M * girth
+        out[leg & near_kn] = ids[f"knee_{side}"]
+        foot = leg & ((z < an[2]) | ((tags == f"foot_{t}") & (points[:, 0] > an[0] + 0.02 * H)))
+        out[foot] = ids[f"foot_{side}"]
+    if np.any(out == 0):  # cannot happen with the tag set above; fail loudly if it does
+        raise RuntimeError(f"{int(np.sum(out == 0))} surface points got no part")
+    return out
+
+
+# -------------------------------------------------------------- skinning
+def _bones(skel: sk.Skeleton, shape: BodyShape) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+    P = skel.position
+    H = shape.stature_m
+    b = {
+        "pelvis": [(P("pelvis"), P("spine_lower")), (P("hip_l"), P("hip_r"))],
+        "spine_lower": [(P("spine_lower"), P("spine_upper"))],
+        "spine_upper": [(P("spine_upper"), P("chest"))],
+        "chest": [(P("chest"), P("neck_base"))],
+        "neck_base": [(P("neck_base"), P("head"))],
+        "head": [(P("head"), P("head_top")), (P("head"), P("chin"))],
+    }
+    for t in ("l", "r"):
+        heel = P(f"ankle_{t}") + np.array([-sk.HEEL_BACK * H, 0.0, -0.5 * sk.ANKLE_HEIGHT * H])
+        b[f"clavicle_{t}"] = [(P(f"clavicle_{t}"), P(f"shoulder_{t}"))]
+        b[f"shoulder_{t}"] = [(P(f"shoulder_{t}"), P(f"elbow_{t}"))]
+        b[f"elbow_{t}"] = [(P(f"elbow_{t}"), P(f"wrist_{t}"))]
+        b[f"wrist_{t}"] = [(P(f"wrist_{t}"), P(f"hand_end_{t}"))]
+        b[f"hip_{t}"] = [(P(f"hip_{t}"), P(f"knee_{t}"))]
+        b[f"knee_{t}"] = [(P(f"knee_{t}"), P(f"ankle_{t}"))]
+        b[f"ankle_{t}"] = [(heel, P(f"toe_{t}")), (P(f"ankle_{t}"), P(f"toe_{t}"))]
+        b[f"toe_{t}"] = [(P(f"toe_{t}"), P(f"toe_end_{t}"))]
+    return b
+
+
+def _candidates(part_name: str) -> list[str]:
+    """Bones a vertex of a part may follow (its own, the neighbours)."""
+    if part_name == "head":
+        return ["head", "neck_base"]
+    if part_name == "neck":
+        return ["neck_base", "head", "chest"]
+    side = "l" if part_name.endswith("_left") else "r"
+    base = part_name.rsplit("_", 1)[0]
+    table = {
+        "chest": ["spine_lower", "spine_upper", "chest", "neck_base", "clavicle_l", "clavicle_r"],
+        "hip": ["pelvis", "spine_lower", "spine_upper", "hip_l", "hip_r"],
+        "shoulder": ["chest", f"clavicle_{side}", f"shoulder_{side}"],
+        "upperarm": [f"clavicle_{side}", f"shoulder_{side}", f"elbow_{side}"],
+        "elbow": [f"shoulder_{side}", f"elbow_{side}"],
+        "forearm": [f"shoulder_{side}", f"elbow_{side}", f"wrist_{side}"],
+        "hand": [f"elbow_{side}", f"wrist_{side}"],
+        "thigh": ["pelvis", f"hip_{side}", f"knee_{side}"],
+        "knee": [f"hip_{side}", f"knee_{side}"],
+        "shin": [f"hip_{side}", f"knee_{side}", f"ankle_{side}"],
+        "foot": [f"knee_{side}", f"ankle_{side}", f"toe_{side}"],
+    }
+    return table[base]
+
+
+def _skin_weights(vertices, vertex_parts, garment_kind, skel, shape) -> scipy.sparse.csr_matrix:
+    """(V, J) sparse LBS weights, rows summing to one."""
+    from depthskel.parts import PART_NAMES
+
+    bones = _bones(skel, shape)
+    names = list(bones)
+    J = sk.N_INTERNAL
+    D = np.stack([np.min([_segment_distances(vertices, a, b) for a, b in bones[n]], axis=0) for n in names], axis=1)
+    allowed = np.zeros((len(PART_NAMES), len(names)), dtype=bool)
+    for pid in range(1, len(PART_NAMES)):
+        for n in _candidates(PART_NAMES[pid]):
+            allowed[pid, names.index(n)] = True
+    D = np.where(allowed[vertex_parts], D, np.inf)
+    tau = SKIN_FALLOFF * shape.stature_m
+    rel = (D - D.min(axis=1, keepdims=True)) / tau
+    W = np.exp(-rel * rel)
+    # keep the strongest MAX_INFLUENCES bones
+    if W.shape[1] > MAX_INFLUENCES:
+        cut = np.partition(W, -MAX_INFLUENCES, axis=1)[:, -MAX_INFLUENCES][:, None]
+        W = np.where(W >= cut, W, 0.0)
+    W /= W.sum(axis=1, keepdims=True)
+    cols = np.array([sk.INDEX[n] for n in names])
+    full = np.zeros((len(vertices), J))
+    full[:, cols] = W
+    # skirt/dress: one volume that follows the pelvis and, less, both thighs
+    skirt = garment_kind == 1
+    if np.any(skirt):
+        y = vertices[skirt, 1]
+        s = np.clip(0.5 + y / (0.2 * shape.stature_m), 0.0, 1.0)
+        drop = np.clip((skel.position("hip_l")[2] - vertices[skirt, 2]) / (0.25 * shape.stature_m), 0.0, 1.0)
+        w_leg = 0.55 * drop
+        full[skirt] = 0.0
+        full[skirt, sk.INDEX["pelvis"]] = 1.0 - w_leg
+        full[skirt, sk.INDEX["hip_l"]] = w_leg * s
+        full[skirt, sk.INDEX["hip_r"]] = w_leg * (1.0 - s)
+    hair = garment_kind == 2
+    if np.any(hair):
+        full[hair] = 0.0
+        full[hair, sk.INDEX["head"]] = 1.0
+    return scipy.sparse.csr_matrix(full)
+
+
+# ----------------------------------------------------------------- model
+@dataclass
+class PosedBody:
+    """A posed body ready to render.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, metres, world frame (z up, floor z = 0)
+    faces : (F, 3) int64
+    face_parts : (F,) uint8, part ids 1..24
+    joints : (15, 3) float64, metres, world frame, spec joint order
+    heading_rad : float, radians
+        Direction the body's front faces (yaw about z, 0 = +x).
+    shape : BodyShape
+    pose_kind : str
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_parts: np.ndarray
+    joints: np.ndarray
+    heading_rad: float
+    shape: BodyShape
+    pose_kind: str
+
+    def to_trimesh(self):
+        """The posed mesh as a ``trimesh.Trimesh`` (no processing)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+class BodyModel:
+    """A procedural body built once from a shape, posed many times.
+
+    Parameters
+    ----------
+    shape : BodyShape
+    voxel_m : float, metres
+        Marching-cubes grid spacing (default :data:`VOXEL_M`).
+
+    Attributes
+    ----------
+    shape : BodyShape
+    skeleton : synth.skeleton.Skeleton
+        Rest joint centres.
+    rest_vertices : (V, 3) float64, metres, body frame
+    faces : (F, 3) int64
+    face_parts : (F,) uint8, 1..24
+    vertex_parts : (V,) uint8, 1..24
+        Part of each vertex (used to pick its skinning bones).
+    face_kind : (F,) int8
+        0 body or tight garment, 1 skirt/dress volume, 2 hair.
+    weights : (V, J) scipy.sparse.csr_matrix
+        Skinning weights on the internal joints.
+    build_seconds : float
+    """
+
+    def __init__(self, shape: BodyShape, voxel_m: float = VOXEL_M):
+        start = time.perf_counter()
+        self.shape = shape
+        self.skeleton = sk.rest_skeleton(shape)
+        prims = _primitives(shape, self.skeleton)
+        lo = np.min([p.lo for p in prims], axis=0) - 3 * voxel_m
+        hi = np.max([p.hi for p in prims], axis=0) + 3 * voxel_m
+        dims = tuple(int(np.ceil((hi[i] - lo[i]) / voxel_m)) + 1 for i in range(3))
+        field = _evaluate_grid(prims, lo, dims, voxel_m)
+        verts, faces = _marching_cubes(field, lo, voxel_m)
+        verts = _taubin(verts, faces, SMOOTH_ITERATIONS)
+        # classify vertices and face centroids by the solid whose surface they lie on
+        centroids = verts[faces].mean(axis=1)
+        is_body = np.array([p.tag not in ("garment", "skirt", "hair") for p in prims])
+        tags = np.array([p.tag for p in prims])
+        kinds = []
+        parts = []
+        for pts in (verts, centroids):
+            D = _evaluate_points(prims, pts)
+            body_d = D[:, is_body].min(axis=1)
+            tag = tags[is_body][np.argmin(D[:, is_body], axis=1)]
+            kind = np.zeros(len(pts), dtype=np.int8)  # 0 body, 1 skirt/dress volume, 2 hair
+            near = lambda m: (D[:, m].min(axis=1) < GARMENT_SURFACE_M) & (body_d > GARMENT_SURFACE_M)  # noqa
+            hair = tags == "hair"
+            if hair.any():
+                kind[near(hair)] = 2
+            skirt = tags == "skirt"
+            if skirt.any():
+                kind[near(skirt) & (kind == 0)] = 1
+            part = _label_points(pts, tag, self.skeleton, shape, np.clip(body_d, 0.0, None))
+            part[kind == 2] = PART_IDS["head"]
+            kinds.append(kind)
+            parts.append(part)
+        self.rest_vertices = verts
+        self.faces = faces
+        self.face_parts = parts[1]
+        self.vertex_parts = parts[0]
+        self.face_kind = kinds[1]
+        self.weights = _skin_weights(verts, parts[0], kinds[0], self.skeleton, shape)
+        self._offsets = self.skeleton.offsets
+        self._rest = self.skeleton.rest_positions
+        self.build_seconds = time.perf_counter() - start
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    def pose(self, pose: Pose) -> PosedBody:
+        """Pose, rotate, place and (optionally) ground the body.
+
+        Parameters
+        ----------
+        pose : Pose
+
+        Returns
+        -------
+        PosedBody
+            World-frame mesh and the 15 spec joints.
+        """
+        R = pose.local_rotations()
+        root = self._rest[0].copy()
+        root[0], root[1] = pose.position_xy
+        G = sk.forward_kinematics(self._offsets, R, root_position=root, root_rotation=rot_z(pose.heading_rad))
+        # skinning matrices: posed transform times the inverse of the rest transform
+        M = G[:, :3, :].copy()
+        M[:, :, 3] -= np.einsum("jab,jb->ja", G[:, :3, :3], self._rest)
+        A = (self.weights @ M.reshape(len(M), 12)).reshape(-1, 3, 4)
+        v = np.einsum("vab,vb->va", A[:, :, :3], self.rest_vertices) + A[:, :, 3]
+        positions = G[:, :3, 3]
+        joints = sk.spec_joints(positions)
+        if pose.grounded:
+            dz = -float(v[:, 2].min())
+            v[:, 2] += dz
+            joints[:, 2] += dz
+        return PosedBody(
+            vertices=v,
+            faces=self.faces,
+            face_parts=self.face_parts,
+            joints=joints,
+            heading_rad=float(pose.heading_rad),
+            shape=self.shape,
+            pose_kind=pose.kind,
+        )
+
+    def internal_joints(self, pose: Pose) -> np.ndarray:
+        """(J, 3) float64, metres, world frame: internal joint positions of a pose (not grounded)."""
+        root = self._rest[0].copy()
+        root[0], root[1] = pose.position_xy
+        G = sk.forward_kinematics(self._offsets, pose.local_rotations(), root_position=root,
+                                  root_rotation=rot_z(pose.heading_rad))
+        return G[:, :3, 3]
+
+
+def posed_mesh_check(posed: PosedBody) -> dict:
+    """Mesh health of a posed body: watertightness, Euler number, components.
+
+    Returns
+    -------
+    dict with ``is_watertight`` (bool), ``euler_number`` (int), ``components`` (int)
+    """
+    check_shape("posed.vertices", posed.vertices, (None, 3))
+    mesh = posed.to_trimesh()
+    n = len(mesh.vertices)
+    f = mesh.faces
+    i = f[:, [0, 1, 2]].ravel()
+    j = f[:, [1, 2, 0]].ravel()
+    graph = scipy.sparse.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    ncomp, _ = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    return {"is_watertight": bool(mesh.is_watertight), "euler_number": int(mesh.euler_number),
+            "components": int(ncomp)}
+
+
+def winding_number(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Generalised winding number of points with respect to a triangle mesh.
+
+    About 1 inside a closed outward-wound mesh, 0 outside; robust to small
+    holes (the solid angle of every triangle is summed).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, metres
+    faces : (F, 3) int64
+    points : (n, 3) float64, metres
+
+    Returns
+    -------
+    (n,) float64
+    """
+    check_shape("vertices", vertices, (None, 3))
+    check_shape("faces", faces, (None, 3))
+    check_shape("points", points, (None, 3))
+    tri = vertices[faces]
+    out = np.empty(len(points))
+    for i, p in enumerate(np.asarray(points, dtype=np.float64)):
+        a, b, c = tri[:, 0] - p, tri[:, 1] - p, tri[:, 2] - p
+        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+        det = np.einsum("ij,ij->i", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+               + np.einsum("ij,ij->i", c, a) * lb)
+        out[i] = np.arctan2(det, den).sum() / (2.0 * np.pi)
+    return out

@@ -1,0 +1,115 @@
+"""The ``synth`` command: ``synth generate``, ``synth preview``, ``synth demo``.
+
+Each subcommand is one ``_add_<name>(subparsers)`` function that declares its
+arguments and sets ``handler``; a handler only turns arguments into a call of
+a module-level ``main``-style function. Adding a subcommand is adding one such
+function to :data:`SUBCOMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from depthskel.errors import ProjectError
+
+# Headless rendering: EGL unless the user chose another PyOpenGL platform.
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _add_generate(sub) -> None:
+    p = sub.add_parser("generate", help="render a labelled synthetic depth dataset (resumable)")
+    p.add_argument("--config", default=None, help="TOML config (default: built-in defaults, see configs/synth/default.toml)")
+    p.add_argument("--out", required=True, help="dataset folder")
+    p.add_argument("--images", type=int, required=True, help="number of images")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    p.add_argument("--backend", default="loky", choices=("loky", "threading", "dask"), help="joblib backend (default loky)")
+    p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address (with --backend dask)")
+    p.add_argument("--bvh", default=None, help="folder of .bvh motions to mix into the poses")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in a folder made with another config or seed")
+
+    def handler(args) -> int:
+        from synth import generate
+
+        generate.main(
+            args.config,
+            args.out,
+            images=args.images,
+            seed=args.seed,
+            workers=args.workers,
+            backend=args.backend,
+            scheduler=args.scheduler,
+            bvh=args.bvh,
+            overwrite=args.overwrite,
+        )
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+def _add_preview(sub) -> None:
+    p = sub.add_parser("preview", help="contact sheet PNG of a dataset's first images")
+    p.add_argument("dataset", help="dataset folder")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--n", type=int, default=24, help="number of images (default 24)")
+
+    def handler(args) -> int:
+        from depthskel.progress import summary
+        from synth import preview
+
+        if args.n < 1:
+            raise ProjectError(f"arguments: key 'n' is {args.n}; expected an integer >= 1")
+        path = preview.main(args.dataset, args.out, n=args.n)
+        summary(f"synth preview: {args.n} images -> {path}")
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+def _add_demo(sub) -> None:
+    p = sub.add_parser("demo", help="small default dataset and its contact sheet")
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--images", type=int, default=24, help="number of images (default 24)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+
+    def handler(args) -> int:
+        from depthskel.progress import summary
+        from synth import preview
+
+        data, sheet = preview.demo(args.out, images=args.images, seed=args.seed)
+        summary(f"synth demo: dataset {data}, contact sheet {sheet}")
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+SUBCOMMANDS = [_add_generate, _add_preview, _add_demo]
+"""Functions that each add one subcommand to the parser."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="synth", description="Synthetic labelled depth images of procedural people.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``synth`` console command; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except ProjectError as exc:
+        print(f"synth {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"synth {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

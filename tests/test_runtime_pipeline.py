@@ -1,0 +1,180 @@
+"""The whole runtime on hand-made people: Tracker, methods, the track command and bad input."""
+
+import logging
+import numpy as np
+import pytest
+
+from depthskel.config import load
+from depthskel.errors import DataError
+from depthskel.joints import JOINT_IDS
+from depthskel.rig import frame_path, read_rig
+from depthskel.skeletons import read_skeletons
+from runtime import cli, methods, track
+from runtime.config import RuntimeConfig
+from runtime.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
+from runtime.tracker import Tracker
+
+
+def _frames(rig, scene):
+    return {c.name: render(scene, c)[0] for c in rig.cameras}
+
+
+def test_person_turning_round_keeps_front_and_id():
+    """Carried heading: yaw steps of 30 degrees over a full turn, front never flips."""
+    rig = ring_rig(3)
+    cfg = load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"})
+    tracker = Tracker(rig, SilhouetteClassifier(), cfg)
+    ids = set()
+    for k in range(13):
+        yaw = -90.0 + 30.0 * k
+        persons = tracker.process(_frames(rig, Scene(people=[Mannequin(0.1, 0.0, yaw)])), k, k / 30)
+        (view,) = tracker.last_views
+        got = np.degrees(np.arctan2(view.facing[1], view.facing[0]))
+        assert abs((got - yaw + 180) % 360 - 180) < 10.0, (k, yaw, got)
+        ids.update(p.id for p in persons)
+    assert ids == {0}
+
+
+def test_fused_skeleton_is_near_truth_left_right_correct():
+    rig = ring_rig(2)
+    m = Mannequin(0.2, -0.1, 40.0)
+    tracker = methods.multi_fused(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"}))
+    frames = _frames(rig, Scene(people=[m], boxes=[Box(1.3, 0.6)]))
+    for k in range(3):
+        persons = tracker.process(frames, k, k / 30)
+    (p,) = persons
+    err = np.linalg.norm(p.joints - m.joints(), axis=1)
+    assert np.median(err) < 0.06 and err.max() < 0.15, err
+    # swapping left and right would cost the shoulder distance (0.38 m)
+    swap = np.linalg.norm(p.joints[JOINT_IDS["shoulder_left"]] - m.joints()[JOINT_IDS["shoulder_right"]])
+    assert err[JOINT_IDS["shoulder_left"]] < swap
+
+
+def test_two_people_keep_their_ids_while_walking():
+    rig = ring_rig(2)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"}))
+    seen = {}
+    for k in range(6):
+        a = Mannequin(-0.8 + 0.05 * k, 0.0, 0.0)
+        b = Mannequin(0.8, -0.05 * k, 90.0, height=1.65)
+        for p in tracker.process(_frames(rig, Scene(people=[a, b])), k, k / 30):
+            seen.setdefault(p.id, []).append(p.joints[JOINT_IDS["torso"], :2])
+    assert len(seen) == 2
+    for path in seen.values():
+        assert len(path) == 5  # confirmed from the second frame on
+        assert np.max(np.linalg.norm(np.diff(path, axis=0), axis=1)) < 0.15
+
+
+def test_single_view_raw_and_no_frontalize_variants_run():
+    rig = ring_rig(2)
+    frames = _frames(rig, Scene(people=[Mannequin(0.0, 0.0, -90.0)]))
+    for name in methods.METHODS:
+        tracker = methods.make(name, rig, SilhouetteClassifier(), camera="cam1")
+        for k in range(2):
+            persons = tracker.process(frames, k, k / 30)
+        assert len(persons) == 1, name
+        assert persons[0].joints.shape == (15, 3)
+    assert methods.single_detect(rig, SilhouetteClassifier(), "cam1").cameras == ["cam1"]
+    assert set(methods.per_camera(rig, SilhouetteClassifier())) == {"cam0", "cam1"}
+
+
+def test_dropped_camera_frame_is_skipped():
+    rig = ring_rig(2)
+    frames = _frames(rig, Scene(people=[Mannequin(0.0, 0.0, -90.0)]))
+    tracker = Tracker(rig, SilhouetteClassifier())
+    tracker.process(frames, 0, 0.0)
+    persons = tracker.process({"cam1": frames["cam1"]}, 1, 1 / 30)
+    assert len(persons) == 1
+    assert tracker.process({}, 2, 2 / 30) == []
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rec")
+    rig = ring_rig(2)
+    scenes = [Scene(people=[Mannequin(0.05 * k, 0.0, -90.0 + 10 * k)]) for k in range(4)]
+    return write_recording(folder, rig, scenes, noise=True, random_state=1)
+
+
+def test_track_main_writes_skeletons_config_and_video(recording, tmp_path):
+    cfg = load(RuntimeConfig, None, {"recording": str(recording), "out": str(tmp_path / "out"), "video": True})
+    res = track.main(cfg, classifier=SilhouetteClassifier())
+    frames = read_skeletons(res["skeletons"])
+    assert [f.frame for f in frames] == [0, 1, 2, 3]
+    assert [len(f.persons) for f in frames] == [0, 1, 1, 1]
+    gt = read_skeletons(recording / "gt.jsonl")
+    err = np.linalg.norm(frames[3].persons[0].joints - gt[3].persons[0].joints, axis=1)
+    assert np.nanmedian(err) < 0.08
+    assert load(RuntimeConfig, res["config"]).video is True
+    assert res["video"].stat().st_size > 10_000
+    assert "classify" in res["times"].median_ms()
+
+
+def test_unreadable_png_in_the_middle_is_skipped(recording, tmp_path, caplog):
+    import shutil
+
+    rec = tmp_path / "rec"
+    shutil.copytree(recording, rec)
+    frame_path(rec, "cam0", 2).write_bytes(b"not a png")
+    cfg = load(RuntimeConfig, None, {"recording": str(rec), "out": str(tmp_path / "out")})
+    with caplog.at_level(logging.WARNING):
+        res = track.main(cfg, classifier=SilhouetteClassifier())
+    assert "not a readable PNG" in caplog.text
+    assert len(read_skeletons(res["skeletons"])) == 4
+
+
+def _cli(args, capsys):
+    code = cli.main(args)
+    return code, capsys.readouterr().err
+
+
+def test_bad_inputs_give_clear_errors_and_keep_old_output(recording, tmp_path, capsys):
+    import shutil
+    import cv2
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "skeletons.jsonl").write_text("previous\n")
+    # no rig.json
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, err = _cli(["track", str(empty), "--out", str(out)], capsys)
+    assert code == 2 and "rig.json not found" in err
+    # a frame of the wrong size
+    bad = tmp_path / "bad_size"
+    shutil.copytree(recording, bad)
+    cv2.imwrite(str(frame_path(bad, "cam1", 0)), np.zeros((240, 320), np.uint16))
+    code, err = _cli(["track", str(bad), "--out", str(out)], capsys)
+    assert code == 2 and "expected a 640x480 image" in err
+    # 8-bit PNGs
+    cv2.imwrite(str(frame_path(bad, "cam1", 0)), np.zeros((480, 640), np.uint8))
+    code, err = _cli(["track", str(bad), "--out", str(out)], capsys)
+    assert code == 2 and "16-bit single-channel" in err
+    # a transform that is not rigid
+    shear = tmp_path / "shear"
+    shutil.copytree(recording, shear)
+    text = (shear / "rig.json").read_text()
+    obj = __import__("json").loads(text)
+    obj["cameras"][1]["world_from_camera"][0][1] += 0.3
+    (shear / "rig.json").write_text(__import__("json").dumps(obj))
+    code, err = _cli(["track", str(shear), "--out", str(out)], capsys)
+    assert code == 2 and "not a rigid transform" in err
+    # a model file of the wrong kind
+    fake = tmp_path / "model.onnx"
+    fake.write_bytes(b"\x00garbage")
+    code, err = _cli(["track", str(recording), "--out", str(out), "--model", str(fake)], capsys)
+    assert code == 2 and str(fake) in err
+    code, err = _cli(["track", str(recording), "--out", str(out), "--cameras", "cam0,cam9"], capsys)
+    assert code == 2 and "cam9" in err
+    assert (out / "skeletons.jsonl").read_text() == "previous\n"
+    assert not (out / "config.toml").exists()
+    assert read_rig(recording).names == ["cam0", "cam1"]
+
+
+def test_tracker_rejects_a_classifier_without_training_view():
+    class Bare:
+        def predict(self, depth, pixels):
+            raise AssertionError
+
+    with pytest.raises(DataError, match="training_view"):
+        Tracker(ring_rig(1), Bare())

@@ -1,0 +1,255 @@
+"""Runtime stages on hand-made inputs with known answers."""
+
+import numpy as np
+import pytest
+
+from depthskel.camera import KINECT_V1, world_from_camera_look_at
+from depthskel.config import load
+from depthskel.joints import JOINT_IDS
+from depthskel.rig import CameraSpec
+from runtime.alphabeta import AlphaBetaFilter
+from runtime.cloud import camera_cloud, fit_floor, points_from_depth_strided, voxel_downsample
+from runtime.config import RuntimeConfig
+from runtime.detect import detect_people
+from runtime.frontalize import choose_by_feet, choose_by_heading, facing_candidates, frontalize, virtual_pose
+from runtime.fuse import associate, fuse, icp_point_to_point
+from runtime.joints import extract_joints
+from runtime.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
+from runtime.tracker import HAND_JOINTS, TrackSet
+from runtime.virtual import fill_holes, render_virtual, zbuffer
+
+
+@pytest.fixture
+def cfg():
+    return load(RuntimeConfig, None)
+
+
+def _cloud(scene, cam, cfg, noise=False, seed=0):
+    depth, labels = render(scene, cam, noise=noise, random_state=seed)
+    return camera_cloud(depth, cam.name, cam.intrinsics, cam.world_from_camera, cfg.cloud), depth, labels
+
+
+def test_backprojection_of_fronto_parallel_plane():
+    depth = np.full((480, 640), 2.5, np.float32)
+    pts, px = points_from_depth_strided(depth, KINECT_V1, 1)
+    assert len(pts) == 480 * 640
+    assert np.allclose(pts[:, 2], 2.5)
+    # corner pixel (0, 0): X = (0 - 319.5) * 2.5 / 525
+    assert np.allclose(pts[0], [-319.5 * 2.5 / 525, -239.5 * 2.5 / 525, 2.5])
+    assert np.array_equal(px[0], [0, 0])
+
+
+def test_floor_seen_by_tilted_camera_is_at_zero(cfg):
+    cam = CameraSpec("c", KINECT_V1, world_from_camera_look_at([0, -3, 2.5], [0, 0, 0]))
+    cloud, _, _ = _cloud(Scene(), cam, cfg)
+    assert len(cloud.points_world) > 1000
+    assert np.abs(cloud.points_world[:, 2]).max() < 1e-6
+
+
+def test_floor_refit_corrects_a_calibration_off_by_5cm(cfg):
+    true = world_from_camera_look_at([0, -3, 2.5], [0, 0, 0])
+    cam = CameraSpec("c", KINECT_V1, true)
+    depth, _ = render(Scene(), cam)
+    wrong = true.copy()
+    wrong[2, 3] += 0.05  # the calibration says 2.55 m high
+    cloud = camera_cloud(depth, "c", KINECT_V1, wrong, cfg.cloud)
+    assert np.median(cloud.points_world[:, 2]) == pytest.approx(0.05, abs=1e-3)
+    corr = fit_floor(cloud.points_world, cfg.floor)
+    fixed = cloud.points_world @ corr[:3, :3].T + corr[:3, 3]
+    assert np.abs(fixed[:, 2]).max() < 1e-3
+
+
+def test_voxel_grid_one_point_per_leaf():
+    pts = np.array([[0.001, 0.001, 0.001], [0.019, 0.001, 0.001], [0.021, 0.0, 0.0]])
+    cent, inv = voxel_downsample(pts, 0.02)
+    assert len(cent) == 2
+    assert inv[0] == inv[1] != inv[2]
+
+
+@pytest.mark.parametrize("yaw", [0.0, 75.0, -140.0])
+def test_person_found_and_tall_box_rejected(cfg, yaw):
+    rig = ring_rig(1)
+    scene = Scene(people=[Mannequin(-0.4, 0.0, yaw)], boxes=[Box(0.8, 0.2, (0.5, 0.5, 1.8), 20.0)])
+    cloud, _, _ = _cloud(scene, rig.cameras[0], cfg, noise=True, seed=3)
+    dets = detect_people(cloud, cfg.detect)
+    assert len(dets) == 1
+    assert np.linalg.norm(dets[0].floor_xy - [-0.4, 0.0]) < 0.2
+    assert dets[0].height == pytest.approx(1.75, abs=0.05)
+    assert len(dets[0].pixels) == len(dets[0].points_cam) > 100
+
+
+def test_tall_box_alone_is_no_person(cfg):
+    rig = ring_rig(1)
+    for size in [(0.5, 0.5, 1.8), (0.3, 0.3, 1.7), (0.6, 0.4, 1.5)]:
+        cloud, _, _ = _cloud(Scene(boxes=[Box(0.0, 0.0, size, 30.0)]), rig.cameras[0], cfg)
+        assert detect_people(cloud, cfg.detect) == []
+
+
+def test_two_people_0_6_m_apart_are_two(cfg):
+    rig = ring_rig(1)
+    scene = Scene(people=[Mannequin(-0.3, 0.0, 90.0), Mannequin(0.3, 0.0, 90.0, height=1.7)])
+    cloud, _, _ = _cloud(scene, rig.cameras[0], cfg)
+    dets = sorted(detect_people(cloud, cfg.detect), key=lambda d: d.floor_xy[0])
+    assert len(dets) == 2
+    assert dets[0].floor_xy[0] == pytest.approx(-0.3, abs=0.12)
+    assert dets[1].floor_xy[0] == pytest.approx(0.3, abs=0.12)
+
+
+def test_association_and_fusion_of_two_views(cfg):
+    rig = ring_rig(2)
+    scene = Scene(people=[Mannequin(0.0, 0.0, 0.0), Mannequin(1.5, 0.5, 0.0)])
+    dets = {c.name: detect_people(_cloud(scene, c, cfg)[0], cfg.detect) for c in rig.cameras}
+    assert [len(v) for v in dets.values()] == [2, 2]
+    people = fuse(dets, rig.names, cfg.fuse)
+    assert len(people) == 2
+    assert all(sorted(p.cameras) == ["cam0", "cam1"] for p in people)
+    # a gate of 1 cm refuses to match the front and back views (their centroids differ)
+    assert len(associate(dets, rig.names, 0.01)) == 4
+
+
+def test_icp_recovers_a_small_shift():
+    rng = np.random.default_rng(0)
+    target = rng.uniform(-0.3, 0.3, size=(2000, 3)) * [1, 0.6, 3]
+    shift = np.eye(4)
+    shift[:3, 3] = [0.02, -0.015, 0.01]
+    source = target - shift[:3, 3]
+    t = icp_point_to_point(source, target, 10, 0.1)
+    assert np.allclose(t[:3, 3], shift[:3, 3], atol=2e-3)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 35.0, 120.0, -100.0, 179.0])
+def test_frontalization_returns_the_yaw_and_the_front(cfg, yaw):
+    rig = ring_rig(3)
+    m = Mannequin(0.2, -0.3, yaw)
+    dets = {c.name: detect_people(_cloud(Scene(people=[m]), c, cfg)[0], cfg.detect) for c in rig.cameras}
+    (person,) = fuse(dets, rig.names, cfg.fuse)
+    cands = facing_candidates(person.cloud)
+    k = choose_by_feet(person.cloud, cands)
+    frontal = frontalize(person.cloud, cands[k], DEFAULT_TRAINING_VIEW)
+    err = (frontal.yaw_deg - yaw + 180) % 360 - 180
+    assert abs(err) < 8.0
+    # the virtual camera stands in front of the person, at the training distance
+    cam_xy = frontal.world_from_virtual[:2, 3]
+    facing = np.array([np.cos(np.radians(yaw)), np.sin(np.radians(yaw))])
+    assert (cam_xy - [0.2, -0.3]) @ facing == pytest.approx(DEFAULT_TRAINING_VIEW["distance_m"], abs=0.15)
+
+
+def test_heading_carry_picks_the_continuous_candidate():
+    cands = np.array([[0.0, 1.0], [0.0, -1.0]])
+    assert choose_by_heading(cands, [0.3, -0.9]) == 1
+    assert choose_by_heading(cands, [-0.3, 0.2]) == 0
+
+
+def test_virtual_image_of_a_square_at_known_distance(cfg):
+    view = DEFAULT_TRAINING_VIEW
+    pose = virtual_pose(np.zeros(2), np.array([0.0, -1.0]), dict(view, pitch_deg=0.0))
+    # a vertical 0.4 x 0.6 m square of 1 cm points at the person's position, facing the camera
+    xs, zs = np.meshgrid(np.arange(-0.2, 0.2, 0.01), np.arange(1.0, 1.6, 0.01))
+    square = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1)
+    behind = square + [0.0, 0.3, 0.0]  # a second square 30 cm farther: hidden
+    vv = render_virtual(np.concatenate([square, behind[::7]]), pose, KINECT_V1, cfg.virtual)
+    d = view["distance_m"]
+    valid = vv.depth > 0
+    assert np.allclose(vv.depth[valid], d, atol=1e-4)
+    r = cfg.virtual.hole_radius_px  # equation 10 grows the silhouette by up to this
+    expected_px = (0.4 * 525 / d + 2 * r) * (0.6 * 525 / d + 2 * r)
+    assert valid.sum() == pytest.approx(expected_px, rel=0.05)
+    # the camera is 1.3 m high, looking level: the image centre sees the square's middle
+    assert vv.depth[240, 320] == pytest.approx(d, abs=1e-4)
+    assert vv.depth[5, 5] == 0.0
+
+
+def test_zbuffer_keeps_nearest_and_fill_holes_radius():
+    uv = np.array([[1, 1], [1, 1], [3, 1]])
+    depth = zbuffer(uv, np.array([2.0, 1.5, 3.0]), (4, 6))
+    assert depth[1, 1] == 1.5 and depth[1, 3] == 3.0 and depth[0, 0] == 0
+    filled = fill_holes(depth, 1.0)
+    assert filled[1, 2] in (1.5, 3.0) and filled[0, 1] == 1.5 and filled[3, 5] == 0
+
+
+def _hand_labelled(m, cam):
+    depth, labels = render(Scene(people=[m]), cam)
+    rows, cols = np.nonzero(labels > 0)
+    z = depth[rows, cols].astype(np.float64)
+    i = cam.intrinsics
+    pc = np.stack([(cols - i.cx) * z / i.fx, (rows - i.cy) * z / i.fy, z], axis=1)
+    world = pc @ cam.world_from_camera[:3, :3].T + cam.world_from_camera[:3, 3]
+    return world, labels[rows, cols]
+
+
+def test_joint_extraction_from_a_hand_labelled_image(cfg):
+    m = Mannequin(0.0, 0.0, -90.0)  # faces -y, towards a camera at y = -2.8
+    cam = CameraSpec("v", KINECT_V1, world_from_camera_look_at([0, -2.8, 1.3], [0, 0, 1.0]))
+    world, labels = _hand_labelled(m, cam)
+    joints, conf = extract_joints(world, labels, np.full(len(labels), 0.9), cam.world_from_camera[:3, 3],
+                                  cfg.joints)
+    err = np.linalg.norm(joints - m.joints(), axis=1)
+    assert np.all(np.isfinite(joints)) and np.all(conf > 0)
+    assert err.max() < 0.08, err
+    # left is the person's own left: +x for someone facing -y
+    assert joints[JOINT_IDS["shoulder_left"], 0] > joints[JOINT_IDS["shoulder_right"], 0]
+    assert joints[JOINT_IDS["ankle_left"], 0] > joints[JOINT_IDS["ankle_right"], 0]
+
+
+def test_joint_extraction_rules_fall_back_and_reject_far_blobs(cfg):
+    m = Mannequin(0.0, 0.0, -90.0)
+    cam = CameraSpec("v", KINECT_V1, world_from_camera_look_at([0, -2.8, 1.3], [0, 0, 1.0]))
+    world, labels = _hand_labelled(m, cam)
+    labels = labels.copy()
+    labels[labels == 10] = 9  # no elbow_left blob: farthest upper-arm point from the shoulder
+    stray = np.array([[2.0, 0.0, 1.0]] * 30)  # a far blob labelled head must not win
+    world = np.concatenate([world, stray])
+    labels = np.concatenate([labels, np.full(30, 1, np.uint8)])
+    joints, conf = extract_joints(world, labels, np.ones(len(labels)), cam.world_from_camera[:3, 3], cfg.joints)
+    gt = m.joints()
+    assert np.linalg.norm(joints[JOINT_IDS["head"]] - gt[JOINT_IDS["head"]]) < 0.08
+    assert np.linalg.norm(joints[JOINT_IDS["elbow_left"]] - gt[JOINT_IDS["elbow_left"]]) < 0.1
+    assert conf[JOINT_IDS["elbow_left"]] < conf[JOINT_IDS["elbow_right"]]
+    # nothing labelled: every joint null with confidence 0
+    j, c = extract_joints(np.zeros((0, 3)), np.zeros(0, np.uint8), np.zeros(0), np.zeros(3), cfg.joints)
+    assert np.isnan(j).all() and np.all(c == 0)
+
+
+def test_alpha_beta_converges_on_constant_velocity():
+    f = AlphaBetaFilter([0.5, 0.9], [0.1, 0.4])
+    v = np.array([0.6, -0.3, 0.0])
+    dt = 1 / 30
+    for k in range(200):
+        x, c = f.update(np.stack([v * k * dt, v * k * dt + 1.0]), None, dt)
+    assert np.allclose(x, np.stack([v * 199 * dt, v * 199 * dt + 1.0]), atol=1e-6)
+    assert np.allclose(f.v, v, atol=1e-6)
+
+
+def test_hand_gains_differ_and_track_a_step_faster(cfg):
+    tracks = TrackSet(cfg.track)
+    (t,) = tracks.step(np.zeros((1, 2)), 1 / 30)
+    assert np.all(t.joints.alpha[list(HAND_JOINTS)] == cfg.track.hand_alpha)
+    assert cfg.track.hand_alpha != cfg.track.alpha
+    z = np.zeros((15, 3))
+    t.joints.update(z, None, 1 / 30)
+    x, _ = t.joints.update(z + [0.1, 0, 0], None, 1 / 30)
+    assert x[HAND_JOINTS[0], 0] == pytest.approx(0.1 * cfg.track.hand_alpha)
+    assert x[JOINT_IDS["head"], 0] == pytest.approx(0.1 * cfg.track.alpha)
+
+
+def test_missing_joint_coasts_then_is_null():
+    f = AlphaBetaFilter([0.5], [0.1], max_coast=2)
+    f.update(np.zeros((1, 3)), [0.8], 0.1)
+    for k, alive in ((1, True), (2, True), (3, False)):
+        x, c = f.update(np.full((1, 3), np.nan), None, 0.1)
+        assert np.isfinite(x).all() == alive
+        assert (c[0] > 0) == alive
+
+
+def test_track_birth_identity_and_death(cfg):
+    tracks = TrackSet(cfg.track)
+    a, b = np.array([0.0, 0.0]), np.array([2.0, 0.0])
+    ids = None
+    for k in range(5):
+        out = tracks.step(np.stack([a + [0.02 * k, 0], b - [0.02 * k, 0]]), 1 / 30)
+        assert [t.confirmed for t in out] == [k + 1 >= cfg.track.birth_hits] * 2
+        ids = ids or [t.id for t in out]
+        assert [t.id for t in out] == ids
+    for _ in range(cfg.track.death_misses):
+        tracks.step(np.zeros((0, 2)), 1 / 30)
+    assert tracks.tracks == []
