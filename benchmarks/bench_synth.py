@@ -56,6 +56,7 @@ def main(argv=None) -> int:
     from depthskel import config as cfglib
     import synth.render  # noqa: F401  (sets the rendering environment defaults)
     from synth import generate
+    from depthskel.io import npz_bytes
     from synth.body import BodyModel, sample_shape
     from synth.noise import apply_noise
     from synth.pose import sample_pose
@@ -72,13 +73,13 @@ def main(argv=None) -> int:
     )
 
     # Warm-up: GL context, shader compilation, first body.
-    generate.npz_bytes(generate.render_shard(cfg, 0, 0, 0, 8), cfg.output.compress_level)
+    npz_bytes(generate.render_shard(cfg, 0, 0, 0, 8), cfg.output.compress_level)
 
     rates, cpu_rates = [], []
     for r in range(args.repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         arrays = generate.render_shard(cfg, 0, 1 + r, 0, args.images)
-        data = generate.npz_bytes(arrays, cfg.output.compress_level)
+        data = npz_bytes(arrays, cfg.output.compress_level)
         seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
         rates.append(args.images / seconds)
         cpu_rates.append(args.images / cpu)
@@ -121,7 +122,7 @@ def main(argv=None) -> int:
         label_stack[i] = labels
         stages["to_uint16"].append(clock() - t)
     t = clock()
-    generate.npz_bytes({"depth": depth_stack, "labels": label_stack}, cfg.output.compress_level)
+    npz_bytes({"depth": depth_stack, "labels": label_stack}, cfg.output.compress_level)
     t_zip = (clock() - t) / n
     print("per image, median CPU ms: " + ", ".join(f"{k} {1e3 * statistics.median(v):.1f}" for k, v in stages.items())
           + f", compression {1e3 * t_zip:.1f}, body build {1e3 * t_build:.0f} once per {cfg.bodies.images_per_body} images "

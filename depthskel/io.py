@@ -11,11 +11,23 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from depthskel.errors import DataError
+
+
+FIXED_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+"""Timestamp of every entry of an ``.npz`` written here (the earliest zip
+allows), so the file's bytes depend only on the arrays, not on when."""
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _atomic_write(path: str | os.PathLike, write) -> Path:
@@ -27,6 +39,8 @@ def _atomic_write(path: str | os.PathLike, write) -> Path:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        # mkstemp makes the file 0600; give it the mode a plain open() would.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -52,11 +66,37 @@ def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 2) -> P
     return atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=False) + "\n")
 
 
-def atomic_savez(path: str | os.PathLike, compress: bool = True, **arrays) -> Path:
-    """Write arrays to an ``.npz`` file atomically (compressed by default)."""
+def npz_bytes(arrays: dict[str, np.ndarray], compress_level: int = 1) -> bytes:
+    """The bytes of an ``.npz`` file that depend only on the arrays.
+
+    ``np.savez_compressed`` stamps every zip entry with the current time;
+    here every entry gets :data:`FIXED_ZIP_DATE` and fixed attributes, so the
+    same arrays always give the same bytes (deterministic datasets).
+
+    Parameters
+    ----------
+    arrays : dict of str to ndarray
+        No object arrays (the file is read with ``allow_pickle=False``).
+    compress_level : int, 0..9
+        zlib level; 0 stores uncompressed.
+    """
     buf = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buf, **arrays)
-    return atomic_write_bytes(path, buf.getvalue())
+    method = zipfile.ZIP_DEFLATED if compress_level > 0 else zipfile.ZIP_STORED
+    with zipfile.ZipFile(buf, "w", compression=method) as zf:
+        for name, array in arrays.items():
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.ascontiguousarray(array), allow_pickle=False)
+            info = zipfile.ZipInfo(name + ".npy", date_time=FIXED_ZIP_DATE)
+            info.compress_type = method
+            info.external_attr = 0o644 << 16
+            info.create_system = 3  # unix, whatever the host
+            zf.writestr(info, member.getvalue(), compresslevel=compress_level if compress_level > 0 else None)
+    return buf.getvalue()
+
+
+def atomic_savez(path: str | os.PathLike, compress_level: int = 1, **arrays) -> Path:
+    """Write arrays to an ``.npz`` file atomically and deterministically."""
+    return atomic_write_bytes(path, npz_bytes(arrays, compress_level))
 
 
 def check_writable_dir(path: str | os.PathLike, what: str = "output folder") -> Path:

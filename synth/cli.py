@@ -1,4 +1,4 @@
-"""The ``synth`` command: ``synth generate``, ``synth preview``, ``synth demo``.
+"""The ``synth`` command: ``synth generate``, ``synth preview``, ``synth demo``, ``synth record``.
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its
 arguments and sets ``handler``; a handler only turns arguments into a call of
@@ -86,7 +86,23 @@ def _add_demo(sub) -> None:
     p.set_defaults(handler=handler)
 
 
-SUBCOMMANDS = [_add_generate, _add_preview, _add_demo]
+def _add_record(sub) -> None:
+    p = sub.add_parser("record", help="multi-camera depth-rig/1 recording with ground-truth skeletons (resumable)")
+    p.add_argument("--config", required=True, help="TOML config (see configs/record/)")
+    p.add_argument("--out", required=True, help="recording folder")
+    p.add_argument("--seed", type=int, default=None, help="scene seed (default: the config's, >= 5,000,000)")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in a folder made with another config or seed")
+
+    def handler(args) -> int:
+        from synth import record
+
+        record.main(args.config, args.out, seed=args.seed, overwrite=args.overwrite)
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+SUBCOMMANDS = [_add_generate, _add_preview, _add_demo, _add_record]
 """Functions that each add one subcommand to the parser."""
 
 

@@ -22,13 +22,11 @@ the ~1 s cost of building a body over ``images_per_body`` images.
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import os
 import threading
 import time
-import zipfile
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -41,7 +39,8 @@ from depthskel.camera import Intrinsics
 from depthskel.config import option
 from depthskel.dataset import FORMAT, MANIFEST, SHARD_ARRAYS, file_sha256, shard_name
 from depthskel.errors import ConfigError, DataError, bad_value
-from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir
+from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir, npz_bytes
+from depthskel.seeds import TRAINING_SEED_LIMIT
 from depthskel.joints import N_JOINTS
 from depthskel.parts import PART_NAMES
 from depthskel.progress import bar, stopwatch, summary
@@ -50,10 +49,6 @@ from synth.views import ViewsConfig, sample_view
 
 BACKENDS = ("loky", "threading", "dask")
 """joblib backends ``synth generate`` can run on."""
-
-FIXED_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-"""Timestamp of every entry of a shard's zip file (the earliest zip allows),
-so shard bytes do not depend on when they were written."""
 
 STREAM_BODY, STREAM_POSE, STREAM_VIEW, STREAM_NOISE = 0, 1, 2, 3
 """First element of the spawn key of each independent random stream."""
@@ -66,9 +61,6 @@ VIEW_ATTEMPTS = 4
 
 MAX_DEPTH_UNITS = np.iinfo(np.uint16).max
 
-TRAINING_SEED_LIMIT = 1_000_000
-"""Training datasets use seeds below this; ``synth record`` test scenes use
-seeds from 5,000,000 up, so no test scene repeats a training body or pose."""
 
 
 # ---------------------------------------------------------------------------
@@ -165,26 +157,6 @@ def resolve_config(config) -> SynthConfig:
 def stream_rng(seed: int, *key: int) -> np.random.Generator:
     """Generator of one random stream, keyed by (stream, indices...)."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=tuple(int(k) for k in key)))
-
-
-def npz_bytes(arrays: dict[str, np.ndarray], compress_level: int = 1) -> bytes:
-    """An ``.npz`` file's bytes that depend only on the arrays.
-
-    ``np.savez_compressed`` stamps every zip entry with the current time;
-    here every entry gets :data:`FIXED_ZIP_DATE` and fixed attributes.
-    """
-    buf = io.BytesIO()
-    method = zipfile.ZIP_DEFLATED if compress_level > 0 else zipfile.ZIP_STORED
-    with zipfile.ZipFile(buf, "w", compression=method) as zf:
-        for name, array in arrays.items():
-            member = io.BytesIO()
-            np.lib.format.write_array(member, np.ascontiguousarray(array), allow_pickle=False)
-            info = zipfile.ZipInfo(name + ".npy", date_time=FIXED_ZIP_DATE)
-            info.compress_type = method
-            info.external_attr = 0o644 << 16
-            info.create_system = 3  # unix, whatever the host
-            zf.writestr(info, member.getvalue(), compresslevel=compress_level if compress_level > 0 else None)
-    return buf.getvalue()
 
 
 # ---------------------------------------------------------------------------

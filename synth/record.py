@@ -47,6 +47,7 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_writable_dir
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.rig import CameraSpec, Rig, frame_path, write_frame, write_rig
+from depthskel.seeds import RECORDING_SEED_MIN, TRAINING_SEED_LIMIT
 from depthskel.skeletons import Frame, Person, SkeletonWriter
 from synth.body import BodyModel, sample_shape
 from synth.noise import NoiseConfig, apply_noise
@@ -54,11 +55,6 @@ from synth.pose import interpolate_pose, sample_pose, walk_cycle
 from synth.render import DepthRenderer
 from synth.room import Room, RoomConfig, build_room
 
-TRAINING_SEED_LIMIT = 1_000_000
-"""Training datasets use seeds below this."""
-
-RECORDING_SEED_MIN = 5_000_000
-"""Recordings use seeds at or above this (kept apart from the training data)."""
 
 CONFIG_FILE = "config.toml"
 TRUE_RIG_FILE = "rig_true.json"
