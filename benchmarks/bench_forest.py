@@ -88,12 +88,14 @@ def main(argv=None) -> None:
     clf = PartClassifier(model, threads=1)
     for _ in range(args.warmup):
         clf.predict(depth, pixels)
-    times = []
+    times, cpu = [], []
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         clf.predict(depth, pixels)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     times = np.asarray(times) * 1e3
+    cpu = np.asarray(cpu) * 1e3
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                                 text=True).stdout.strip()
@@ -106,6 +108,9 @@ def main(argv=None) -> None:
     print(f"frame: 640x480, {source}, {len(pixels):,} foreground pixels")
     print(f"classify (onnxruntime, 1 thread): median {np.median(times):.1f} ms, min {times.min():.1f} ms, "
           f"max {times.max():.1f} ms over {args.repeats} runs (target {TARGET_MS:.0f} ms)")
+    # On a shared VM, wall time includes time stolen by other guests; the
+    # process CPU time of a one-thread run is the compute actually spent.
+    print(f"classify CPU time: median {np.median(cpu):.1f} ms")
 
 
 if __name__ == "__main__":

@@ -33,6 +33,10 @@ from depthskel.parts import N_PARTS
 from depthskel.progress import bar
 from forest import features
 
+PARALLEL_MIN_IMAGES = 256
+"""Below this many images the shards are featurised in this process: starting
+joblib worker processes costs more than it saves."""
+
 VIEW_KEYS = ("distance_m", "camera_height_m", "pitch_deg")
 """Per-image view figures whose training medians go into the model metadata."""
 
@@ -248,8 +252,10 @@ def collect(
     ]
     counts = [e["images"] for ds in datasets for e in ds.manifest["shards"] if (ds.folder / e["name"]).is_file()]
     with bar(n_images, "sampling pixels", unit="img", disable=not progress) as pbar:
-        results = joblib.Parallel(n_jobs=workers, return_as="generator")(tasks) if len(tasks) > 1 else (
-            t[0](*t[1], **t[2]) for t in tasks)
+        if len(tasks) > 1 and n_images >= PARALLEL_MIN_IMAGES and workers != 1:
+            results = joblib.Parallel(n_jobs=workers, return_as="generator")(tasks)
+        else:
+            results = (t[0](*t[1], **t[2]) for t in tasks)
         for count, part in zip(counts, results):
             pbar.update(count)
             for feats, lab in zip(part["X"], part["y"]):
