@@ -32,8 +32,11 @@ $(STAMP): pyproject.toml
 
 setup: system-deps $(STAMP)
 
+DEMO := out/demo
 demo: setup
-	$(BIN)/synth demo --out out/demo
+	$(BIN)/synth record --config configs/record/demo.toml --out $(DEMO)/recording
+	$(BIN)/runtime track $(DEMO)/recording --out $(DEMO)/track --video
+	@echo "demo: recording in $(DEMO)/recording, skeletons in $(DEMO)/track/skeletons.jsonl, video in $(DEMO)/track/"
 
 test: setup
 	$(PY) -m pytest tests
@@ -46,6 +49,9 @@ eval: setup
 
 bench: setup
 	$(PY) benchmarks/bench_synth.py
+	$(PY) benchmarks/bench_body.py
+	$(PY) benchmarks/bench_forest.py
+	$(PY) benchmarks/bench_runtime.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -111,6 +111,18 @@ def main(argv=None) -> None:
     # On a shared VM, wall time includes time stolen by other guests; the
     # process CPU time of a one-thread run is the compute actually spent.
     print(f"classify CPU time: median {np.median(cpu):.1f} ms")
+    from forest.classifier import classify_image
+
+    for stride in (2,):
+        t = []
+        for _ in range(args.warmup):
+            classify_image(clf, depth, stride)
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            classify_image(clf, depth, stride)
+            t.append(time.perf_counter() - t0)
+        print(f"classify_image(stride={stride}) (grid pixels classified, others filled): "
+              f"median {np.median(t) * 1e3:.1f} ms, min {np.min(t) * 1e3:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -126,13 +126,19 @@ class PartClassifier:
         return probs, labels
 
 
-def classify_image(classifier: PartClassifier, depth: np.ndarray) -> np.ndarray:
-    """Label every pixel with depth > 0 (previews).
+def classify_image(classifier: PartClassifier, depth: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Label every pixel with depth > 0 (previews, and the fast path of the runtime).
 
     Parameters
     ----------
     classifier : PartClassifier
     depth : (h, w) float32, metres
+    stride : int
+        1 classifies every pixel. ``s > 1`` classifies the pixels on a grid of
+        step ``s`` (s**2 times fewer) and gives every other foreground pixel
+        the label of its grid pixel (the top-left corner of its s x s cell);
+        foreground pixels whose grid pixel has no depth are classified
+        themselves.
 
     Returns
     -------
@@ -141,10 +147,24 @@ def classify_image(classifier: PartClassifier, depth: np.ndarray) -> np.ndarray:
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 2:
         raise ValueError(f"depth: expected shape (h, w), got {depth.shape}")
+    if int(stride) < 1:
+        raise ValueError(f"stride: expected an integer >= 1, got {stride!r}")
+    stride = int(stride)
     out = np.zeros(depth.shape, dtype=np.uint8)
     with np.errstate(invalid="ignore"):
-        pixels = np.argwhere(depth > 0).astype(np.int64)
+        fg = depth > 0
+    todo = fg.copy()
+    if stride > 1:
+        grid = np.zeros_like(fg)
+        grid[::stride, ::stride] = True
+        pixels = np.argwhere(fg & grid).astype(np.int64)
+        if len(pixels):
+            out[pixels[:, 0], pixels[:, 1]] = classifier.predict(depth, pixels)[0]
+        h, w = depth.shape
+        cell = np.repeat(np.repeat(out[::stride, ::stride], stride, axis=0), stride, axis=1)[:h, :w]
+        out = np.where(fg, cell, 0).astype(np.uint8)
+        todo = fg & (out == 0)
+    pixels = np.argwhere(todo).astype(np.int64)
     if len(pixels):
-        labels, _ = classifier.predict(depth, pixels)
-        out[pixels[:, 0], pixels[:, 1]] = labels
+        out[pixels[:, 0], pixels[:, 1]] = classifier.predict(depth, pixels)[0]
     return out

@@ -1,4 +1,4 @@
-"""The ``forest`` command: train, eval, make-model, bench-free inspection (info)."""
+"""The ``forest`` command: train, eval, make-model and info (print a model's metadata)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ that puts the measured floor back on z = 0 when the calibration is off.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,12 +35,15 @@ class CameraCloud:
     points_world : (n, 3) float64, metres, world frame (floor-corrected)
     points_cam : (n, 3) float64, metres, camera frame
     pixels : (n, 2) int64, (row, col) in the full-resolution image
+    origin : (3,) float64, metres, world frame
+        Position of the camera (where occluders are nearer to).
     """
 
     camera: str
     points_world: np.ndarray
     points_cam: np.ndarray
     pixels: np.ndarray
+    origin: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
 
 def points_from_depth_strided(
@@ -88,7 +91,8 @@ def camera_cloud(
     config : CloudConfig
     """
     cam, pixels = points_from_depth_strided(depth, intr, config.pixel_stride, config.min_depth, config.max_depth)
-    return CameraCloud(camera_name, transform_points(world_from_camera, cam), cam, pixels)
+    return CameraCloud(camera_name, transform_points(world_from_camera, cam), cam, pixels,
+                       np.asarray(world_from_camera, dtype=np.float64)[:3, 3].copy())
 
 
 def voxel_keys(points: np.ndarray, leaf: float) -> np.ndarray:

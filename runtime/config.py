@@ -49,23 +49,36 @@ class DetectConfig:
     min_height: float = option(1.0, "metres: shortest person (top of the cluster above the floor)", lo=0.3, hi=2.5)
     max_height: float = option(2.3, "metres: tallest person", lo=0.5, hi=3.5)
     min_width: float = option(0.15, "metres: narrowest person (largest horizontal extent)", lo=0.0, hi=2.0)
-    max_width: float = option(1.3, "metres: widest person (largest horizontal extent)", lo=0.2, hi=4.0)
+    max_width: float = option(1.9, "metres: widest person (largest horizontal extent; arms spread reach 1.8)",
+                              lo=0.2, hi=4.0)
     head_cell: float = option(0.05, "metres: cell of the height map searched for heads", lo=0.01, hi=0.2)
     head_separation: float = option(0.3, "metres: least distance between two heads on the floor plane", lo=0.1, hi=1.5)
     head_drop: float = option(0.45, "metres: a head is at most this far below the cluster's top", lo=0.05, hi=2.0)
     reject_objects: bool = option(True, "reject person-sized objects by the shape of the cluster")
     head_width_range: list[float] = option(
-        [0.08, 0.34], "metres: allowed horizontal extent of the top 22 cm (the head)", lo=0.0, hi=2.0, length=2
+        [0.08, 0.34], "metres: allowed horizontal extent of the top 22 cm of the head", lo=0.0, hi=2.0, length=2
     )
     shoulder_width_range: list[float] = option(
-        [0.25, 0.9], "metres: allowed extent 28-45 cm below the top (the shoulders)", lo=0.0, hi=3.0, length=2
+        [0.25, 1.9], "metres: allowed extent 28-45 cm below the head's top (the shoulders, arms included)",
+        lo=0.0, hi=3.0, length=2,
     )
     max_head_shoulder_ratio: float = option(
         0.8, "head extent / shoulder extent above this is not a person (boxes, plants)", lo=0.1, hi=2.0
     )
     min_torso_width: float = option(0.15, "metres: narrowest torso slice (rejects poles and stands)", lo=0.0, hi=1.0)
+    min_leg_width: float = option(
+        0.0, "metres: a slice between 0.3 m and 45 % of the head's height narrower than this is a stem or "
+        "a pole (plants, coat stands), not a leg (0: off; 0.07 rejects coat stands but also people whose "
+        "far leg is hidden)", lo=0.0, hi=0.5,
+    )
+    max_float: float = option(
+        0.3, "metres: a cluster whose bottom is higher than this above the floor, carried by points below it "
+        "(a pot, a stem, a pole) with the gap between them in view (not hidden by an occluder), is no person",
+        lo=0.05, hi=2.0,
+    )
     min_width_variation: float = option(
-        0.12, "coefficient of variation of slice extents below this is a prism, not a person", lo=0.0, hi=1.0
+        0.04, "coefficient of variation of slice extents below this is a prism (people standing straight "
+        "with arms down go down to ~0.09, single boxes ~0.01-0.02)", lo=0.0, hi=1.0
     )
     max_flat_fraction: float = option(
         0.7, "fraction of torso slices lying on one straight line above this is a flat face", lo=0.0, hi=1.0

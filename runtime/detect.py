@@ -46,7 +46,36 @@ HEAD_SUPPORT_RADIUS = 0.12
 HEAD_SUPPORT_DEPTH = 0.25
 """metres: depth of that cylinder below the peak."""
 MIN_HEAD_SUPPORT = 12
-"""Fewest voxels in that cylinder for a peak to be a head (a raised hand has fewer)."""
+"""Fewest voxels in that cylinder for a peak to be a head."""
+MIN_HEAD_CAP_WIDTH = 0.12
+"""metres: least horizontal extent of that cylinder's voxels for a peak to be a
+head; a raised forearm and hand (7-10 cm across) is narrower, a head (16-22 cm) wider."""
+SUPPORT_RADIUS = 0.25
+"""metres: floor radius of the column under a floating cluster searched for what carries it."""
+SUPPORT_RANGE_MARGIN = 0.25
+"""metres: points in that column no nearer to the camera on the floor plane than the
+cluster's median less this carry it (a pot, a stem, a pole); nearer points are an
+occluder hiding a person's legs."""
+MIN_SUPPORT_POINTS = 5
+"""Fewest carrying points for a floating cluster to be an object on a stand."""
+FEET_HEIGHT = 0.3
+"""metres: carrying points must be higher than this: feet (with the ankles, up to ~0.27 m) below a
+long coat or a skirt carry nothing; a stem or a pole reaches higher."""
+STEM_SLICE = 0.06
+"""metres: height of the slices searched for a stem or a pole, from :data:`FEET_HEIGHT` up."""
+STEM_TOP = 0.45
+"""Fraction of the head's height up to which stems are searched (below the hips)."""
+MIN_STEM_POINTS = 3
+"""Fewest voxels of a stem slice that is measured (a pole 4 cm across at 3 m gives 3-6)."""
+GAP_STEP = 0.03
+"""metres: height step of the lines of sight sampled between a floating cluster and what carries it."""
+OCCLUDER_RADIUS = 0.04
+"""metres: a point within this of a line of sight (at the gap's range) lies on it."""
+OCCLUDER_MARGIN = 0.2
+"""metres: a point on a line of sight this much nearer than the gap hides it."""
+HEAD_LINK_CELL = 0.03
+"""metres: floor-plane cell on which the head slice's voxels must connect to the
+head's top; raised arms beside the head (a gap of a few cm) are not the head."""
 
 
 @dataclass
@@ -113,7 +142,8 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     A cell of the height map (``config.head_cell``) is a head when it is the
     highest within ``config.head_separation``, no more than
     ``config.head_drop`` below the cluster's top, and carried by enough
-    voxels just below it (:data:`MIN_HEAD_SUPPORT`: a raised hand is not).
+    voxels just below it (:data:`MIN_HEAD_SUPPORT`) spreading at least
+    :data:`MIN_HEAD_CAP_WIDTH` across (a raised hand is narrower).
 
     Parameters
     ----------
@@ -139,21 +169,49 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     pi, pj = np.nonzero(peaks)
     order = np.argsort(-hmap[pi, pj])
     heads: list[np.ndarray] = []
-    for k in order:
-        sel = flat == pi[k] * shape[1] + pj[k]
+    def head_at(cell: int):
+        sel = flat == cell
         top = voxels[sel][np.argmax(voxels[sel, 2])]
-        if any(np.linalg.norm(top[:2] - h[:2]) < config.head_separation for h in heads):
-            continue
         near = np.linalg.norm(voxels[:, :2] - top[:2], axis=1) < HEAD_SUPPORT_RADIUS
         near &= voxels[:, 2] > top[2] - HEAD_SUPPORT_DEPTH
-        if near.sum() >= MIN_HEAD_SUPPORT:
+        ok = near.sum() >= MIN_HEAD_SUPPORT and _horizontal_extent(voxels[near]) >= MIN_HEAD_CAP_WIDTH
+        return top, ok
+
+    for k in order:
+        top, ok = head_at(pi[k] * shape[1] + pj[k])
+        if ok and not any(np.linalg.norm(top[:2] - h[:2]) < config.head_separation for h in heads):
             heads.append(top)
     if not heads:  # nothing passed the support test: the top is the only head
         heads.append(voxels[np.argmax(voxels[:, 2])])
     return np.array(heads)
 
 
-def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> np.ndarray:
+def _horizontal_extent(points: np.ndarray) -> float:
+    """Larger robust extent (metres) of (k, 3) points along their two principal horizontal axes."""
+    if len(points) < 3:
+        return 0.0
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    _, _, vt = np.linalg.svd(xy, full_matrices=False)
+    uw = xy @ vt.T
+    lo, hi = np.percentile(uw, EXTENT_PERCENTILES, axis=0)
+    return float(np.max(hi - lo))
+
+
+def _connected_to(xy: np.ndarray, seed: np.ndarray, cell: float) -> np.ndarray:
+    """(k,) bool: points of ``xy`` (k, 2) 8-connected on a grid of ``cell`` to the cell of ``seed`` (2,)."""
+    lo = np.minimum(xy.min(axis=0), seed)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    s = np.floor((seed - lo) / cell).astype(np.int64)
+    shape = np.maximum(ij.max(axis=0), s) + 1
+    grid = np.zeros(shape, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    grid[s[0], s[1]] = True
+    lab, _ = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
+    return lab[ij[:, 0], ij[:, 1]] == lab[s[0], s[1]]
+
+
+def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
+                   min_points: int = MIN_SLICE_POINTS) -> np.ndarray:
     """Robust extent of ``values`` within each slice (NaN for sparse slices).
 
     Parameters
@@ -161,6 +219,8 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> 
     values : (m,) float, metres
     slice_ids : (m,) int64, slice of each value (outside [0, n_slices) is ignored)
     n_slices : int
+    min_points : int
+        Fewest values of a slice that is measured.
 
     Returns
     -------
@@ -173,7 +233,7 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> 
     counts = np.bincount(slice_ids, minlength=n_slices)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     out = np.full(n_slices, np.nan)
-    ok = counts >= MIN_SLICE_POINTS
+    ok = counts >= min_points
     lo = starts[ok] + np.floor(EXTENT_PERCENTILES[0] / 100 * (counts[ok] - 1)).astype(np.int64)
     hi = starts[ok] + np.ceil(EXTENT_PERCENTILES[1] / 100 * (counts[ok] - 1)).astype(np.int64)
     out[ok] = values[hi] - values[lo]
@@ -183,41 +243,62 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> 
 def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     """Measures of a cluster's shape for the person/object test.
 
+    Heights are measured from the head's top (the first of
+    :func:`find_heads`), not from the cluster's top, so that raised hands do
+    not stand in for the head; the head slice keeps only the voxels
+    connected to the head's top on the floor plane (:data:`HEAD_LINK_CELL`),
+    so arms raised beside it are not counted as head.
+
     Parameters
     ----------
     voxels : (m, 3) float, metres, world frame, floor at z = 0
     config : DetectConfig
-        Only ``flat_tolerance`` is read.
+        The head search settings and ``flat_tolerance``.
 
     Returns
     -------
     dict
-        ``top`` (m), ``width`` (m, largest horizontal extent), ``head_width``
-        and ``shoulder_width`` (m, larger horizontal extent of the head and
+        ``top`` (m, highest voxel), ``head_top`` (m, top of the head),
+        ``width`` (m, largest horizontal extent), ``head_width`` and
+        ``shoulder_width`` (m, larger horizontal extent of the head and
         shoulder slices; NaN if a slice is too sparse),
-        ``torso_min_width`` (m), ``width_variation`` (std / mean of the
+        ``torso_min_width`` (m), ``leg_min_width`` (m, narrowest slice from
+        :data:`FEET_HEIGHT` to :data:`STEM_TOP` of the head's height: a
+        stem or a pole is narrower than a leg; NaN if none is measured),
+        ``width_variation`` (std / mean of the
         extents of the slices of the width profile) and ``flat_fraction``
         (torso slices within ``flat_tolerance`` RMS of a straight line).
     """
     check_shape("voxels", voxels, (None, 3))
     z = voxels[:, 2]
     top = float(z.max())
+    head_pt = find_heads(voxels, config)[0]
+    head_top = float(head_pt[2])
     xy = voxels[:, :2] - voxels[:, :2].mean(axis=0)
     _, _, vt = np.linalg.svd(xy, full_matrices=False)
     uw = xy @ vt.T  # coordinates along the main and second horizontal axes
     whole = _slice_extents(np.concatenate([uw[:, 0], uw[:, 1]]), np.repeat([0, 1], len(uw)), 2)
-    below = top - z
-    # head and shoulders: the larger of the two horizontal extents (a side view shows the depth of the body)
-    head_ids = np.where(below <= HEAD_SLICE[1], 0, -1)
-    head = np.fmax(_slice_extents(uw[:, 0], head_ids, 1), _slice_extents(uw[:, 1], head_ids, 1))[0]
+    below = head_top - z
+
+    def both_axes(ids, n, min_points=MIN_SLICE_POINTS):
+        # the larger of the two horizontal extents (a side view shows the depth of the body)
+        return np.fmax(_slice_extents(uw[:, 0], ids, n, min_points), _slice_extents(uw[:, 1], ids, n, min_points))
+
+    in_head = np.nonzero((below >= 0.0) & (below <= HEAD_SLICE[1]))[0]
+    head_ids = np.full(len(z), -1)
+    head_ids[in_head[_connected_to(voxels[in_head, :2], head_pt[:2], HEAD_LINK_CELL)]] = 0
+    head = both_axes(head_ids, 1)[0]
     sh_ids = np.where((below >= SHOULDER_SLICE[0]) & (below < SHOULDER_SLICE[1]), 0, -1)
-    shoulder = np.fmax(_slice_extents(uw[:, 0], sh_ids, 1), _slice_extents(uw[:, 1], sh_ids, 1))[0]
+    shoulder = both_axes(sh_ids, 1)[0]
     n_prof = max(0, int(np.floor((top - PROFILE_LIMITS[1] - PROFILE_LIMITS[0]) / PROFILE_STEP)))
     profile = _slice_extents(uw[:, 0], np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64), n_prof)
     profile = profile[np.isfinite(profile)]
     variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
-    t0 = TORSO_BAND[0] * top
-    n_torso = max(1, int(np.floor((TORSO_BAND[1] - TORSO_BAND[0]) * top / PROFILE_STEP)))
+    n_stem = max(0, int(np.floor((STEM_TOP * head_top - FEET_HEIGHT) / STEM_SLICE)))
+    stem = both_axes(np.floor((z - FEET_HEIGHT) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
+    stem = stem[np.isfinite(stem)]
+    t0 = TORSO_BAND[0] * head_top
+    n_torso = max(1, int(np.floor((TORSO_BAND[1] - TORSO_BAND[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
     torso = _slice_extents(uw[:, 0], tid, n_torso)
     flat = []
@@ -228,10 +309,12 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     torso = torso[np.isfinite(torso)]
     return {
         "top": top,
+        "head_top": head_top,
         "width": float(np.nanmax(whole)) if np.isfinite(whole).any() else 0.0,
         "head_width": float(head),
         "shoulder_width": float(shoulder),
         "torso_min_width": float(torso.min()) if len(torso) else np.nan,
+        "leg_min_width": float(stem.min()) if len(stem) else np.nan,
         "width_variation": variation,
         "flat_fraction": float(np.mean(flat)) if flat else np.nan,
     }
@@ -261,7 +344,10 @@ def person_test(desc: dict, config: DetectConfig) -> tuple[bool, str]:
         return False, f"head/shoulder ratio {head / shoulder:.2f}"
     if np.isfinite(desc["torso_min_width"]) and desc["torso_min_width"] < config.min_torso_width:
         return False, f"torso width {desc['torso_min_width']:.2f} m"
-    if np.isfinite(desc["width_variation"]) and desc["width_variation"] < config.min_width_variation:
+    if config.min_leg_width > 0 and np.isfinite(desc["leg_min_width"]) and desc["leg_min_width"] < config.min_leg_width:
+        return False, f"stem or pole {desc['leg_min_width']:.2f} m"
+    if config.min_width_variation > 0 and np.isfinite(desc["width_variation"]) \
+            and desc["width_variation"] < config.min_width_variation:
         return False, f"width variation {desc['width_variation']:.2f}"
     if np.isfinite(desc["flat_fraction"]) and desc["flat_fraction"] > config.max_flat_fraction:
         return False, f"flat faces {desc['flat_fraction']:.2f}"
@@ -305,11 +391,16 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         people.extend((members[g], d) for g, d in zip(groups, descs))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     out: list[Detection] = []
+    origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
     for sel_vox, desc in people:
         chosen = np.zeros(len(voxels), dtype=bool)
         chosen[sel_vox] = True
-        raw = keep[chosen[inverse]]
+        inside = chosen[inverse]
+        raw = keep[inside]
         cl = voxels[sel_vox]
+        if config.reject_objects:
+            if stands_on_something(pts[keep], origin, inside, config.max_float):
+                continue  # floating on a pot, a stem or a pole: an object on a stand
         out.append(
             Detection(
                 camera=cloud.camera,
@@ -322,6 +413,66 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
             )
         )
     return out
+
+
+def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float) -> bool:
+    """Whether a cluster floats above the floor on something that carries it.
+
+    A person's cluster reaches down to the feet unless something nearer the
+    camera hides the legs. A cluster whose bottom is more than ``max_float``
+    above the floor stands on something (a plant's crown on its stem and
+    pot, a coat on its stand's pole) when there are points in the column
+    below it (:data:`SUPPORT_RADIUS`), higher than the feet
+    (:data:`FEET_HEIGHT`), that are not part of it and not nearer to the
+    camera than it (:data:`SUPPORT_RANGE_MARGIN`, on the floor
+    plane), and the gap between them is seen, not hidden behind an occluder
+    (fewer than half of the lines of sight to the gap, sampled every
+    :data:`GAP_STEP`, pass a point :data:`OCCLUDER_MARGIN` nearer: the feet
+    of a person behind a chair are under the person, but the chair hides
+    the shins).
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, world frame, floor at z = 0
+        The camera's points above the floor.
+    origin : (3,) float, metres, world frame
+        The camera's position.
+    member : (n,) bool
+        The cluster's points.
+    max_float : float, metres
+
+    Returns
+    -------
+    bool
+    """
+    check_shape("points", points, (None, 3))
+    check_shape("member", member, (len(points),))
+    if not member.any():
+        return False
+    bottom = points[member, 2].min()
+    if bottom <= max_float:
+        return False
+    ranges = np.linalg.norm(points[:, :2] - origin[:2], axis=1)
+    low = member & (points[:, 2] < bottom + PROFILE_STEP)
+    centre = points[low, :2].mean(axis=0)
+    carry = ~member & (points[:, 2] < bottom - HEAD_LINK_CELL) & (points[:, 2] > FEET_HEIGHT)
+    carry &= np.linalg.norm(points[:, :2] - centre, axis=1) < SUPPORT_RADIUS
+    carry &= ranges > np.median(ranges[member]) - SUPPORT_RANGE_MARGIN
+    if np.count_nonzero(carry) < MIN_SUPPORT_POINTS:
+        return False  # nothing below: legs out of view or wholly hidden
+    z = np.arange(points[carry, 2].max(), bottom, GAP_STEP)
+    if len(z) == 0:
+        return True
+    gap = np.column_stack([np.repeat(centre[None], len(z), axis=0), z])
+    dirs = points - origin
+    dist = np.linalg.norm(dirs, axis=1)
+    gap_dirs = gap - origin
+    gap_dist = np.linalg.norm(gap_dirs, axis=1)
+    tree = cKDTree(dirs / dist[:, None])
+    hidden = 0
+    for k, near in enumerate(tree.query_ball_point(gap_dirs / gap_dist[:, None], OCCLUDER_RADIUS / gap_dist)):
+        hidden += bool(near) and bool(np.any(dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
+    return hidden < 0.5 * len(z)
 
 
 def _attach_fragments(voxels, labels, people, distance):

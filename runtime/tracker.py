@@ -238,6 +238,7 @@ class Tracker:
                 if corr is not None:
                     self.floor_correction[name] = corr @ self.floor_correction.get(name, np.eye(4))
                     cloud.points_world = transform_points(corr, cloud.points_world)
+                    cloud.origin = transform_points(corr, cloud.origin[None])[0]
             self._floor_age[name] = self._floor_age.get(name, 0) - 1
             clouds[name] = cloud
         return clouds

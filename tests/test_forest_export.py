@@ -111,3 +111,18 @@ def test_pixels_outside_the_image_are_an_error(trained):
     clf = classifier.PartClassifier(path)
     with pytest.raises(ValueError, match="inside"):
         clf.predict_proba(np.ones((120, 160), np.float32), np.array([[120, 0]]))
+
+
+def test_strided_classification_fills_every_foreground_pixel(trained):
+    _, path, _ = trained
+    clf = classifier.PartClassifier(path)
+    rng = np.random.default_rng(2)
+    d, _ = testdata.toy_image(testdata.TINY, 2.0, 80.0, rng, hole_fraction=0.2)
+    full = classifier.classify_image(clf, d)
+    fast = classifier.classify_image(clf, d, stride=2)
+    fg = d > 0
+    assert np.all(fast[~fg] == 0) and np.all(fast[fg] >= 1)
+    grid = np.zeros_like(fg)
+    grid[::2, ::2] = True
+    assert np.array_equal(fast[fg & grid], full[fg & grid])  # grid pixels are classified themselves
+    assert (fast[fg] == full[fg]).mean() > 0.7  # neighbours mostly share the part

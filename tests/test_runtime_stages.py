@@ -253,3 +253,33 @@ def test_track_birth_identity_and_death(cfg):
     for _ in range(cfg.track.death_misses):
         tracks.step(np.zeros((0, 2)), 1 / 30)
     assert tracks.tracks == []
+
+
+def _column(x, y, z0, z1, radius, step=0.02):
+    """Points on the camera-facing half of a vertical cylinder (a crown, a pot, a stem)."""
+    zs = np.arange(z0, z1, step)
+    angles = np.linspace(np.pi / 2, 3 * np.pi / 2, max(3, int(np.pi * radius / step)))
+    zz, aa = np.meshgrid(zs, angles)
+    return np.column_stack([x + radius * np.cos(aa.ravel()), y + radius * np.sin(aa.ravel()), zz.ravel()])
+
+
+def test_crown_on_a_seen_stem_stands_on_something_but_hidden_legs_do_not():
+    from runtime.detect import stands_on_something
+
+    camera = np.array([-3.0, 0.0, 2.5])  # looking along +x at the object at the origin
+    crown = _column(0.0, 0.0, 0.8, 1.6, 0.3)
+    pot = _column(0.0, 0.0, 0.03, 0.4, 0.2)
+    stem = _column(0.0, 0.0, 0.4, 0.8, 0.025, step=0.01)
+    member = np.r_[np.ones(len(crown), bool), np.zeros(len(pot) + len(stem), bool)]
+    assert stands_on_something(np.r_[crown, pot, stem], camera, member, 0.3)
+    # the same gap behind a nearer occluder 0.7 m in front, as high as the lines of sight: hidden, not a stand
+    occluder = _column(-0.7, 0.0, 0.03, 1.3, 0.3)
+    pts = np.r_[crown, pot, stem, occluder]
+    assert not stands_on_something(pts, camera, np.r_[member, np.zeros(len(occluder), bool)], 0.3)
+    # feet below a long coat (nothing above FEET_HEIGHT in the gap) carry nothing
+    feet = _column(0.0, 0.0, 0.03, 0.25, 0.15)
+    assert not stands_on_something(np.r_[crown, feet], camera, np.r_[np.ones(len(crown), bool),
+                                                                   np.zeros(len(feet), bool)], 0.3)
+    # a cluster reaching the floor never floats
+    assert not stands_on_something(crown - [0, 0, 0.75], camera, np.ones(len(crown), bool), 0.3)
+
