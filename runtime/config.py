@@ -46,6 +46,12 @@ class DetectConfig:
     attach_distance: float = option(
         0.15, "metres: a small cluster this close to a person (an arm cut off by occlusion) joins it", lo=0.0, hi=1.0
     )
+    max_distance: float = option(
+        5.0,
+        "metres: farthest person from the camera on the floor plane (beyond ~5 m a Kinect v1's depth noise, "
+        "several cm, blurs walls and people alike, so shapes cannot be told apart)",
+        lo=0.5, hi=20.0,
+    )
     min_height: float = option(1.0, "metres: shortest person (top of the cluster above the floor)", lo=0.3, hi=2.5)
     max_height: float = option(2.3, "metres: tallest person", lo=0.5, hi=3.5)
     min_width: float = option(0.15, "metres: narrowest person (largest horizontal extent)", lo=0.0, hi=2.0)

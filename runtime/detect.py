@@ -398,6 +398,8 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         inside = chosen[inverse]
         raw = keep[inside]
         cl = voxels[sel_vox]
+        if np.linalg.norm(cl.mean(axis=0)[:2] - origin[:2]) > config.max_distance:
+            continue  # too far for the shape tests to mean anything
         if config.reject_objects:
             if stands_on_something(pts[keep], origin, inside, config.max_float):
                 continue  # floating on a pot, a stem or a pole: an object on a stand

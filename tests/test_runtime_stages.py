@@ -1,5 +1,7 @@
 """Runtime stages on hand-made inputs with known answers."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -83,6 +85,16 @@ def test_tall_box_alone_is_no_person(cfg):
     for size in [(0.5, 0.5, 1.8), (0.3, 0.3, 1.7), (0.6, 0.4, 1.5)]:
         cloud, _, _ = _cloud(Scene(boxes=[Box(0.0, 0.0, size, 30.0)]), rig.cameras[0], cfg)
         assert detect_people(cloud, cfg.detect) == []
+
+
+def test_person_beyond_max_distance_is_not_detected(cfg):
+    rig = ring_rig(1)
+    cam_xy = rig.cameras[0].world_from_camera[:2, 3]
+    cloud, _, _ = _cloud(Scene(people=[Mannequin(0.0, 0.0, 0.0)]), rig.cameras[0], cfg)
+    distance = float(np.linalg.norm(cam_xy))
+    assert len(detect_people(cloud, cfg.detect)) == 1
+    near = dataclasses.replace(cfg.detect, max_distance=distance - 0.5)
+    assert detect_people(cloud, near) == []
 
 
 def test_two_people_0_6_m_apart_are_two(cfg):

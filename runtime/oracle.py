@@ -1,0 +1,208 @@
+"""A ground-truth part classifier: an analysis and test tool, not part of the runtime.
+
+:class:`OracleClassifier` has the runtime's classifier interface
+(:class:`runtime.classify.PartClassifierLike`) but labels pixels with the
+ground-truth part of the body surface they show: each requested pixel is
+back-projected with the pose of the view it belongs to, and takes the part of
+the nearest labelled point of the true posed bodies (``synth.record``'s
+``PosedBody`` meshes: face centres with their face parts). Running the
+pipeline with it measures the error floor of everything downstream of
+classification (frontalization, virtual view, joint extraction), independent
+of the forest.
+
+The classifier contract carries no camera pose, so the oracle must be told
+the view and the frame: :func:`attach` wraps a :class:`runtime.tracker.Tracker`
+instance so that before each classification the oracle learns the virtual
+camera pose the tracker chose (``runtime.frontalize.frontalize`` on the same
+inputs, the function the tracker itself calls) and, on each ``process``,
+the frame's bodies; ``single_raw`` trackers classify the reference camera's
+raw image, whose pose is the camera's. :func:`oracle_tracker` builds such a
+tracker for a recording written by ``synth record``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from depthskel.camera import Intrinsics, transform_points
+from depthskel.errors import DataError, check_shape
+from depthskel.parts import N_PARTS
+
+DEFAULT_TRAINING_VIEW = {
+    "distance_m": 3.13,
+    "camera_height_m": 1.72,
+    "pitch_deg": 12.9,
+    "intrinsics": {"fx": 525.0, "fy": 525.0, "cx": 319.5, "cy": 239.5, "width": 640, "height": 480},
+}
+"""The training view of the forests made by ``forest train`` on ``synth generate``'s
+default views (medians read from a trained model's metadata), used when none is given."""
+
+FAR_DISTANCE = 0.1
+"""metres: a pixel farther than this from every true body surface (floor or
+clutter left in the view) is still given its nearest part, but with a flat
+probability; :attr:`OracleClassifier.last_distances` lets analyses count them."""
+
+CONFIDENT_PROB = 1.0
+"""Probability of the true part for pixels on a body surface."""
+
+
+class OracleClassifier:
+    """Labels pixels with the ground-truth part of the nearest true body surface point.
+
+    Parameters
+    ----------
+    intrinsics : Intrinsics
+        Of the images :meth:`predict` is given (the virtual camera's).
+    training_view : dict, optional
+        Returned as :attr:`training_view` so the tracker places its virtual
+        camera as for the real forest (default :data:`DEFAULT_TRAINING_VIEW`).
+
+    Attributes
+    ----------
+    world_from_view : (4, 4) float64 or None
+        Pose of the camera of the next :meth:`predict` image; set by
+        :func:`attach` (or by hand).
+    last_distances : (n,) float64, metres
+        Distance of each pixel of the last :meth:`predict` to the surface
+        point that labelled it (a check that the pose was right).
+    """
+
+    def __init__(self, intrinsics: Intrinsics, training_view: dict | None = None):
+        self.intrinsics = intrinsics
+        self.training_view = dict(training_view or DEFAULT_TRAINING_VIEW)
+        self.world_from_view: np.ndarray | None = None
+        self.last_distances = np.zeros(0)
+        self._tree: cKDTree | None = None
+        self._parts = np.zeros(0, np.uint8)
+
+    def set_bodies(self, bodies) -> None:
+        """The true posed bodies of the current frame (objects with vertices, faces, face_parts)."""
+        centres, parts = [], []
+        for b in bodies:
+            v = np.asarray(b.vertices, dtype=np.float64)
+            f = np.asarray(b.faces, dtype=np.int64)
+            centres.append(v[f].mean(axis=1))
+            parts.append(np.asarray(b.face_parts, dtype=np.uint8))
+        if not centres:
+            self._tree, self._parts = None, np.zeros(0, np.uint8)
+            return
+        self._tree = cKDTree(np.concatenate(centres))
+        self._parts = np.concatenate(parts)
+
+    def predict(self, depth: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth labels of pixels of a depth image seen from :attr:`world_from_view`.
+
+        Parameters
+        ----------
+        depth : (h, w) float32, metres, 0 = none
+        pixels : (n, 2) int64, (row, col)
+
+        Returns
+        -------
+        labels : (n,) uint8, part ids 1..24
+        probs : (n, 24) float32, one-hot on body surfaces, flat beyond :data:`FAR_DISTANCE`
+        """
+        check_shape("depth", depth, (None, None))
+        check_shape("pixels", pixels, (None, 2))
+        if self._tree is None or self.world_from_view is None:
+            raise DataError("oracle: predict before set_bodies and world_from_view (use runtime.oracle.attach)")
+        intr = self.intrinsics
+        z = depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
+        cam = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
+        dist, idx = self._tree.query(transform_points(self.world_from_view, cam))
+        labels = self._parts[idx]
+        probs = np.full((len(pixels), N_PARTS), 1.0 / N_PARTS, np.float32)
+        near = dist <= FAR_DISTANCE
+        probs[near] = (1.0 - CONFIDENT_PROB) / (N_PARTS - 1)
+        probs[np.nonzero(near)[0], labels[near].astype(np.int64) - 1] = CONFIDENT_PROB
+        self.last_distances = dist
+        return labels.astype(np.uint8), probs
+
+
+def attach(tracker, oracle: OracleClassifier, bodies_of_frame) -> None:
+    """Make ``tracker`` (a :class:`runtime.tracker.Tracker` using ``oracle``) tell it views and frames.
+
+    Wraps this one instance's ``process`` (sets the frame's bodies from
+    ``bodies_of_frame(frame_index)`` and, for ``single_raw``, the reference
+    camera's pose) and ``_render_and_classify`` (sets the virtual camera pose
+    from the same ``frontalize`` call the tracker makes).
+    """
+    from runtime.frontalize import frontalize
+
+    if tracker.classifier is not oracle:
+        raise ValueError("attach: the tracker does not use this oracle as its classifier")
+    process, render_and_classify = tracker.process, tracker._render_and_classify
+
+    def process_with_bodies(depth_by_camera, frame_index, time):
+        oracle.set_bodies(bodies_of_frame(frame_index))
+        if tracker.config.method == "single_raw":
+            oracle.world_from_view = tracker.rig.camera(tracker.cameras[0]).world_from_camera
+            oracle.intrinsics = tracker.rig.camera(tracker.cameras[0]).intrinsics
+        return process(depth_by_camera, frame_index, time)
+
+    def render_and_classify_with_pose(person, facing):
+        oracle.world_from_view = frontalize(person.cloud, facing, tracker.training_view).world_from_virtual
+        oracle.intrinsics = tracker.virtual_intrinsics
+        return render_and_classify(person, facing)
+
+    tracker.process = process_with_bodies
+    tracker._render_and_classify = render_and_classify_with_pose
+
+
+class SceneBodies:
+    """The true posed bodies of each frame of a ``synth record`` recording (posed once per frame, cached).
+
+    Parameters
+    ----------
+    recording : path of the recording folder (its ``config.toml`` rebuilds the scene)
+    """
+
+    def __init__(self, recording: str | Path):
+        from depthskel import config as dconfig
+        from synth.record import CONFIG_FILE, RecordConfig, build_scene
+
+        path = Path(recording) / CONFIG_FILE
+        if not path.is_file():
+            raise DataError(f"{recording}: no {CONFIG_FILE}; the oracle needs a recording written by synth record")
+        self.config = dconfig.load(RecordConfig, path)
+        self.scene = build_scene(self.config)
+        self._frame, self._bodies = None, []
+
+    def __call__(self, frame: int) -> list:
+        if frame != self._frame:
+            self._frame, self._bodies = frame, self.scene.bodies(frame)
+        return self._bodies
+
+
+def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi_fused",
+                   training_view: dict | None = None):
+    """A tracker of ``runtime.methods.make(method)`` whose classifier is the oracle of ``recording``.
+
+    Parameters
+    ----------
+    rig : Rig, the recording's rig (``depthskel.rig.Recording(recording).rig``)
+    recording : path of a ``synth record`` recording
+    config : RuntimeConfig, optional
+    method : str, one of ``runtime.methods.METHODS``
+    training_view : dict, optional (default :data:`DEFAULT_TRAINING_VIEW`)
+
+    Returns
+    -------
+    Tracker, with ``.classifier`` the :class:`OracleClassifier`
+    """
+    from runtime import methods
+
+    oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view)
+    tracker = methods.make(method, rig, oracle, config)
+    attach(tracker, oracle, SceneBodies(recording))
+    return tracker
+
+
+def with_intrinsics(view: dict, intrinsics: Intrinsics) -> dict:
+    """A training view dict with other intrinsics (e.g. a 160x120 test rig's)."""
+    i = intrinsics
+    return {**view, "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy, "width": i.width,
+                                   "height": i.height}}

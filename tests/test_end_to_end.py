@@ -1,0 +1,68 @@
+"""End to end: a two-camera synthetic recording through `runtime track` with the shipped model.
+
+The recording is made here from code (procedural body, floor, a wall and a
+clutter object, Kinect v1 noise); nothing outside the repository is read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depthskel import config
+from depthskel.skeletons import read_skeletons
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "forest.onnx"
+FRAMES = 12
+MAX_MEAN_ERROR_M = 0.15
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    from synth import record
+
+    cfg = config.load(
+        record.RecordConfig,
+        None,
+        {
+            "seed": 5_950_000,
+            "seed_range": [5_950_000, 5_950_999],
+            "frames": FRAMES,
+            "fps": 15.0,
+            "cameras.count": 2,
+            "people.count": 1,
+            "people.motions": ["walk", "arms", "still"],
+            "people.motion_weights": [1.0, 1.0, 1.0],
+            "room.walls": 2,
+            "room.clutter": ["plant"],
+        },
+    )
+    out = tmp_path_factory.mktemp("e2e") / "rec"
+    record.main(cfg, out, progress=False)
+    return out
+
+
+def test_track_recording_with_shipped_model(recording, tmp_path):
+    from runtime import track
+    from runtime.config import RuntimeConfig
+
+    assert MODEL.is_file(), "models/forest.onnx is the shipped model; `make model` rebuilds it"
+    # Report a person from its first frame so every frame can be checked.
+    cfg = config.load(
+        RuntimeConfig, None, {"recording": str(recording), "out": str(tmp_path), "track.birth_hits": 1}
+    )
+    result = track.main(cfg)
+    pred = read_skeletons(result["skeletons"])
+    gt = read_skeletons(recording / "gt.jsonl")
+    assert [f.frame for f in pred] == list(range(FRAMES))
+    errors = []
+    for p, g in zip(pred, gt):
+        assert len(p.persons) == 1, f"frame {p.frame}: {len(p.persons)} persons"
+        joints = p.persons[0].joints
+        assert np.isfinite(joints).all(), f"frame {p.frame}: null joints"
+        errors.append(np.linalg.norm(joints - g.persons[0].joints, axis=1))
+    mean_error = float(np.mean(errors))
+    assert mean_error < MAX_MEAN_ERROR_M, f"mean joint error {mean_error:.3f} m"
