@@ -12,7 +12,9 @@ expected one. Joints then follow the paper's rules:
 - neck: the lower half of the neck blob (the joint is at its base);
 - shoulders: the shoulder blob, else the top of the chest blob within
   ``shoulder_band`` (the paper's rule, whose part set has no shoulder part);
-- hips: the lowest part of the hip blob (within ``hip_band`` of its bottom);
+- hips: the slice of the hip blob within ``hip_band`` of its median height
+  (our hip part is the torso below the navel, whose middle is level with
+  the femoral heads; the paper's "lower part" rule puts them 10 cm low);
 - elbows without an elbow blob: the upper-arm point farthest from the shoulder;
 - wrists / ankles: the end of the hand / foot blob nearest the forearm / shin
   (else the far end of the forearm / shin);
@@ -88,6 +90,9 @@ JOINT_DEPTH_OFFSET: dict[str, float] = {
 """metres at :data:`REFERENCE_HEIGHT`: how far a joint centre lies behind the
 visible surface along the view ray (about half the limb's thickness)."""
 
+BLOB_GAP_CELLS = 1
+"""Empty grid cells a part's blob may bridge (with the 4 cm cell: gaps up to 8 cm)."""
+
 FALLBACK_CONFIDENCE = 0.5
 """Factor on the confidence of a joint estimated by a fallback rule."""
 
@@ -145,7 +150,12 @@ def part_blobs(
         ijk = np.floor((points[idx] - points[idx].min(axis=0)) / cell).astype(np.int64)
         grid = np.zeros(ijk.max(axis=0) + 1, dtype=bool)
         grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-        lab, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+        # Label the grid grown by BLOB_GAP_CELLS, read back on the occupied
+        # cells: pieces of one part split by a narrow gap (a shin broken by a
+        # skirt hem, a self-occlusion shadow) stay one blob.
+        cube = np.ones((3, 3, 3), dtype=bool)
+        grown = ndimage.binary_dilation(grid, cube, iterations=BLOB_GAP_CELLS) if BLOB_GAP_CELLS else grid
+        lab, n = ndimage.label(grown, structure=cube)
         comp = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]] - 1
         blobs = []
         for c in range(n):
@@ -168,6 +178,21 @@ def _tree() -> dict[int, list[tuple[int, float]]]:
 _ADJ = _tree()
 
 
+def _best_blob(cands: list[Blob], anchor: np.ndarray, expected: float, hops: int, tolerance: float) -> Blob | None:
+    """The candidate scored best by size x mean prob x agreement of its distance to ``anchor`` with ``expected``."""
+    best, best_score = None, -np.inf
+    for b in cands:
+        d = float(np.linalg.norm(b.centroid - anchor))
+        if d > expected * (1 + tolerance):
+            continue
+        # one hop: the distance should match; more hops: a bent chain is shorter than the sum
+        miss = abs(d - expected) if hops == 1 else max(0.0, d - expected)
+        score = b.size * b.mean_prob * np.exp(-0.5 * (miss / (LENGTH_SPREAD * expected)) ** 2)
+        if score > best_score:
+            best, best_score = b, score
+    return best
+
+
 def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -> dict[int, Blob]:
     """One blob per part, chosen along the part tree.
 
@@ -176,6 +201,9 @@ def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -
     already-chosen part of the tree agrees best with the expected length
     (the sum of the tree's lengths between them when parts in between are
     missing); blobs beyond (1 + tolerance) times that length are rejected.
+    When every blob of a part is rejected against its nearest chosen part,
+    the next chosen part up the tree is tried (with the summed length), so
+    one wrongly chosen blob does not cut off the rest of its limb.
 
     Parameters
     ----------
@@ -201,20 +229,18 @@ def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -
             if nb not in blobs:
                 continue
             anchor, expected, hops = part, length, 1
-            while anchor not in chosen:
+            best = None
+            while best is None and anchor != -1:
+                while anchor != -1 and anchor not in chosen:
+                    up, up_len = parent[anchor]
+                    anchor, expected, hops = up, expected + up_len, hops + 1
+                if anchor == -1:
+                    break
+                best = _best_blob(blobs[nb], chosen[anchor].centroid, expected * scale, hops, tolerance)
+                # none fits the nearest chosen part (itself a wrong blob, e.g. the
+                # surface of a skirt labelled shin): try the next one up the tree
                 up, up_len = parent[anchor]
                 anchor, expected, hops = up, expected + up_len, hops + 1
-            expected *= scale
-            best, best_score = None, -np.inf
-            for b in blobs[nb]:
-                d = float(np.linalg.norm(b.centroid - chosen[anchor].centroid))
-                if d > expected * (1 + tolerance):
-                    continue
-                # one hop: the distance should match; more hops: a bent chain is shorter than the sum
-                miss = abs(d - expected) if hops == 1 else max(0.0, d - expected)
-                score = b.size * b.mean_prob * np.exp(-0.5 * (miss / (LENGTH_SPREAD * expected)) ** 2)
-                if score > best_score:
-                    best, best_score = b, score
             if best is not None:
                 chosen[nb] = best
     return chosen
@@ -308,8 +334,14 @@ def extract_joints(
                       FALLBACK_CONFIDENCE * _conf(b, full))
         if (b := get(f"hip_{side}")) is not None:
             p = pts(b)
-            bottom = np.percentile(p[:, 2], 5)
-            set_joint(f"hip_{side}", p[p[:, 2] <= bottom + config.hip_band * scale].mean(axis=0), _conf(b, full))
+            # The femoral heads lie level with the middle of our hip part (the
+            # torso from the navel down), not its bottom as in the paper's part
+            # set: measured with runtime.oracle, the lowest-8-cm rule put them
+            # 10 cm low. A slice about the median height keeps a skirt or a
+            # hand labelled hip from pulling the joint up or down.
+            mid = np.median(p[:, 2])
+            band = np.abs(p[:, 2] - mid) <= config.hip_band * scale
+            set_joint(f"hip_{side}", p[band].mean(axis=0), _conf(b, full))
         shoulder = joints[JOINT_IDS[f"shoulder_{side}"]]
         if (b := get(f"elbow_{side}")) is not None:
             set_joint(f"elbow_{side}", b.centroid, _conf(b, full))

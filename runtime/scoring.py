@@ -79,7 +79,10 @@ def yaw_bin_labels(edges) -> list[str]:
 
 
 def person_floor_position(joints: np.ndarray) -> np.ndarray:
-    """Floor-plane position of a skeleton: its torso, else the mean of its joints.
+    """Floor-plane position of a skeleton: its torso, else its neck, else the mean of its joints.
+
+    Used to match people (scoring, skeleton-level fusion) and to measure
+    their yaw to a camera.
 
     Parameters
     ----------
@@ -90,8 +93,9 @@ def person_floor_position(joints: np.ndarray) -> np.ndarray:
     (2,) float64, metres, world x and y; NaN if no joint is finite
     """
     check_shape("joints", joints, (N_JOINTS, 3))
-    if np.all(np.isfinite(joints[_TORSO])):
-        return joints[_TORSO, :2].astype(np.float64)
+    for j in (JOINT_IDS["torso"], JOINT_IDS["neck"]):
+        if np.all(np.isfinite(joints[j])):
+            return joints[j, :2].astype(np.float64)
     ok = np.isfinite(joints).all(axis=1)
     if not ok.any():
         return np.full(2, np.nan)

@@ -37,6 +37,7 @@ from runtime import methods
 from runtime.classify import PartClassifierLike
 from runtime.config import RuntimeConfig
 from runtime.fuse import associate
+from runtime.scoring import person_floor_position
 from runtime.timing import StageTimes
 from runtime.tracker import TrackSet, Tracker
 
@@ -60,8 +61,6 @@ confident one is kept)."""
 TIE_RTOL = 1e-9
 """Relative tolerance on the cumulative weight for a tie at the weighted median."""
 
-_TORSO = JOINT_IDS["torso"]
-_NECK = JOINT_IDS["neck"]
 
 
 @dataclass
@@ -162,25 +161,6 @@ def fuse_joint_estimates(
     return fused, fused_conf
 
 
-def skeleton_floor_position(joints: np.ndarray) -> np.ndarray:
-    """Floor position of a skeleton for association: torso, else neck, else mean of the joints.
-
-    Parameters
-    ----------
-    joints : (15, 3) float64, metres, world frame; NaN rows are missing joints
-
-    Returns
-    -------
-    (2,) float64, metres, world x and y; NaN if no joint is finite
-    """
-    check_shape("joints", joints, (N_JOINTS, 3))
-    for j in (_TORSO, _NECK):
-        if np.all(np.isfinite(joints[j])):
-            return joints[j, :2].astype(np.float64)
-    ok = np.isfinite(joints).all(axis=1)
-    return joints[ok, :2].mean(axis=0) if ok.any() else np.full(2, np.nan)
-
-
 @dataclass
 class CameraSkeleton:
     """One camera's untracked skeleton of one person in one frame.
@@ -199,7 +179,7 @@ class CameraSkeleton:
     @property
     def floor_xy(self) -> np.ndarray:
         """(2,) float64, metres (what ``runtime.fuse.associate`` matches on)."""
-        return skeleton_floor_position(self.joints)
+        return person_floor_position(self.joints)
 
 
 def fuse_frame(
@@ -297,7 +277,7 @@ class SkeletonFusionTracker:
             self.last_fused = fuse_frame(skeletons, self.order, self.fusion)
         persons = []
         with self.times("track"):
-            positions = np.array([skeleton_floor_position(j) for j, _, _ in self.last_fused]).reshape(-1, 2)
+            positions = np.array([person_floor_position(j) for j, _, _ in self.last_fused]).reshape(-1, 2)
             tracks = self.tracks.step(positions, dt)
             for track, (joints, conf, _) in zip(tracks, self.last_fused):
                 smooth, sconf = track.joints.update(joints, conf, dt)
