@@ -167,7 +167,7 @@ class JointsConfig:
                                    lo=0.05, hi=5.0)
     shoulder_band: float = option(0.10, "metres: shoulders from the top of the chest blob within this (fallback)",
                                   lo=0.01, hi=0.5)
-    hip_band: float = option(0.08, "metres: hips from the lowest part of the hip blob within this", lo=0.01, hi=0.5)
+    hip_band: float = option(0.08, "metres: hips from the slice of the hip blob within this of its median height", lo=0.01, hi=0.5)
     end_fraction: float = option(0.2, "fraction of a hand/foot blob nearest the forearm/shin taken as its end",
                                  lo=0.01, hi=1.0)
     push_inside: bool = option(True, "push surface centroids along the view ray to joint centres")

@@ -78,17 +78,26 @@ LENGTH_SPREAD = 0.35
 """Relative spread of a neighbour's distance around its expected length (score weight)."""
 
 JOINT_DEPTH_OFFSET: dict[str, float] = {
-    "head": 0.08,
-    "neck": 0.05,
-    "shoulder": 0.05,
-    "elbow": 0.035,
-    "wrist": 0.025,
+    "head": 0.0,
+    "neck": 0.04,
+    "shoulder": 0.04,
+    "elbow": 0.015,
+    "wrist": 0.01,
     "hip": 0.07,
     "knee": 0.05,
-    "ankle": 0.035,
+    "ankle": 0.0,
 }
 """metres at :data:`REFERENCE_HEIGHT`: how far a joint centre lies behind the
-visible surface along the view ray (about half the limb's thickness)."""
+estimate from the visible surface along the view ray. Set from the mean depth
+error of each joint with ground-truth labels (``runtime.oracle``, four
+recordings): less than half a limb's thickness, because fused clouds show
+the sides of limbs too. The head is placed by a sphere fit instead (0)."""
+
+HEAD_RADIUS = 0.095
+"""metres at :data:`REFERENCE_HEIGHT`: radius of the sphere fitted to the head blob."""
+
+SPHERE_ITERATIONS = 5
+"""Gauss-Newton steps of the head's sphere fit."""
 
 BLOB_GAP_CELLS = 1
 """Empty grid cells a part's blob may bridge (with the 4 cm cell: gaps up to 8 cm)."""
@@ -246,6 +255,38 @@ def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -
     return chosen
 
 
+def fit_sphere_centre(points: np.ndarray, radius: float, view_origin: np.ndarray) -> np.ndarray:
+    """Centre of the sphere of known radius that best fits surface points.
+
+    The head blob of a fused cloud is the face plus the top of the skull seen
+    by high cameras, so neither its centroid nor the centroid pushed along the
+    ray is the head's centre; a sphere fit is, whatever part of it is seen.
+
+    Parameters
+    ----------
+    points : (k, 3) float, metres
+    radius : float, metres
+    view_origin : (3,) float, metres: the fit starts behind the centroid, away from it
+
+    Returns
+    -------
+    centre : (3,) float64, metres
+    """
+    check_shape("points", points, (None, 3))
+    c = points.mean(axis=0)
+    ray = c - np.asarray(view_origin, dtype=np.float64)
+    c = c + 0.5 * radius * ray / max(np.linalg.norm(ray), 1e-9)
+    for _ in range(SPHERE_ITERATIONS):
+        d = points - c
+        r = np.linalg.norm(d, axis=1)
+        r = np.maximum(r, 1e-9)
+        jac = -d / r[:, None]  # d|p - c| / dc
+        res = r - radius
+        step, *_ = np.linalg.lstsq(jac, -res, rcond=None)
+        c = c + step
+    return c
+
+
 def _conf(blob: Blob, full: int) -> float:
     return float(np.clip(blob.mean_prob * min(1.0, blob.size / full), 0.0, 1.0))
 
@@ -321,7 +362,7 @@ def extract_joints(
         return p[np.argsort(-d)[:k]].mean(axis=0)
 
     if (b := get("head")) is not None:
-        set_joint("head", b.centroid, _conf(b, full))
+        set_joint("head", fit_sphere_centre(pts(b), HEAD_RADIUS * scale, view_origin), _conf(b, full))
     if (b := get("neck")) is not None:
         p = pts(b)
         set_joint("neck", p[p[:, 2] <= np.median(p[:, 2])].mean(axis=0), _conf(b, full))

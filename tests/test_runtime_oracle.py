@@ -1,0 +1,90 @@
+"""The error floor of frontalization, virtual view and joint extraction, with ground-truth part labels.
+
+:mod:`runtime.oracle` labels the virtual view's pixels with the true part of
+the body surface they show, so what is left of the joint error is the
+pipeline's own (detection, fusion, frontalization, virtual view, joint rules).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from depthskel.joints import TABLE1_GROUPS
+from depthskel.rig import Recording
+from depthskel.skeletons import read_skeletons
+
+pytest.importorskip("pyrender")
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "configs" / "record" / "tiny.toml"
+
+# Measured on the tiny recording (seed 5900000, 4 frames, 160x120, 2 cameras,
+# every pixel used; mean error of the raw per-frame joints of the view nearest
+# the true person), in mm: head 115, neck 39, shoulder 74, elbow 41, wrist 158,
+# hip 70, knee 52, ankle 53, torso 29, overall 69, 97 % of joints estimated.
+# Bounds: 1.5 x those + 30 mm.
+GROUP_BOUND_MM = {
+    "head": 205.0, "neck": 90.0, "shoulder": 140.0, "elbow": 95.0, "wrist": 270.0,
+    "hip": 135.0, "knee": 110.0, "ankle": 110.0, "torso": 75.0,
+}
+OVERALL_BOUND_MM = 135.0
+MIN_ESTIMATED = 0.85
+"""Fraction of joints estimated (measured 0.97)."""
+
+
+@pytest.fixture(scope="module")
+def tiny_recording(tmp_path_factory):
+    from synth.record import main as record
+
+    return record(str(TINY), tmp_path_factory.mktemp("tiny") / "rec", progress=False)
+
+
+def test_oracle_floor_on_tiny_recording(tiny_recording):
+    from depthskel.config import load
+    from runtime.config import RuntimeConfig
+    from runtime.oracle import OracleClassifier, oracle_tracker
+
+    rec = Recording(tiny_recording)
+    # 160x120 images: every pixel, or the person is too sparse to detect
+    cfg = load(RuntimeConfig, None, {"cloud.pixel_stride": 1, "classify.stride": 1})
+    tracker = oracle_tracker(rec.rig, tiny_recording, cfg)
+    assert isinstance(tracker.classifier, OracleClassifier)
+    gt = {f.frame: f for f in read_skeletons(Path(tiny_recording) / "gt.jsonl")}
+    errors = []
+    for i in range(len(rec)):
+        tracker.process(rec.frame(i, tracker.cameras), i, i / rec.rig.fps)
+        truth = np.asarray(gt[i].persons[0].joints, dtype=np.float64)
+        views = [v for v in tracker.last_views if np.isfinite(v.joints).any()]
+        assert views, f"frame {i}: no person seen"
+        best = min(views, key=lambda v: np.linalg.norm(np.nanmean(v.joints[:, :2], axis=0) - truth[2, :2]))
+        errors.append(np.linalg.norm(best.joints - truth, axis=1))
+    err = np.array(errors) * 1000
+    assert np.isfinite(err).mean() >= MIN_ESTIMATED, "too many joints missing with true labels"
+    for group, idx in TABLE1_GROUPS.items():
+        e = err[:, list(idx)]
+        assert np.nanmean(e) < GROUP_BOUND_MM[group], f"{group}: {np.nanmean(e):.0f} mm"
+    assert np.nanmean(err) < OVERALL_BOUND_MM
+
+
+def test_oracle_labels_are_the_true_parts():
+    """A hand-made 'body' of two labelled faces: pixels take the part of the nearest face."""
+    from types import SimpleNamespace
+
+    from depthskel.camera import KINECT_V1, world_from_camera_look_at
+    from runtime.oracle import OracleClassifier
+
+    verts = np.array([[2.0, -0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8],   # face 0 at y < 0
+                      [2.0, 0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8]])   # face 1 at y > 0
+    body = SimpleNamespace(vertices=verts, faces=np.array([[0, 1, 2], [3, 4, 5]]), face_parts=np.array([5, 6], np.uint8))
+    oracle = OracleClassifier(KINECT_V1)
+    oracle.set_bodies([body])
+    oracle.world_from_view = world_from_camera_look_at(np.array([0.0, 0.0, 1.0]), np.array([2.0, 0.0, 1.0]))
+    depth = np.full((KINECT_V1.height, KINECT_V1.width), 2.0, np.float32)
+    # camera looks along +x: world -y (face 0) is image right, +y (face 1) image left
+    pixels = np.array([[240, 380], [240, 260]])
+    labels, probs = oracle.predict(depth, pixels)
+    assert labels.tolist() == [5, 6]
+    assert probs.shape == (2, 24) and np.allclose(probs.sum(axis=1), 1.0)
