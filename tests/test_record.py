@@ -60,7 +60,7 @@ def test_suite_configs_load_and_keep_seeds_apart():
         cfg = dconfig.load(record.RecordConfig, path)
         assert cfg.seed >= record.RECORDING_SEED_MIN > record.TRAINING_SEED_LIMIT
         assert cfg.seed_range[0] <= cfg.seed <= cfg.seed_range[1]
-        if path.stem != "tiny":
+        if path.stem not in ("tiny", "demo"):  # the evaluation suite's recordings
             assert 60 <= cfg.frames <= 90 and 15 <= cfg.fps <= 30
     series = [dconfig.load(record.RecordConfig, CONFIGS / f"cameras_{n}.toml") for n in (1, 2, 3, 4)]
     assert [c.cameras.count for c in series] == [1, 2, 3, 4]
