@@ -73,9 +73,10 @@ class DetectConfig:
     )
     min_torso_width: float = option(0.15, "metres: narrowest torso slice (rejects poles and stands)", lo=0.0, hi=1.0)
     min_leg_width: float = option(
-        0.0, "metres: a slice between 0.3 m and 45 % of the head's height narrower than this is a stem or "
-        "a pole (plants, coat stands), not a leg (0: off; 0.07 rejects coat stands but also people whose "
-        "far leg is hidden)", lo=0.0, hi=0.5,
+        0.04, "metres: a slice between 0.3 m and 45 % of the head's height narrower than this is a stem or "
+        "a pole (plants, coat stands), not a leg (0: off; over the suite recordings 0.04 cut coat-stand "
+        "detections from 19 to 6 per 190 camera-frames for 95.2 -> 93.6 % recall; 0.07 costs more recall)",
+        lo=0.0, hi=0.5,
     )
     max_float: float = option(
         0.3, "metres: a cluster whose bottom is higher than this above the floor, carried by points below it "
