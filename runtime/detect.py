@@ -387,7 +387,14 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         vox = voxels[members]
         if vox[:, 2].max() < config.min_height:
             continue
-        groups, descs = _split_until_people(vox, find_heads(vox, config), config)
+        heads = find_heads(vox, config)
+        # A head above the tallest person (a wall's or a shelf's top edge) can
+        # never pass the height test, and its voxels would only make the part
+        # they join too tall: drop it before the costly shape tests.
+        heads = heads[heads[:, 2] <= config.max_height]
+        if not len(heads):
+            continue
+        groups, descs = _split_until_people(vox, heads, config)
         people.extend((members[g], d) for g, d in zip(groups, descs))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     out: list[Detection] = []
