@@ -6,25 +6,14 @@ Run: ``.venv/bin/python benchmarks/bench_body.py [--builds N] [--poses N]``
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
-import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 
+from depthskel.provenance import machine_line
 from synth.body import BodyModel, sample_shape
 from synth.pose import sample_pose
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).resolve().parent.parent, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv=None) -> None:
@@ -33,8 +22,7 @@ def main(argv=None) -> None:
     ap.add_argument("--poses", type=int, default=200, help="poses per body")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    print(f"machine: {platform.platform()} | {platform.processor() or platform.machine()} | "
-          f"cpus {os.cpu_count()} | python {platform.python_version()} | commit {_commit()}")
+    print(machine_line())
     rng = np.random.default_rng(args.seed)
     BodyModel(sample_shape(rng))  # warm-up (imports, caches)
     build_ms, pose_ms, sample_ms, faces = [], [], [], []

@@ -12,15 +12,13 @@ shipped model's node count is what matters for speed).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from depthskel.provenance import machine_line
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_MS = 25.0
@@ -96,13 +94,8 @@ def main(argv=None) -> None:
         cpu.append(time.process_time() - c0)
     times = np.asarray(times) * 1e3
     cpu = np.asarray(cpu) * 1e3
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True).stdout.strip()
-    except OSError:
-        commit = "?"
     meta = clf.metadata
-    print(f"machine: {platform.platform()}, {os.cpu_count()} cpus, python {sys.version.split()[0]}; commit {commit}")
+    print(machine_line())
     print(f"model: {model} ({model.stat().st_size / 2**20:.1f} MB, {meta.get('n_trees')} trees, depth "
           f"{meta.get('depth')}, {int(meta.get('n_nodes', 0)):,} nodes)")
     print(f"frame: 640x480, {source}, {len(pixels):,} foreground pixels")

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from depthskel.config import load
+from depthskel.provenance import machine_line
 from depthskel.rig import Recording
 from runtime.classify import DEFAULT_MODEL, load_classifier
 from runtime.config import RuntimeConfig
@@ -31,14 +30,6 @@ from runtime.timing import StageTimes
 from runtime.tracker import Tracker
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def make_recording(folder: Path, frames: int) -> Path:
@@ -75,9 +66,8 @@ def main(argv=None) -> None:
         classifier, kind = load_classifier(args.model), f"forest {args.model}"
     else:
         classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cpus, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
-    print(f"commit: {_commit()}   classifier: {kind}")
+    print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
+    print(f"classifier: {kind}")
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recording(make_recording(Path(tmp) / "rec", args.frames))
         import time

@@ -19,24 +19,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import resource
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def git_commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv=None) -> int:
@@ -57,6 +45,7 @@ def main(argv=None) -> int:
     import synth.render  # noqa: F401  (sets the rendering environment defaults)
     from synth import generate
     from depthskel.io import npz_bytes
+    from depthskel.provenance import machine_line, peak_memory_mb
     from synth.body import BodyModel, sample_shape
     from synth.noise import apply_noise
     from synth.pose import sample_pose
@@ -64,8 +53,7 @@ def main(argv=None) -> int:
 
     cfg = cfglib.load(generate.SynthConfig, ROOT / "configs" / "synth" / "default.toml", {"noise.model": args.noise})
     intr = cfg.camera.intrinsics()
-    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
-    print(f"python {platform.python_version()}, numpy {np.__version__}, commit {git_commit()}")
+    print(machine_line() + f", numpy {np.__version__}")
     print(
         f"config: {intr.width}x{intr.height}, noise {cfg.noise.model}, images_per_body {cfg.bodies.images_per_body}, "
         f"views_per_pose {cfg.bodies.views_per_pose}, zlib level {cfg.output.compress_level}, "
@@ -127,7 +115,7 @@ def main(argv=None) -> int:
     print("per image, median CPU ms: " + ", ".join(f"{k} {1e3 * statistics.median(v):.1f}" for k, v in stages.items())
           + f", compression {1e3 * t_zip:.1f}, body build {1e3 * t_build:.0f} once per {cfg.bodies.images_per_body} images "
           f"({1e3 * t_build / cfg.bodies.images_per_body:.1f} per image)")
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak = peak_memory_mb()["self"]
     print(f"peak memory (ru_maxrss): {peak:.0f} MB")
     return 0
 

@@ -86,10 +86,31 @@ def points_from_depth(depth: np.ndarray, intr: Intrinsics) -> tuple[np.ndarray, 
     """
     check_shape("depth", depth, (intr.height, intr.width))
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
+    pixels = np.stack([rows, cols], axis=1).astype(np.int64)
+    return points_from_pixels(depth, pixels, intr), pixels
+
+
+def points_from_pixels(depth: np.ndarray, pixels: np.ndarray, intr: Intrinsics) -> np.ndarray:
+    """Back-project chosen pixels of a depth image (equation 1 of the paper).
+
+    This is the one place the pinhole back-projection is written.
+
+    Parameters
+    ----------
+    depth : (h, w) float, metres
+    pixels : (n, 2) int, (row, col) inside the image
+    intr : Intrinsics
+
+    Returns
+    -------
+    points : (n, 3) float64, metres, camera frame
+    """
+    check_shape("pixels", pixels, (None, 2))
+    rows, cols = pixels[:, 0], pixels[:, 1]
     z = depth[rows, cols].astype(np.float64)
     x = (cols - intr.cx) * z / intr.fx
     y = (rows - intr.cy) * z / intr.fy
-    return np.stack([x, y, z], axis=1), np.stack([rows, cols], axis=1).astype(np.int64)
+    return np.stack([x, y, z], axis=1)
 
 
 def project(points: np.ndarray, intr: Intrinsics) -> np.ndarray:

@@ -58,6 +58,43 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def manifest(image_shape, depth_scale: float, seed: int, images: int, shards: list[dict], config: dict,
+             **extra) -> dict:
+    """The contents of ``manifest.json``: the keys every dataset carries, then ``extra``.
+
+    Parameters
+    ----------
+    image_shape : (h, w) int
+    depth_scale : float, metres per depth unit
+    seed : int
+        Root seed of the generator.
+    images : int
+        Images the dataset is meant to hold (it is complete when its shards hold them all).
+    shards : list of dict
+        One ``{"name", "images", "sha256", ...}`` entry per finished shard.
+    config : dict
+        The resolved generator configuration.
+    """
+    from depthskel import __version__
+    from depthskel.parts import PART_NAMES
+
+    shards = sorted(shards, key=lambda e: e["name"])
+    return {
+        "format": FORMAT,
+        "image_shape": [int(v) for v in image_shape],
+        "depth_scale": float(depth_scale),
+        "seed": int(seed),
+        "images": int(images),
+        "shards": shards,
+        "complete": sum(e["images"] for e in shards) == images,
+        "config": config,
+        "software_version": __version__,
+        "label_table": list(PART_NAMES),
+        "arrays": dict(SHARD_ARRAYS),
+        **extra,
+    }
+
+
 def validate_shard(arrays: dict, where: str) -> int:
     """Check a shard's arrays against :data:`SHARD_ARRAYS`; return its image count."""
     missing = [k for k in SHARD_ARRAYS if k not in arrays]
@@ -140,5 +177,10 @@ class Dataset:
             yield path, arrays
 
     def fingerprint(self) -> str:
-        """sha256 of the manifest file (it lists every shard's own sha256)."""
-        return file_sha256(self.folder / MANIFEST)
+        """sha256 over the names and sha256 of the dataset's shards.
+
+        It names the data, not the manifest file, so it stays the same when
+        a resumed generator rewrites the manifest's timestamps.
+        """
+        shards = [(e["name"], e.get("sha256")) for e in self.manifest.get("shards", [])]
+        return hashlib.sha256(json.dumps(shards).encode()).hexdigest()

@@ -13,3 +13,7 @@ pixel with no person. Far beyond any depth the classifier is trained on, so
 constant the same way)."""
 
 MM_PER_M = 1000.0
+
+YAW_BIN_EDGES_DEG = (0.0, 30.0, 60.0, 90.0, 180.0)
+"""degrees: edges of the |yaw relative to the camera| bins every report uses
+(frontal 0-30, then oblique 30-60, 60-90, and from behind 90-180)."""

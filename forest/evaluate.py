@@ -18,11 +18,12 @@ import numpy as np
 from depthskel.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_writable_dir
 from depthskel.parts import N_PARTS, PART_NAMES
 from depthskel.progress import bar, stopwatch, summary
+from depthskel.tolerances import YAW_BIN_EDGES_DEG
 from forest import sampling
 from forest.classifier import PartClassifier
 from forest.config import ForestConfig
 
-YAW_BINS = ((0.0, 30.0), (30.0, 60.0), (60.0, 90.0), (90.0, 180.0))
+YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:]))
 """|yaw| bins, degrees: 0 = facing the camera, 180 = back to it."""
 
 DISTANCE_BINS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, float("inf")))

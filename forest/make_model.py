@@ -22,9 +22,10 @@ import time
 from pathlib import Path
 
 from depthskel import config as dsconfig
-from depthskel.errors import ConfigError, DataError
+from depthskel.errors import ConfigError
 from depthskel.io import atomic_write_json, check_writable_dir
 from depthskel.progress import summary
+from depthskel.provenance import peak_memory_mb
 from forest import evaluate, train
 from forest.config import ForestConfig
 
@@ -48,8 +49,8 @@ def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> bool:
         return False
     from depthskel.dataset import Dataset
 
-    want = [train.content_key(Dataset(f)) for f in folders]
-    have = [d.get("content") for d in report.get("datasets", [])]
+    want = [Dataset(f).fingerprint() for f in folders]
+    have = [d.get("fingerprint") for d in report.get("datasets", [])]
     return have == want and report.get("config") == dsconfig.to_dict(config)
 
 
@@ -99,7 +100,7 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
         "report": f"{prefix}report.md",
     }
     report["make_model_time_s"] = times
-    report["peak_memory_mb"] = train.peak_memory_mb()
+    report["peak_memory_mb"] = peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
     summary(
         f"forest make-model: {out} in {times['total'] / 60:.1f} min (data {(times['generate_train'] + times['generate_heldout']) / 60:.1f}, "

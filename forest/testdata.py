@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel import __version__
 from depthskel.camera import Intrinsics
-from depthskel.dataset import FORMAT, MANIFEST, SHARD_ARRAYS, file_sha256, shard_name
+from depthskel.dataset import MANIFEST, SHARD_ARRAYS, file_sha256, shard_name
+from depthskel.dataset import manifest as dataset_manifest
 from depthskel.io import atomic_savez, atomic_write_json
 from depthskel.joints import N_JOINTS
-from depthskel.parts import PART_IDS, PART_NAMES
+from depthskel.parts import PART_IDS
 
 TINY = Intrinsics(width=160, height=120, fx=131.25, fy=131.25, cx=79.5, cy=59.5)
 """Kinect v1 at a quarter of the resolution: fast test images."""
@@ -121,20 +121,9 @@ def write_dataset(folder: str | Path, shards: list[dict[str, np.ndarray]], depth
         path = atomic_savez(folder / shard_name(k), **arrays)
         entries.append({"name": path.name, "images": int(len(arrays["depth"])), "sha256": file_sha256(path),
                         "bytes": path.stat().st_size})
-    shape = list(shards[0]["depth"].shape[1:]) if shards else [0, 0]
-    manifest = {
-        "format": FORMAT,
-        "image_shape": shape,
-        "depth_scale": depth_scale,
-        "seed": seed,
-        "images": sum(e["images"] for e in entries),
-        "shards": entries,
-        "complete": True,
-        "config": {"generator": "forest.testdata"},
-        "software_version": __version__,
-        "label_table": list(PART_NAMES),
-        "arrays": dict(SHARD_ARRAYS),
-    }
+    shape = shards[0]["depth"].shape[1:] if shards else (0, 0)
+    manifest = dataset_manifest(shape, depth_scale, seed, sum(e["images"] for e in entries), entries,
+                                {"generator": "forest.testdata"})
     atomic_write_json(folder / MANIFEST, manifest)
     return folder
 

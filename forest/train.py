@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import platform
-import resource
 import sys
 import time
 from pathlib import Path
@@ -22,6 +20,7 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir
 from depthskel.parts import N_PARTS, PART_NAMES
 from depthskel.progress import stopwatch, summary
+from depthskel.provenance import git_commit, machine, peak_memory_mb
 from forest import features, onnx_export, sampling
 from forest.config import ForestConfig
 from forest.model import PartForest
@@ -36,27 +35,6 @@ MAX_MODEL_BYTES = 40 * 1024 * 1024
 def report_path(model_path: Path) -> Path:
     """``models/NAME.onnx`` -> ``models/NAME.report.json``."""
     return model_path.with_name(model_path.stem + ".report.json")
-
-
-def content_key(dataset) -> str:
-    """sha256 over the dataset's shard names and shard hashes.
-
-    Unlike :meth:`Dataset.fingerprint` (the manifest file's hash) it does not
-    change when a generator rewrites the manifest's timestamps on resume.
-    """
-    import hashlib
-
-    shards = [(e["name"], e.get("sha256")) for e in dataset.manifest.get("shards", [])]
-    return hashlib.sha256(json.dumps(shards).encode()).hexdigest()
-
-
-def peak_memory_mb() -> dict[str, float]:
-    """Peak resident memory of this process and of its (waited-for) children, MB."""
-    to_mb = 1024.0 if sys.platform != "darwin" else 1024.0 * 1024.0  # Linux reports KB
-    return {
-        "self": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / to_mb,
-        "children": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / to_mb,
-    }
 
 
 def accuracy_figures(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
@@ -128,19 +106,6 @@ def training_view(views: dict, image_shape: tuple[int, int]) -> dict:
             "height": int(image_shape[0]),
         },
     }
-
-
-def _git_commit() -> str | None:
-    import subprocess
-
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-            cwd=Path(__file__).resolve().parent,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def main(
@@ -225,7 +190,6 @@ def main(
             {
                 "folder": str(d.folder),
                 "fingerprint": d.fingerprint(),
-                "content": content_key(d),
                 "images": d.n_images,
                 "manifest": json.loads((d.folder / "manifest.json").read_text()),
             }
@@ -247,8 +211,8 @@ def main(
         "heldout_accuracy": held,
         "train_accuracy": train_acc,
         "training_view": view,
-        "machine": {"platform": platform.platform(), "cpus": __import__("os").cpu_count()},
-        "git_commit": _git_commit(),
+        "machine": machine(),
+        "git_commit": git_commit(short=True),
     }
     key = {
         "heldout_pixel_accuracy": held["pixel_accuracy"] if held else None,

@@ -12,6 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from depthskel.camera import Intrinsics
 from depthskel.errors import DataError, check_shape
 from depthskel.parts import N_PARTS
 
@@ -88,15 +89,27 @@ def foreground_pixels(depth: np.ndarray, stride: int = 1) -> np.ndarray:
 
 
 def classify_pixels(
-    classifier: PartClassifierLike, depth: np.ndarray, pixels: np.ndarray
+    classifier: PartClassifierLike,
+    depth: np.ndarray,
+    pixels: np.ndarray,
+    world_from_view: np.ndarray | None = None,
+    intrinsics: Intrinsics | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run the classifier on some pixels, checking what it returns.
+
+    A classifier that has ``set_view(world_from_view, intrinsics)`` is told
+    where the image was seen from first (the ground-truth oracle of
+    :mod:`runtime.oracle` needs it; the forest does not).
 
     Parameters
     ----------
     classifier : PartClassifierLike
     depth : (h, w) float32, metres, 0 = no measurement
     pixels : (n, 2) int64, (row, col)
+    world_from_view : (4, 4) float64, optional
+        Pose of the (real or virtual) camera of ``depth``.
+    intrinsics : Intrinsics, optional
+        Its intrinsics.
 
     Returns
     -------
@@ -104,6 +117,9 @@ def classify_pixels(
     probs : (n, 24) float32, probability of each part
     """
     check_shape("pixels", pixels, (None, 2))
+    set_view = getattr(classifier, "set_view", None)
+    if set_view is not None and world_from_view is not None:
+        set_view(world_from_view, intrinsics)
     if len(pixels) == 0:
         return np.zeros(0, np.uint8), np.zeros((0, N_PARTS), np.float32)
     labels, probs = classifier.predict(np.ascontiguousarray(depth, dtype=np.float32), pixels)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from depthskel.camera import Intrinsics, transform_points
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.errors import check_shape
 from runtime.config import CloudConfig, FloorConfig
 
@@ -69,11 +69,8 @@ def points_from_depth_strided(
     sub = depth[::stride, ::stride]
     valid = np.isfinite(sub) & (sub > min_depth) & (sub <= max_depth)
     r, c = np.nonzero(valid)
-    rows, cols = r * stride, c * stride
-    z = sub[r, c].astype(np.float64)
-    x = (cols - intr.cx) * (z / intr.fx)
-    y = (rows - intr.cy) * (z / intr.fy)
-    return np.stack([x, y, z], axis=1), np.stack([rows, cols], axis=1).astype(np.int64)
+    pixels = np.stack([r * stride, c * stride], axis=1).astype(np.int64)
+    return points_from_pixels(depth, pixels, intr), pixels
 
 
 def camera_cloud(

@@ -8,7 +8,7 @@ output. ``configs/runtime/default.toml`` lists every key with its default.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value

@@ -42,12 +42,13 @@ from depthskel.dataset import file_sha256
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import check_writable_dir
 from depthskel.progress import bar, stopwatch, summary
+from depthskel.provenance import git_commit
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
-from runtime.report import git_commit, write_report, write_summary
+from runtime.report import write_report, write_summary
 from runtime.scoring import TRUE_RIG_FILE, ScoreConfig, score, score_files
 from runtime.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from depthskel.camera import Intrinsics, transform_points
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.errors import DataError, check_shape
 from depthskel.parts import N_PARTS
 
@@ -64,7 +64,7 @@ class OracleClassifier:
     ----------
     world_from_view : (4, 4) float64 or None
         Pose of the camera of the next :meth:`predict` image; set by
-        :func:`attach` (or by hand).
+        :meth:`set_view`, which the tracker calls before classifying.
     last_distances : (n,) float64, metres
         Distance of each pixel of the last :meth:`predict` to the surface
         point that labelled it (a check that the pose was right).
@@ -77,6 +77,12 @@ class OracleClassifier:
         self.last_distances = np.zeros(0)
         self._tree: cKDTree | None = None
         self._parts = np.zeros(0, np.uint8)
+
+    def set_view(self, world_from_view: np.ndarray, intrinsics: Intrinsics | None = None) -> None:
+        """Where the next image is seen from (called by runtime.classify.classify_pixels)."""
+        self.world_from_view = np.asarray(world_from_view, dtype=np.float64)
+        if intrinsics is not None:
+            self.intrinsics = intrinsics
 
     def set_bodies(self, bodies) -> None:
         """The true posed bodies of the current frame (objects with vertices, faces, face_parts)."""
@@ -108,10 +114,8 @@ class OracleClassifier:
         check_shape("depth", depth, (None, None))
         check_shape("pixels", pixels, (None, 2))
         if self._tree is None or self.world_from_view is None:
-            raise DataError("oracle: predict before set_bodies and world_from_view (use runtime.oracle.attach)")
-        intr = self.intrinsics
-        z = depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
-        cam = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
+            raise DataError("oracle: predict before set_bodies and set_view (runtime.oracle.attach and the tracker call them)")
+        cam = points_from_pixels(depth, pixels, self.intrinsics)
         dist, idx = self._tree.query(transform_points(self.world_from_view, cam))
         labels = self._parts[idx]
         probs = np.full((len(pixels), N_PARTS), 1.0 / N_PARTS, np.float32)
@@ -123,33 +127,21 @@ class OracleClassifier:
 
 
 def attach(tracker, oracle: OracleClassifier, bodies_of_frame) -> None:
-    """Make ``tracker`` (a :class:`runtime.tracker.Tracker` using ``oracle``) tell it views and frames.
+    """Make ``tracker`` (a :class:`runtime.tracker.Tracker` using ``oracle``) give it each frame's bodies.
 
-    Wraps this one instance's ``process`` (sets the frame's bodies from
-    ``bodies_of_frame(frame_index)`` and, for ``single_raw``, the reference
-    camera's pose) and ``_render_and_classify`` (sets the virtual camera pose
-    from the same ``frontalize`` call the tracker makes).
+    Wraps this one instance's ``process`` so that the oracle gets
+    ``bodies_of_frame(frame_index)`` before the frame; the view poses reach
+    it through :meth:`OracleClassifier.set_view`, which the tracker calls.
     """
-    from runtime.frontalize import frontalize
-
     if tracker.classifier is not oracle:
         raise ValueError("attach: the tracker does not use this oracle as its classifier")
-    process, render_and_classify = tracker.process, tracker._render_and_classify
+    process = tracker.process
 
     def process_with_bodies(depth_by_camera, frame_index, time):
         oracle.set_bodies(bodies_of_frame(frame_index))
-        if tracker.config.method == "single_raw":
-            oracle.world_from_view = tracker.rig.camera(tracker.cameras[0]).world_from_camera
-            oracle.intrinsics = tracker.rig.camera(tracker.cameras[0]).intrinsics
         return process(depth_by_camera, frame_index, time)
 
-    def render_and_classify_with_pose(person, facing):
-        oracle.world_from_view = frontalize(person.cloud, facing, tracker.training_view).world_from_virtual
-        oracle.intrinsics = tracker.virtual_intrinsics
-        return render_and_classify(person, facing)
-
     tracker.process = process_with_bodies
-    tracker._render_and_classify = render_and_classify_with_pose
 
 
 class SceneBodies:

@@ -13,7 +13,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 from depthskel.errors import DataError
 from depthskel.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from depthskel.joints import JOINT_NAMES, TABLE1_GROUPS
+from depthskel.provenance import git_commit
 
 REPORT_MD = "report.md"
 REPORT_JSON = "report.json"
@@ -238,19 +238,6 @@ def per_joint_markdown(scores_by_method: dict[str, dict]) -> str:
     for method, s in scores_by_method.items():
         lines.append("| " + " | ".join([method] + [_fmt(s["joint_error_mm"].get(j)) for j in JOINT_NAMES]) + " |")
     return "\n".join(lines)
-
-
-def git_commit(repo: str | os.PathLike | None = None) -> str:
-    """Commit hash of the repository (with ``+dirty`` if it has local changes), or ``"unknown"``."""
-    repo = Path(repo) if repo else Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return head + ("+dirty" if dirty else "")
 
 
 def _load_report(item) -> dict:

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from depthskel import tolerances
+from depthskel.tolerances import YAW_BIN_EDGES_DEG
 from depthskel.config import option
 from depthskel.errors import ConfigError, DataError, bad_value, check_shape
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS, TABLE1_GROUPS
@@ -43,8 +44,6 @@ MATCH_GATE_M = 0.5
 WITHIN_M = 0.1
 """metres: a joint closer than this to the truth counts as correct for ``map_0.1``."""
 
-YAW_BIN_EDGES_DEG = (0.0, 30.0, 60.0, 90.0, 180.0)
-"""Edges of the bins of |yaw relative to the reference camera|, degrees."""
 
 MIN_LINE_M = 0.02
 """metres: a shoulder (or hip) line shorter than this on the floor plane gives no yaw."""

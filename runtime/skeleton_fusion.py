@@ -30,7 +30,7 @@ import numpy as np
 
 from depthskel.config import load, option
 from depthskel.errors import check_shape
-from depthskel.joints import JOINT_IDS, N_JOINTS
+from depthskel.joints import N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime import methods

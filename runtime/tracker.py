@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from depthskel.camera import Intrinsics, transform_points
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, N_JOINTS
@@ -250,7 +250,8 @@ class Tracker:
             view = render_virtual(person.cloud, frontal.world_from_virtual, self.virtual_intrinsics, self.config.virtual)
         with self.times("classify"):
             pixels = foreground_pixels(view.depth, self.config.classify.stride)
-            labels, probs = classify_pixels(self.classifier, view.depth, pixels)
+            labels, probs = classify_pixels(self.classifier, view.depth, pixels, frontal.world_from_virtual,
+                                            self.virtual_intrinsics)
         return frontal, view, pixels, labels, probs
 
     def _facing(self, person: FusedPerson, track) -> tuple[np.ndarray, tuple | None]:
@@ -279,10 +280,7 @@ class Tracker:
         return cands[k], results[k]
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale):
-        intr = view.intrinsics
-        z = view.depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
-        cam = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
-        world = transform_points(view.world_from_virtual, cam)
+        world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
         return extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
 
     # -- the frame ------------------------------------------------------------------------------
@@ -348,12 +346,9 @@ class Tracker:
         cam = self.rig.camera(name)
         with self.times("classify"):
             pixels = foreground_pixels(depth, self.config.classify.stride)
-            labels, probs = classify_pixels(self.classifier, depth, pixels)
+            labels, probs = classify_pixels(self.classifier, depth, pixels, cam.world_from_camera, cam.intrinsics)
         with self.times("joints"):
-            z = depth[pixels[:, 0], pixels[:, 1]].astype(np.float64)
-            intr = cam.intrinsics
-            pc = np.stack([(pixels[:, 1] - intr.cx) * z / intr.fx, (pixels[:, 0] - intr.cy) * z / intr.fy, z], axis=1)
-            world = transform_points(cam.world_from_camera, pc)
+            world = transform_points(cam.world_from_camera, points_from_pixels(depth, pixels, cam.intrinsics))
             joints, conf = extract_joints(world, labels, probs, cam.world_from_camera[:3, 3], self.config.joints)
         if not np.isfinite(joints).all(axis=1).any():
             with self.times("track"):
@@ -362,6 +357,7 @@ class Tracker:
         with self.times("track"):
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
+        intr = cam.intrinsics
         view = VirtualView(depth, intr, cam.world_from_camera, (0, intr.height, 0, intr.width))
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
 

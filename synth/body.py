@@ -427,7 +427,6 @@ def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
     front = front * (1.0 + 0.9 * (g - 1.0)) * shape.torso_depth + belly
     back = back * (1.0 + 0.7 * (g - 1.0)) * shape.torso_depth
     top_z = hip_z + TRUNK_TOP_U * span
-    trunk_levels = (zl, width, front, back)
     t_lo = np.array([-back.max(), -width.max(), zl[0] - 0.03])
     t_hi = np.array([front.max(), width.max(), top_z + 0.03])
     add("torso", "core", lambda p: profile_solid(p, zl, width, front, back, cap_blend=0.035,

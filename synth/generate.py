@@ -33,16 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
-import depthskel
 from depthskel import config as cfglib
 from depthskel.camera import Intrinsics
 from depthskel.config import option
 from depthskel.dataset import FORMAT, MANIFEST, SHARD_ARRAYS, file_sha256, shard_name
+from depthskel.dataset import manifest as dataset_manifest
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir, npz_bytes
 from depthskel.seeds import TRAINING_SEED_LIMIT
 from depthskel.joints import N_JOINTS
-from depthskel.parts import PART_NAMES
 from depthskel.progress import bar, stopwatch, summary
 from synth.noise import NoiseConfig, apply_noise
 from synth.views import ViewsConfig, sample_view
@@ -378,23 +377,13 @@ def _bvh_identity(bvh: str | None) -> dict | None:
 
 def _manifest(cfg: SynthConfig, seed: int, images: int, entries: list[dict], bvh_id: dict | None, created: str) -> dict:
     intr = cfg.camera.intrinsics()
-    return {
-        "format": FORMAT,
-        "image_shape": [intr.height, intr.width],
-        "depth_scale": intr.depth_scale,
-        "seed": seed,
-        "images": images,
-        "shard_size": cfg.output.shard_size,
-        "shards": sorted(entries, key=lambda e: e["name"]),
-        "complete": sum(e["images"] for e in entries) == images,
-        "config": cfglib.to_dict(cfg),
-        "bvh": bvh_id,
-        "software_version": depthskel.__version__,
-        "label_table": list(PART_NAMES),
-        "arrays": dict(SHARD_ARRAYS),
-        "created": created,
-        "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
+    return dataset_manifest(
+        (intr.height, intr.width), intr.depth_scale, seed, images, entries, cfglib.to_dict(cfg),
+        shard_size=cfg.output.shard_size,
+        bvh=bvh_id,
+        created=created,
+        updated=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    )
 
 
 def _clean_temporaries(out: Path) -> None:

@@ -54,6 +54,7 @@ from synth.noise import NoiseConfig, apply_noise
 from synth.pose import interpolate_pose, sample_pose, walk_cycle
 from synth.render import DepthRenderer
 from synth.room import Room, RoomConfig, build_room
+from synth.views import wrap_deg, yaw_to_camera_deg
 
 
 CONFIG_FILE = "config.toml"
@@ -228,28 +229,6 @@ class RecordConfig:
 def stream_rng(seed: int, stream: int, *keys: int) -> np.random.Generator:
     """The random generator of one stream of a scene (independent of all others)."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(stream), *map(int, keys)]))
-
-
-def wrap_deg(angle: np.ndarray | float):
-    """Angle(s) wrapped to (-180, 180] degrees."""
-    out = -((-(np.asarray(angle, dtype=np.float64) + 180.0)) % 360.0) + 180.0
-    return float(out) if np.ndim(out) == 0 else out
-
-
-def yaw_to_camera_deg(position_xy, heading_rad, camera_xy):
-    """Yaw of a person relative to a camera, degrees (-180, 180]; 0 = facing it.
-
-    Signed angle about z from the body's front direction to the direction from
-    the person to the camera (the sign of ``yaw_deg`` in training datasets).
-
-    Parameters
-    ----------
-    position_xy : (..., 2) float, metres
-    heading_rad : (...) float, radians
-    camera_xy : (2,) float, metres
-    """
-    d = np.asarray(camera_xy, dtype=np.float64) - np.asarray(position_xy, dtype=np.float64)
-    return wrap_deg(np.degrees(np.arctan2(d[..., 1], d[..., 0]) - np.asarray(heading_rad)))
 
 
 def heading_for_yaw(position_xy, yaw_deg: float, camera_xy) -> float:

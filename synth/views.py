@@ -70,15 +70,28 @@ class View:
     camera_height_m: float
 
 
-def wrap_deg(angle: float) -> float:
-    """Angle wrapped to (-180, 180] degrees."""
-    a = math.fmod(angle, 360.0)
-    if a <= -180.0:
-        a += 360.0
-    elif a > 180.0:
-        a -= 360.0
-    return a
+def wrap_deg(angle: np.ndarray | float):
+    """Angle(s) wrapped to (-180, 180] degrees."""
+    out = -((-(np.asarray(angle, dtype=np.float64) + 180.0)) % 360.0) + 180.0
+    return float(out) if np.ndim(out) == 0 else out
 
+
+def yaw_to_camera_deg(position_xy, heading_rad, camera_xy):
+    """Yaw of a person relative to a camera, degrees (-180, 180]; 0 = facing it.
+
+    Signed angle about z from the body's front direction to the direction from
+    the person to the camera (the ``yaw_deg`` of training datasets and of
+    recordings' ``gt_meta.jsonl``).
+
+    Parameters
+    ----------
+    position_xy : (..., 2) float, metres, world frame
+    heading_rad : (...) float, radians
+        Direction the body's front faces (yaw about z, 0 = +x).
+    camera_xy : (2,) float, metres, world frame
+    """
+    d = np.asarray(camera_xy, dtype=np.float64) - np.asarray(position_xy, dtype=np.float64)
+    return wrap_deg(np.degrees(np.arctan2(d[..., 1], d[..., 0]) - np.asarray(heading_rad)))
 
 def roll_about_axis(world_from_camera: np.ndarray, roll_rad: float) -> np.ndarray:
     """Rotate a camera about its own optical (z) axis.
@@ -114,7 +127,7 @@ def view_metadata(world_from_camera: np.ndarray, joints: np.ndarray, heading_rad
     position = world_from_camera[:3, 3]
     forward = world_from_camera[:3, 2]
     to_camera = position[:2] - joints[TORSO, :2]
-    yaw = wrap_deg(math.degrees(math.atan2(to_camera[1], to_camera[0]) - heading_rad))
+    yaw = yaw_to_camera_deg(joints[TORSO, :2], heading_rad, position[:2])
     pitch = math.degrees(math.asin(float(np.clip(-forward[2], -1.0, 1.0))))
     return yaw, pitch, float(np.linalg.norm(to_camera)), float(position[2])
 
