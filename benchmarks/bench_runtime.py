@@ -63,7 +63,8 @@ def main(argv=None) -> None:
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
     args = ap.parse_args(argv)
     if Path(args.model).is_file():
-        classifier, kind = load_classifier(args.model), f"forest {args.model}"
+        threads = load(RuntimeConfig, None).classify.threads
+        classifier, kind = load_classifier(args.model, threads), f"forest {args.model} ({threads} onnxruntime threads)"
     else:
         classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")

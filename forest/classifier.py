@@ -81,6 +81,10 @@ class PartClassifier:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads)
         opts.inter_op_num_threads = 1
+        # Idle worker threads would otherwise spin for a while after each run,
+        # taking a core from whatever the caller does next (the next frame's
+        # detection threads in the runtime).
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
         self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
 

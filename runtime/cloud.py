@@ -12,6 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.errors import check_shape
@@ -107,6 +110,41 @@ def voxel_keys(points: np.ndarray, leaf: float) -> np.ndarray:
     check_shape("points", points, (None, 3))
     ijk = np.floor(points / leaf).astype(np.int64) + _KEY_OFFSET
     return (ijk[:, 0] << (2 * _KEY_BITS)) | (ijk[:, 1] << _KEY_BITS) | ijk[:, 2]
+
+
+def cell_components(ijk: np.ndarray, reach: int = 1) -> np.ndarray:
+    """Connected components of occupied grid cells.
+
+    Two occupied cells are neighbours when they are at most ``reach`` cells
+    apart along every axis (``reach = 1``: 26-connected in 3-D, 8-connected
+    in 2-D). Computed on the occupied cells alone (a k-d tree of them): no dense
+    grid is built or grown, which makes ``reach > 1`` (bridging gaps) cheaper
+    than labelling a dilated grid; for ``reach = 1`` on compact data
+    ``scipy.ndimage.label`` of a dense grid is faster.
+
+    Parameters
+    ----------
+    ijk : (n, d) int, integer cell coordinates (repeats allowed)
+    reach : int >= 1
+
+    Returns
+    -------
+    labels : (n,) int64, 0..k-1 component of each row
+    """
+    ijk = np.asarray(ijk)
+    check_shape("ijk", ijk, (None, None))
+    if len(ijk) == 0:
+        return np.zeros(0, np.int64)
+    ijk = ijk.astype(np.int64) - ijk.min(axis=0)
+    span = ijk.max(axis=0) + 1
+    key = np.zeros(len(ijk), np.int64)
+    for k in range(ijk.shape[1]):
+        key = key * span[k] + ijk[:, k]
+    keys, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    pairs = cKDTree(ijk[first]).query_pairs(r=reach + 0.5, p=np.inf, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(len(keys), len(keys)))
+    _, labels = connected_components(graph, directed=False)
+    return labels[inverse.reshape(-1)].astype(np.int64)
 
 
 def voxel_downsample(points: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:

@@ -125,10 +125,17 @@ class FrontalizeConfig:
         choices=("forest", "feet", "camera"),
     )
     walking_speed: float = option(
-        0.4, "metres/second: above this the walking direction decides the front", lo=0.0, hi=5.0
+        0.4, "metres/second: walking faster than this away from a track's heading counts against it", lo=0.0, hi=5.0
+    )
+    walk_flip_s: float = option(
+        0.5, "seconds: a track walking away from its heading this long has its front turned round", lo=0.0, hi=10.0
+    )
+    max_turn_rate_deg: float = option(
+        360.0, "degrees/second: fastest a track's heading follows the shoulder line (people turn at up to ~360)",
+        lo=1.0, hi=3600.0,
     )
     torso_band: list[float] = option(
-        [0.45, 0.8], "fractions of the person's height between which the shoulder axis is measured",
+        [0.62, 0.82], "fractions of the person's height between which the shoulder axis is measured",
         lo=0.0, hi=1.0, length=2,
     )
 
@@ -154,7 +161,7 @@ class ClassifyConfig:
     """Stage 6: per-pixel classification of the virtual image."""
 
     stride: int = option(2, "classify every n-th foreground pixel of each row and column", lo=1, hi=8)
-    threads: int = option(1, "onnxruntime threads", lo=1, hi=64)
+    threads: int = option(2, "onnxruntime threads of the classification (the project machine has 2 cores)", lo=1, hi=64)
 
 
 @dataclass
@@ -206,6 +213,10 @@ class RuntimeConfig:
     single_view: str = option("", "single_detect: the one camera to use (empty: the reference camera)")
     video: bool = option(False, "write video.mp4 with the skeletons over the reference camera's depth")
     max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
+    camera_threads: int = option(
+        2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",
+        lo=1, hi=64,
+    )
     cloud: CloudConfig = option(CloudConfig(), "depth to point cloud")
     floor: FloorConfig = option(FloorConfig(), "floor plane")
     detect: DetectConfig = option(DetectConfig(), "people detection")

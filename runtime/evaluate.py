@@ -28,6 +28,7 @@ Methods:
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import time
@@ -234,7 +235,8 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
     scores = {}
     for m in config.methods:
         wall = float(seconds[m].sum())
-        s = score(frames[m], gt, yaw_rig, fps=n / wall if wall > 0 else None, config=config.score)
+        scfg = dataclasses.replace(config.score, gate_m=config.score.raw_gate_m) if m == "single-raw" else config.score
+        s = score(frames[m], gt, yaw_rig, fps=n / wall if wall > 0 else None, config=scfg)
         s["wall_s"] = wall
         s["ms_per_frame_median"] = float(np.median(seconds[m]) * 1e3)
         scores[m] = s
@@ -253,6 +255,10 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
     }
     if "multi-skeleton" in config.methods:
         meta["multi-skeleton"] = describe(config.skeleton_fusion)
+    if "single-raw" in config.methods:
+        meta["single-raw"] = (f"matched to ground truth within {config.score.raw_gate_m:g} m on the floor plane "
+                              f"(the other methods: {config.score.gate_m:g} m), as its skeleton is built from the "
+                              "whole image")
     report = write_report(scores, out, meta)
     dconfig.save(config, out / CONFIG_FILE)
     summary(f"runtime eval: {rec.folder.name}: {n} frames; overall error (fps): "

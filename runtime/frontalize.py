@@ -8,14 +8,18 @@ training view's distance and height, pitched down like it), which is the same
 rotation about z seen from the other side: ``virtual_from_world`` maps the
 cloud into the frontal view and ``world_from_virtual`` brings joints back.
 
-The paper leaves the 180-degree ambiguity open. Here (see RUNTIME.md) the
-choice is, in order: the heading carried by the person's track (the
-candidate nearest it, so a person turning round is followed through every
-angle); the walking direction when the track moves faster than
-``walking_speed``; and for a new track the ``birth_facing`` rule: classify
-both candidates and keep the one the forest is surer of ('forest'), the side
-the feet point to ('feet'), or the side facing the reference camera
-('camera').
+The paper leaves the 180-degree ambiguity open. Here (see RUNTIME.md) a new
+track takes the ``birth_facing`` rule: classify both candidates and keep the
+one the forest is surer of ('forest'), the side the feet point to ('feet'),
+or the side facing the reference camera ('camera'). From then on the track
+carries its heading: each frame it turns toward the candidate nearest it, by
+at most ``max_turn_rate_deg`` per second (:func:`turn_toward`), so a person
+turning round is followed through every angle and a shoulder line that
+jumps for a frame (arms raised, a poor view) cannot flip it. The only way
+the heading flips is walking: when the track moves faster than
+``walking_speed`` straight away from its heading (within
+:data:`WALK_AGREEMENT_DEG`) for ``walk_flip_s`` seconds, the front was
+wrong and is turned round (:func:`walks_backward`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ SHIN_BAND = (0.2, 0.4)
 """metres: heights of the shins the feet are compared against."""
 MIN_RULE_POINTS = 5
 """Fewest points of the feet or the shins for the 'feet' rule to decide."""
+WALK_AGREEMENT_DEG = 45.0
+"""degrees: a walking direction this close to a facing candidate points along it;
+walking sideways (the shoulder line along the path) decides nothing."""
 
 
 @dataclass
@@ -92,6 +99,40 @@ def facing_candidates(cloud: np.ndarray, torso_band: tuple[float, float] = (0.45
 def choose_by_heading(candidates: np.ndarray, heading: np.ndarray) -> int:
     """Index of the candidate nearest a carried heading or walking direction (2,)."""
     return int(np.argmax(candidates @ np.asarray(heading, dtype=np.float64)))
+
+
+def turn_toward(heading: np.ndarray, target: np.ndarray, max_angle_rad: float) -> np.ndarray:
+    """A unit heading (2,) turned toward ``target`` (2,) by at most ``max_angle_rad``.
+
+    Parameters
+    ----------
+    heading, target : (2,) float, horizontal directions (any length > 0)
+    max_angle_rad : float, radians, >= 0
+
+    Returns
+    -------
+    (2,) float64, unit
+    """
+    h = np.asarray(heading, dtype=np.float64)
+    t = np.asarray(target, dtype=np.float64)
+    a_h, a_t = np.arctan2(h[1], h[0]), np.arctan2(t[1], t[0])
+    delta = (a_t - a_h + np.pi) % (2 * np.pi) - np.pi
+    a = a_h + np.clip(delta, -max_angle_rad, max_angle_rad)
+    return np.array([np.cos(a), np.sin(a)])
+
+
+def walks_backward(heading: np.ndarray, velocity: np.ndarray, min_speed: float) -> bool:
+    """Whether a floor velocity (2,), metres/second, runs opposite a heading (2,).
+
+    True when the speed exceeds ``min_speed`` and the direction of travel is
+    within :data:`WALK_AGREEMENT_DEG` of the reverse of ``heading``.
+    """
+    v = np.asarray(velocity, dtype=np.float64)
+    speed = float(np.linalg.norm(v))
+    if speed <= min_speed:
+        return False
+    h = np.asarray(heading, dtype=np.float64)
+    return float(-(h / np.linalg.norm(h)) @ (v / speed)) > np.cos(np.radians(WALK_AGREEMENT_DEG))
 
 
 def choose_by_feet(cloud: np.ndarray, candidates: np.ndarray) -> int | None:

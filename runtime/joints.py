@@ -33,11 +33,11 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from depthskel.errors import check_shape
 from depthskel.joints import JOINT_IDS, N_JOINTS
 from depthskel.parts import N_PARTS, PART_IDS
+from runtime.cloud import cell_components
 from runtime.config import JointsConfig
 
 REFERENCE_HEIGHT = 1.75
@@ -150,29 +150,43 @@ def part_blobs(
     check_shape("points", points, (None, 3))
     check_shape("labels", labels, (len(points),))
     out: dict[int, list[Blob]] = {}
-    order = np.argsort(labels, kind="stable")
-    bounds = np.searchsorted(labels[order], np.arange(N_PARTS + 2))
-    for part in range(1, N_PARTS + 1):
-        idx = order[bounds[part]:bounds[part + 1]]
-        if len(idx) < min_points:
-            continue
-        ijk = np.floor((points[idx] - points[idx].min(axis=0)) / cell).astype(np.int64)
-        grid = np.zeros(ijk.max(axis=0) + 1, dtype=bool)
-        grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-        # Label the grid grown by BLOB_GAP_CELLS, read back on the occupied
-        # cells: pieces of one part split by a narrow gap (a shin broken by a
-        # skirt hem, a self-occlusion shadow) stay one blob.
-        cube = np.ones((3, 3, 3), dtype=bool)
-        grown = ndimage.binary_dilation(grid, cube, iterations=BLOB_GAP_CELLS) if BLOB_GAP_CELLS else grid
-        lab, n = ndimage.label(grown, structure=cube)
-        comp = lab[ijk[:, 0], ijk[:, 1], ijk[:, 2]] - 1
-        blobs = []
-        for c in range(n):
-            sel = idx[comp == c]
-            if len(sel) >= min_points:
-                blobs.append(Blob(part, sel, points[sel].mean(axis=0), float(prob[sel].mean())))
-        if blobs:
-            out[part] = sorted(blobs, key=lambda b: -b.size)
+    counts = np.bincount(labels, minlength=N_PARTS + 1)
+    keep = np.nonzero((counts[labels] >= min_points) & (labels >= 1) & (labels <= N_PARTS))[0]
+    if len(keep) == 0:
+        return out
+    # Cells of each part, aligned on the part's own lowest corner, the parts
+    # set far apart along the first axis so that they never connect. Two
+    # cells connect when the cubes grown around them by BLOB_GAP_CELLS touch
+    # (26-connected): pieces of one part split by a narrow gap (a shin broken
+    # by a skirt hem, a self-occlusion shadow) stay one blob. Sparse
+    # components (cell_components) rather than labelling dense grown grids:
+    # the same blobs, and the cost does not grow with a part's extent (a raw
+    # camera image labels the whole room).
+    lab = labels[keep].astype(np.int64)
+    by_part = np.argsort(lab, kind="stable")
+    firsts = np.flatnonzero(np.r_[True, np.diff(lab[by_part]) != 0])
+    corner = np.zeros((N_PARTS + 1, 3))
+    corner[lab[by_part[firsts]]] = np.minimum.reduceat(points[keep][by_part], firsts, axis=0)
+    ijk = np.floor((points[keep] - corner[lab]) / cell).astype(np.int64)
+    reach = 2 * BLOB_GAP_CELLS + 1
+    ijk[:, 0] += lab * (int(ijk[:, 0].max()) + 2 * reach)
+    comp = cell_components(ijk, reach)
+    size = np.bincount(comp)
+    big = size[comp] >= min_points
+    comp, members = comp[big], keep[big]
+    if len(members) == 0:
+        return out
+    order = np.argsort(comp, kind="stable")
+    comp, members = comp[order], members[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(comp) != 0])
+    n = np.diff(np.r_[starts, len(comp)])
+    centroids = np.add.reduceat(points[members], starts, axis=0) / n[:, None]
+    mean_prob = np.add.reduceat(np.asarray(prob, dtype=np.float64)[members], starts) / n
+    for k, sel in enumerate(np.split(members, starts[1:])):
+        part = int(labels[sel[0]])
+        out.setdefault(part, []).append(Blob(part, np.sort(sel), centroids[k], float(mean_prob[k])))
+    for part in out:
+        out[part].sort(key=lambda b: -b.size)
     return out
 
 

@@ -41,6 +41,9 @@ from depthskel.skeletons import Frame, Person, read_skeletons
 MATCH_GATE_M = 0.5
 """metres: largest floor-plane torso distance at which a prediction can match a ground-truth person."""
 
+RAW_MATCH_GATE_M = 10.0
+"""metres: the same for single-raw, whose skeleton comes from the whole image (room size: always matched)."""
+
 WITHIN_M = 0.1
 """metres: a joint closer than this to the truth counts as correct for ``map_0.1``."""
 
@@ -61,6 +64,12 @@ class ScoreConfig:
     """Settings of the scorer."""
 
     gate_m: float = option(MATCH_GATE_M, "largest floor-plane torso distance of a match, metres", lo=0.01, hi=5.0)
+    raw_gate_m: float = option(
+        RAW_MATCH_GATE_M,
+        "gate of the single-raw method, metres: its one skeleton per frame is built from every pixel of the image "
+        "(floor and walls too) and often lands off the person, so it is matched this far to score how far off it is",
+        lo=0.01, hi=20.0,
+    )
     within_m: float = option(WITHIN_M, "distance under which a joint counts as correct (mAP), metres", lo=0.001, hi=1.0)
     yaw_bin_edges_deg: list[float] = option(
         list(YAW_BIN_EDGES_DEG), "edges of the |relative yaw| bins, degrees, increasing from 0 to 180", lo=0.0, hi=180.0

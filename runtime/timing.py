@@ -42,6 +42,10 @@ class StageTimes:
         finally:
             self._current[stage] += (time.perf_counter() - start) * 1e3
 
+    def add(self, stage: str, ms: float) -> None:
+        """Add ``ms`` measured elsewhere (e.g. in worker threads) to the current frame's ``stage``."""
+        self._current[stage] += float(ms)
+
     def end_frame(self) -> dict[str, float]:
         """Close the current frame and return its ms per stage."""
         frame = dict(self._current)

@@ -11,7 +11,9 @@ after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
 from __future__ import annotations
 
 import logging
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from time import perf_counter
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -34,6 +36,8 @@ from runtime.frontalize import (
     choose_by_heading,
     facing_candidates,
     frontalize,
+    turn_toward,
+    walks_backward,
 )
 from runtime.fuse import FusedPerson, fuse
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
@@ -63,6 +67,8 @@ class Track:
         Reported (after ``birth_hits`` hits).
     heading : (2,) float64 or None
         Facing direction carried over time.
+    backward_s : float, seconds
+        How long the track has been walking away from its heading.
     """
 
     id: int
@@ -72,6 +78,7 @@ class Track:
     misses: int = 0
     confirmed: bool = False
     heading: np.ndarray | None = None
+    backward_s: float = 0.0
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @property
@@ -216,32 +223,61 @@ class Tracker:
         self._floor_age: dict[str, int] = {}
         self._last_time: float | None = None
         self.last_views: list[ViewResult] = []
+        threads = min(cfg.camera_threads, len(self.cameras))
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
     # -- stages ---------------------------------------------------------------------------------
-    def _clouds(self, depth_by_camera: dict[str, np.ndarray]):
-        clouds = {}
-        for name in self.cameras:
-            depth = depth_by_camera.get(name)
-            if depth is None:
-                continue  # dropped frame: this camera sits out
-            cam = self.rig.camera(name)
-            if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
-                raise DataError(
-                    f"camera '{name}': depth is {depth.shape[1]}x{depth.shape[0]}; expected "
-                    f"{cam.intrinsics.width}x{cam.intrinsics.height} as the rig says"
-                )
-            pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
-            cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud)
-            if self.config.floor.refine and self._floor_age.get(name, 0) <= 0:
-                corr = fit_floor(cloud.points_world, self.config.floor)
-                self._floor_age[name] = self.config.floor.refit_every
-                if corr is not None:
-                    self.floor_correction[name] = corr @ self.floor_correction.get(name, np.eye(4))
-                    cloud.points_world = transform_points(corr, cloud.points_world)
-                    cloud.origin = transform_points(corr, cloud.origin[None])[0]
-            self._floor_age[name] = self._floor_age.get(name, 0) - 1
-            clouds[name] = cloud
-        return clouds
+    def _camera_cloud(self, name: str, depth: np.ndarray):
+        """One camera's frame as a floor-corrected cloud (refitting the floor when due)."""
+        cam = self.rig.camera(name)
+        if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
+            raise DataError(
+                f"camera '{name}': depth is {depth.shape[1]}x{depth.shape[0]}; expected "
+                f"{cam.intrinsics.width}x{cam.intrinsics.height} as the rig says"
+            )
+        pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
+        cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud)
+        if self.config.floor.refine and self._floor_age.get(name, 0) <= 0:
+            corr = fit_floor(cloud.points_world, self.config.floor)
+            self._floor_age[name] = self.config.floor.refit_every
+            if corr is not None:
+                self.floor_correction[name] = corr @ self.floor_correction.get(name, np.eye(4))
+                cloud.points_world = transform_points(corr, cloud.points_world)
+                cloud.origin = transform_points(corr, cloud.origin[None])[0]
+        self._floor_age[name] = self._floor_age.get(name, 0) - 1
+        return cloud
+
+    def _camera_stages(self, name: str, depth: np.ndarray):
+        """Stages 1-2 of one camera: (cloud, detections, cloud ms, detect ms)."""
+        t0 = perf_counter()
+        cloud = self._camera_cloud(name, depth)
+        t1 = perf_counter()
+        dets = detect_people(cloud, self.config.detect)
+        return cloud, dets, (t1 - t0) * 1e3, (perf_counter() - t1) * 1e3
+
+    def _detections(self, depth_by_camera: dict[str, np.ndarray]) -> dict:
+        """Detections of every camera that delivered a frame (dropped frames sit out).
+
+        With ``camera_threads > 1`` the cameras run side by side (numpy and
+        scipy release the GIL in their array work); each camera's state (its
+        floor correction) is touched by its own task only. The stage times
+        record the wall time of the whole step, split between "cloud" and
+        "detect" in proportion to the per-camera times, so that stage sums
+        still add up to the frame's wall time.
+        """
+        names = [n for n in self.cameras if depth_by_camera.get(n) is not None]
+        start = perf_counter()
+        if self._pool is not None and len(names) > 1:
+            results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n]), names))
+        else:
+            results = [self._camera_stages(n, depth_by_camera[n]) for n in names]
+        wall = (perf_counter() - start) * 1e3
+        cloud_ms = sum(r[2] for r in results)
+        busy = cloud_ms + sum(r[3] for r in results)
+        share = cloud_ms / busy if busy > 0 else 0.0
+        self.times.add("cloud", wall * share)
+        self.times.add("detect", wall * (1.0 - share))
+        return {n: r[1] for n, r in zip(names, results)}
 
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray):
         with self.times("frontalize"):
@@ -254,8 +290,13 @@ class Tracker:
                                             self.virtual_intrinsics)
         return frontal, view, pixels, labels, probs
 
-    def _facing(self, person: FusedPerson, track) -> tuple[np.ndarray, tuple | None]:
-        """The facing direction, and the classification already made for it (or None)."""
+    def _facing(self, person: FusedPerson, track, dt: float) -> tuple[np.ndarray, tuple | None]:
+        """The facing direction, and the classification already made for it (or None).
+
+        See :mod:`runtime.frontalize` for the rules: a carried heading follows
+        the shoulder line at a bounded turn rate and flips only when the track
+        walks away from it; a new track uses ``birth_facing``.
+        """
         fcfg = self.config.frontalize
         centre = person.floor_xy
         ref_xy = self.rig.reference_camera.world_from_camera[:2, 3]
@@ -264,11 +305,14 @@ class Tracker:
             return d / max(np.linalg.norm(d), 1e-9), None
         with self.times("frontalize"):
             cands = facing_candidates(person.cloud, tuple(fcfg.torso_band))
-        speed = np.linalg.norm(track.velocity) if track is not None else 0.0
-        if track is not None and track.hits > 2 and speed > fcfg.walking_speed:
-            return cands[choose_by_heading(cands, track.velocity)], None
         if track is not None and track.heading is not None:
-            return cands[choose_by_heading(cands, track.heading)], None
+            nearest = cands[choose_by_heading(cands, track.heading)]
+            backward = track.hits > 2 and walks_backward(nearest, track.velocity, fcfg.walking_speed)
+            track.backward_s = track.backward_s + dt if backward else 0.0
+            if track.backward_s >= fcfg.walk_flip_s > 0:
+                track.backward_s = 0.0
+                return -nearest, None
+            return turn_toward(track.heading, nearest, np.radians(fcfg.max_turn_rate_deg) * dt), None
         if fcfg.birth_facing == "feet":
             k = choose_by_feet(person.cloud, cands)
             return cands[k if k is not None else choose_by_camera(cands, centre, ref_xy)], None
@@ -305,17 +349,14 @@ class Tracker:
             persons = self._process_raw(depth_by_camera, dt)
             self.times.end_frame()
             return persons
-        with self.times("cloud"):
-            clouds = self._clouds(depth_by_camera)
-        with self.times("detect"):
-            detections = {n: detect_people(c, self.config.detect) for n, c in clouds.items()}
+        detections = self._detections(depth_by_camera)
         with self.times("fuse"):
             people = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
         with self.times("track"):
             tracks = self.tracks.step(np.array([p.floor_xy for p in people]).reshape(-1, 2), dt)
         persons = []
         for person, track in zip(people, tracks):
-            facing, done = self._facing(person, track)
+            facing, done = self._facing(person, track, dt)
             track.heading = facing
             frontal, view, pixels, labels, probs = done or self._render_and_classify(person, facing)
             with self.times("joints"):

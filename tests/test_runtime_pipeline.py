@@ -20,19 +20,53 @@ def _frames(rig, scene):
 
 
 def test_person_turning_round_keeps_front_and_id():
-    """Carried heading: yaw steps of 30 degrees over a full turn, front never flips."""
+    """Carried heading: yaw steps of 30 degrees every 0.125 s (240 deg/s) over a full turn, front never flips."""
     rig = ring_rig(3)
     cfg = load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"})
     tracker = Tracker(rig, SilhouetteClassifier(), cfg)
     ids = set()
     for k in range(13):
         yaw = -90.0 + 30.0 * k
-        persons = tracker.process(_frames(rig, Scene(people=[Mannequin(0.1, 0.0, yaw)])), k, k / 30)
+        persons = tracker.process(_frames(rig, Scene(people=[Mannequin(0.1, 0.0, yaw)])), k, k * 0.125)
         (view,) = tracker.last_views
         got = np.degrees(np.arctan2(view.facing[1], view.facing[0]))
         assert abs((got - yaw + 180) % 360 - 180) < 10.0, (k, yaw, got)
         ids.update(p.id for p in persons)
     assert ids == {0}
+
+
+def _facing_deg(tracker) -> float:
+    (view,) = tracker.last_views
+    return float(np.degrees(np.arctan2(view.facing[1], view.facing[0])))
+
+
+def _gap_deg(a: float, b: float) -> float:
+    return abs((a - b + 180) % 360 - 180)
+
+
+def test_wrong_front_is_turned_round_by_walking_forward():
+    """Born facing the camera (wrong: the person faces away), then walking forward at 1 m/s flips it."""
+    rig = ring_rig(2)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "camera"}))
+    got = []
+    for k in range(18):  # 1.2 s at 15 fps along +y, the way the person faces
+        tracker.process(_frames(rig, Scene(people=[Mannequin(0.0, -0.6 + k / 15, 90.0)])), k, k / 15)
+        got.append(_facing_deg(tracker))
+    assert _gap_deg(got[0], -90.0) < 15.0  # the camera rule got it wrong at birth
+    assert all(_gap_deg(g, 90.0) < 15.0 for g in got[-3:]), got
+
+
+def test_one_frame_swing_of_the_shoulder_line_does_not_flip_the_front():
+    """A standing person whose cloud turns 80 degrees for one frame: the heading moves at most 12 degrees."""
+    rig = ring_rig(3)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"}))
+    yaws = [20.0] * 4 + [100.0] + [20.0] * 3
+    got = []
+    for k, yaw in enumerate(yaws):
+        tracker.process(_frames(rig, Scene(people=[Mannequin(0.1, 0.0, yaw)])), k, k / 30)
+        got.append(_facing_deg(tracker))
+    assert _gap_deg(got[4], 20.0) <= 12.0 + 8.0, got
+    assert all(_gap_deg(g, 20.0) < 10.0 for g in got[5:]), got
 
 
 def test_fused_skeleton_is_near_truth_left_right_correct():

@@ -10,10 +10,18 @@ from depthskel.config import load
 from depthskel.joints import JOINT_IDS
 from depthskel.rig import CameraSpec
 from runtime.alphabeta import AlphaBetaFilter
-from runtime.cloud import camera_cloud, fit_floor, points_from_depth_strided, voxel_downsample
+from runtime.cloud import camera_cloud, cell_components, fit_floor, points_from_depth_strided, voxel_downsample
 from runtime.config import RuntimeConfig
 from runtime.detect import detect_people
-from runtime.frontalize import choose_by_feet, choose_by_heading, facing_candidates, frontalize, virtual_pose
+from runtime.frontalize import (
+    choose_by_feet,
+    choose_by_heading,
+    facing_candidates,
+    frontalize,
+    turn_toward,
+    virtual_pose,
+    walks_backward,
+)
 from runtime.fuse import associate, fuse, icp_point_to_point
 from runtime.joints import extract_joints
 from runtime.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
@@ -150,6 +158,25 @@ def test_heading_carry_picks_the_continuous_candidate():
     cands = np.array([[0.0, 1.0], [0.0, -1.0]])
     assert choose_by_heading(cands, [0.3, -0.9]) == 1
     assert choose_by_heading(cands, [-0.3, 0.2]) == 0
+
+
+def test_heading_turns_at_a_bounded_rate_the_short_way():
+    east = np.array([1.0, 0.0])
+    # 60 degrees asked, 20 allowed; through +-180 the short way (170 -> -170 is +20)
+    got = turn_toward(east, [np.cos(np.radians(60)), np.sin(np.radians(60))], np.radians(20))
+    assert np.degrees(np.arctan2(got[1], got[0])) == pytest.approx(20.0)
+    h170 = [np.cos(np.radians(170)), np.sin(np.radians(170))]
+    got = turn_toward(h170, [np.cos(np.radians(-170)), np.sin(np.radians(-170))], np.radians(45))
+    assert np.degrees(np.arctan2(got[1], got[0])) == pytest.approx(-170.0)
+    assert np.linalg.norm(turn_toward(east, [0.0, -3.0], np.radians(5))) == pytest.approx(1.0)
+
+
+def test_walking_backward_means_against_the_heading_and_fast():
+    north = np.array([0.0, 1.0])
+    assert walks_backward(north, [0.1, -0.8], 0.4)  # 7 degrees off straight back
+    assert not walks_backward(north, [0.1, -0.3], 0.4)  # too slow
+    assert not walks_backward(north, [0.8, -0.1], 0.4)  # sideways: decides nothing
+    assert not walks_backward(north, [0.0, 0.9], 0.4)  # forward
 
 
 def test_virtual_image_of_a_square_at_known_distance(cfg):
@@ -295,3 +322,24 @@ def test_crown_on_a_seen_stem_stands_on_something_but_hidden_legs_do_not():
     # a cluster reaching the floor never floats
     assert not stands_on_something(crown - [0, 0, 0.75], camera, np.ones(len(crown), bool), 0.3)
 
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("dims,reach", [(2, 1), (3, 1), (3, 3)])
+def test_cell_components_equal_labelling_the_grown_grid(seed, dims, reach):
+    """The sparse components equal scipy's labelling of the grid grown by (reach - 1) / 2 cells."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    ijk = rng.integers(0, 14, size=(300, dims))
+    got = cell_components(ijk, reach)
+    grid = np.zeros((14,) * dims, dtype=bool)
+    grid[tuple(ijk.T)] = True
+    cube = np.ones((3,) * dims, dtype=bool)
+    grow = (reach - 1) // 2
+    grown = ndimage.binary_dilation(grid, cube, iterations=grow) if grow else grid
+    lab, _ = ndimage.label(grown, structure=cube)
+    want = lab[tuple(ijk.T)]
+    # the same partition of the rows (component numbers may differ)
+    pairs = {(a, b) for a, b in zip(got, want)}
+    assert len(pairs) == len(set(got)) == len(set(want))
