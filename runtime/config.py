@@ -119,16 +119,19 @@ class FrontalizeConfig:
 
     enabled: bool = option(True, "frontalize (false: view the person from the reference camera's side)")
     birth_facing: str = option(
-        "forest",
-        "front/back choice of a new track: classify both candidates and keep the surer one ('forest'), "
-        "the side the feet point to ('feet') or the side facing the reference camera ('camera')",
-        choices=("forest", "feet", "camera"),
+        "auto",
+        "front/back choice of a new track: 'auto' ('forest' for a person seen by one camera, 'feet' for one "
+        "fused from several: the rules measured right in 100 % and 86 % of those views), classify both "
+        "candidates and keep the surer one ('forest'), the side the feet point to ('feet'; the reference "
+        "camera's side when they are not seen), or the side facing the reference camera ('camera')",
+        choices=("auto", "forest", "feet", "camera"),
     )
     walking_speed: float = option(
-        0.4, "metres/second: walking faster than this away from a track's heading counts against it", lo=0.0, hi=5.0
+        0.4, "metres/second: walking faster than this along the facing axis is evidence of the front", lo=0.0, hi=5.0
     )
-    walk_flip_s: float = option(
-        0.5, "seconds: a track walking away from its heading this long has its front turned round", lo=0.0, hi=10.0
+    flip_s: float = option(
+        0.5, "seconds of evidence against a track's heading (walking backwards, feet pointing back) that turn "
+        "its front round (0: never)", lo=0.0, hi=10.0,
     )
     max_turn_rate_deg: float = option(
         360.0, "degrees/second: fastest a track's heading follows the shoulder line (people turn at up to ~360)",
@@ -148,6 +151,9 @@ class VirtualConfig:
         "reference", "virtual camera intrinsics: the reference camera's (paper) or the forest's training view's",
         choices=("reference", "training"),
     )
+    splat_m: float = option(0.0, "metres: draw each point as a square this wide (e.g. the fused cloud's 2 cm voxel "
+                            "leaf) so that near surfaces hide far ones; 0: one pixel per point (measured better: "
+                            "see RUNTIME.md)", lo=0.0, hi=0.2)
     hole_radius_px: float = option(4.0, "pixels: empty pixels take the nearest projected depth within this (eq. 10)",
                                    lo=0.0, hi=20.0)
     occlusion_window_px: int = option(7, "pixels: window of the see-through test (points behind a hole)", lo=1, hi=31)
@@ -179,6 +185,8 @@ class JointsConfig:
     end_fraction: float = option(0.2, "fraction of a hand/foot blob nearest the forearm/shin taken as its end",
                                  lo=0.01, hi=1.0)
     push_inside: bool = option(True, "push surface centroids along the view ray to joint centres")
+    height_prior: bool = option(True, "choose leg-part blobs near their expected height above the floor "
+                                "(runtime.joints.PART_HEIGHT_FRACTION)")
 
 
 @dataclass

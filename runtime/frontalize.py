@@ -9,18 +9,22 @@ rotation about z seen from the other side: ``virtual_from_world`` maps the
 cloud into the frontal view and ``world_from_virtual`` brings joints back.
 
 The paper leaves the 180-degree ambiguity open. Here (see RUNTIME.md) a new
-track takes the ``birth_facing`` rule: classify both candidates and keep the
-one the forest is surer of ('forest'), the side the feet point to ('feet'),
-or the side facing the reference camera ('camera'). From then on the track
-carries its heading: each frame it turns toward the candidate nearest it, by
-at most ``max_turn_rate_deg`` per second (:func:`turn_toward`), so a person
-turning round is followed through every angle and a shoulder line that
-jumps for a frame (arms raised, a poor view) cannot flip it. The only way
-the heading flips is walking: when the track moves faster than
-``walking_speed`` straight away from its heading (within
-:data:`WALK_AGREEMENT_DEG`) for ``walk_flip_s`` seconds, the front was
-wrong and is turned round (:func:`walks_backward`).
-"""
+track takes the ``birth_facing`` rule: by default ('auto') classify both
+candidates and keep the one the forest is surer of ('forest') when one
+camera sees the person, and the side the feet point to ('feet'; the
+reference camera's side when the feet are not seen) when the cloud is fused
+from several; 'camera' takes the side facing the reference camera. From
+then on the track carries its heading: each frame it turns toward the
+candidate nearest it, by at most ``max_turn_rate_deg`` per second
+(:func:`turn_toward`), so a person turning round is followed through every
+angle and a shoulder line that swings for a frame (arms raised, a poor
+view) cannot flip it. The heading flips only on evidence gathered over
+time (:func:`front_evidence`): walking faster than ``walking_speed``
+straight backwards (within :data:`WALK_AGREEMENT_DEG`) or, for fused
+clouds and when not walking along the facing axis, feet pointing
+backwards, count against it; walking forwards or feet pointing forwards
+count for it. Once the evidence against adds up to ``flip_s`` seconds, the
+front was wrong and is turned round."""
 
 from __future__ import annotations
 
@@ -37,6 +41,11 @@ SHIN_BAND = (0.2, 0.4)
 """metres: heights of the shins the feet are compared against."""
 MIN_RULE_POINTS = 5
 """Fewest points of the feet or the shins for the 'feet' rule to decide."""
+TORSO_RADIUS = 0.3
+"""metres: only torso-band points this close to their median (on the floor plane) set
+the shoulder line; arms reaching forward or sideways would turn it. On the fused clouds
+of three suite recordings the share of frames with arm motions whose axis is more than
+30 degrees off fell from 9 % to 2 % (mean error 11.5 -> 8.5 degrees)."""
 WALK_AGREEMENT_DEG = 45.0
 """degrees: a walking direction this close to a facing candidate points along it;
 walking sideways (the shoulder line along the path) decides nothing."""
@@ -78,7 +87,8 @@ def facing_candidates(cloud: np.ndarray, torso_band: tuple[float, float] = (0.45
     cloud : (m, 3) float, metres, world frame, floor at z = 0
     torso_band : (2,) float
         Fractions of the cloud's height whose points define the shoulder
-        line (the torso with the arms beside it; legs and head excluded).
+        line (the torso with the arms beside it; legs and head excluded),
+        within :data:`TORSO_RADIUS` of their median.
 
     Returns
     -------
@@ -89,6 +99,9 @@ def facing_candidates(cloud: np.ndarray, torso_band: tuple[float, float] = (0.45
     top = cloud[:, 2].max()
     sel = (cloud[:, 2] >= torso_band[0] * top) & (cloud[:, 2] <= torso_band[1] * top)
     xy = cloud[sel, :2] if sel.sum() >= 3 else cloud[:, :2]
+    near = np.linalg.norm(xy - np.median(xy, axis=0), axis=1) <= TORSO_RADIUS
+    if near.sum() >= 3:
+        xy = xy[near]
     xy = xy - xy.mean(axis=0)
     _, _, vt = np.linalg.svd(xy, full_matrices=False)
     major = vt[0]
@@ -121,18 +134,37 @@ def turn_toward(heading: np.ndarray, target: np.ndarray, max_angle_rad: float) -
     return np.array([np.cos(a), np.sin(a)])
 
 
-def walks_backward(heading: np.ndarray, velocity: np.ndarray, min_speed: float) -> bool:
-    """Whether a floor velocity (2,), metres/second, runs opposite a heading (2,).
+def walking_vote(heading: np.ndarray, velocity: np.ndarray, min_speed: float) -> int:
+    """How a floor velocity (2,), metres/second, bears on a heading (2,).
 
-    True when the speed exceeds ``min_speed`` and the direction of travel is
-    within :data:`WALK_AGREEMENT_DEG` of the reverse of ``heading``.
+    Returns
+    -------
+    int
+        -1 when the speed exceeds ``min_speed`` and the direction of travel is
+        within :data:`WALK_AGREEMENT_DEG` of the reverse of ``heading``
+        (walking backwards), +1 within that angle of ``heading`` itself,
+        0 otherwise (standing, slow, or walking sideways).
     """
     v = np.asarray(velocity, dtype=np.float64)
     speed = float(np.linalg.norm(v))
     if speed <= min_speed:
-        return False
+        return 0
     h = np.asarray(heading, dtype=np.float64)
-    return float(-(h / np.linalg.norm(h)) @ (v / speed)) > np.cos(np.radians(WALK_AGREEMENT_DEG))
+    c = float((h / np.linalg.norm(h)) @ (v / speed))
+    limit = np.cos(np.radians(WALK_AGREEMENT_DEG))
+    return 1 if c > limit else -1 if c < -limit else 0
+
+
+def front_evidence(walking: int, feet: int | None) -> int:
+    """One frame's evidence for (+1) or against (-1) a carried heading, 0 for none.
+
+    Walking along the facing axis decides (people walk forwards); otherwise
+    the feet rule does (+1 when the feet point along the heading, -1 when
+    they point back, ``None``: feet not seen).
+    """
+    if walking:
+        return walking
+    return 0 if feet is None else feet
 
 
 def choose_by_feet(cloud: np.ndarray, candidates: np.ndarray) -> int | None:

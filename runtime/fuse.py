@@ -6,7 +6,9 @@ distance between a group's mean floor position and each new detection, with
 a gate. A group's clouds, already in the world frame, are united (equation 2
 of the paper) and voxelized again. Optional ICP (:func:`icp_point_to_point`)
 refines each camera's cloud against the reference camera's first, accepting
-only a small correction.
+only a small correction. Finally :func:`drop_floor_spill` removes the floor
+points that sensor noise lifted above the floor clearance and that hang on
+to the feet.
 """
 
 from __future__ import annotations
@@ -22,6 +24,41 @@ from depthskel.errors import check_shape
 from runtime.cloud import voxel_downsample
 from runtime.config import FuseConfig
 from runtime.detect import Detection
+
+
+SPILL_HEIGHT = 0.12
+"""metres: points lower than this are feet or floor (ankles are 8-13 cm high)."""
+SHIN_BAND = (0.12, 0.4)
+"""metres: heights of the shins that the feet hang from."""
+FOOT_REACH = 0.25
+"""metres: farthest a foot point lies from the nearest shin point on the floor plane
+(the toes reach ~0.2 m ahead of the ankle)."""
+MIN_SHIN_POINTS = 5
+"""Fewer shin points than this (legs hidden) and the low points are all kept."""
+
+
+def drop_floor_spill(cloud: np.ndarray) -> np.ndarray:
+    """(m,) bool: the points of a person's cloud to keep.
+
+    Floor points within the noise of the floor clearance (a Kinect v1 at
+    4 m has 2.6 cm of depth noise) join a person's cluster through the feet
+    and reach a metre or more from them; joint extraction then takes a patch
+    of floor for a foot. Points below :data:`SPILL_HEIGHT` farther than
+    :data:`FOOT_REACH` from every shin point (on the floor plane) are dropped.
+
+    Parameters
+    ----------
+    cloud : (m, 3) float, metres, world frame, floor at z = 0
+    """
+    check_shape("cloud", cloud, (None, 3))
+    keep = np.ones(len(cloud), dtype=bool)
+    low = cloud[:, 2] < SPILL_HEIGHT
+    shins = cloud[(cloud[:, 2] >= SHIN_BAND[0]) & (cloud[:, 2] < SHIN_BAND[1]), :2]
+    if not low.any() or len(shins) < MIN_SHIN_POINTS:
+        return keep
+    dist, _ = cKDTree(shins).query(cloud[low, :2], k=1, distance_upper_bound=FOOT_REACH)
+    keep[np.nonzero(low)[0][~np.isfinite(dist)]] = False
+    return keep
 
 
 @dataclass
@@ -167,6 +204,7 @@ def fuse_group(group: list[Detection], config: FuseConfig, reference: str | None
         corrections[det.camera] = corr
         clouds.append(transform_points(corr, det.cloud) if det is not ref else det.cloud)
     cloud, _ = voxel_downsample(np.concatenate(clouds), config.voxel)
+    cloud = cloud[drop_floor_spill(cloud)]
     return FusedPerson(cloud=cloud, detections=list(group), corrections=corrections)
 
 

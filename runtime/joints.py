@@ -77,6 +77,23 @@ ROOT_PARTS: tuple[str, ...] = ("neck", "head", "chest_left", "chest_right", "hip
 LENGTH_SPREAD = 0.35
 """Relative spread of a neighbour's distance around its expected length (score weight)."""
 
+PART_HEIGHT_FRACTION: dict[int, float] = {
+    PART_IDS[f"{name}_{side}"]: frac
+    for name, frac in (("hip", 0.54), ("thigh", 0.41), ("knee", 0.29), ("shin", 0.175), ("foot", 0.035))
+    for side in ("left", "right")
+}
+"""Height of each leg part's centroid above the floor as a fraction of the top of the
+person (median over 600 held-out synthetic images of every pose kind: hip 0.54, thigh 0.41,
+knee 0.29, shin 0.175, foot 0.035, 10-90 % within +-0.05; anthropometric tables give
+hip joint 0.53, knee 0.285, ankle 0.04 of stature)."""
+
+HEIGHT_SPREAD = 0.1
+"""Spread of a leg part's height around its expected fraction, as a fraction of the person's height."""
+
+HEIGHT_REJECT = 3.0
+"""Leg-part blobs farther than this many spreads from their expected height are rejected
+(a knee at the chest, a foot at the hips: labels the forest got wrong)."""
+
 JOINT_DEPTH_OFFSET: dict[str, float] = {
     "head": 0.0,
     "neck": 0.04,
@@ -201,22 +218,43 @@ def _tree() -> dict[int, list[tuple[int, float]]]:
 _ADJ = _tree()
 
 
-def _best_blob(cands: list[Blob], anchor: np.ndarray, expected: float, hops: int, tolerance: float) -> Blob | None:
-    """The candidate scored best by size x mean prob x agreement of its distance to ``anchor`` with ``expected``."""
+def height_factor(part: int, z: float, height: float) -> float:
+    """Plausibility in [0, 1] of a blob of ``part`` centred ``z`` metres above the floor.
+
+    Leg parts of a person ``height`` metres tall sit at known fractions of
+    it (:data:`PART_HEIGHT_FRACTION`); a blob :data:`HEIGHT_SPREAD` x height
+    off scores ``exp(-1/2)``, one beyond :data:`HEIGHT_REJECT` spreads is
+    rejected (0). Other parts (head, arms, torso) have no prior: arms go
+    anywhere, and the tree of lengths places the rest.
+    """
+    frac = PART_HEIGHT_FRACTION.get(part)
+    if frac is None or height <= 0:
+        return 1.0
+    off = abs(z - frac * height) / (HEIGHT_SPREAD * height)
+    return 0.0 if off > HEIGHT_REJECT else float(np.exp(-0.5 * off * off))
+
+
+def _best_blob(cands: list[Blob], anchor: np.ndarray, expected: float, hops: int, tolerance: float,
+               height: float = 0.0) -> Blob | None:
+    """The candidate scored best by size x mean prob x agreement of its distance to ``anchor`` with
+    ``expected`` x :func:`height_factor` (``height`` 0: no height prior)."""
     best, best_score = None, -np.inf
     for b in cands:
         d = float(np.linalg.norm(b.centroid - anchor))
         if d > expected * (1 + tolerance):
             continue
+        h = height_factor(b.part, float(b.centroid[2]), height)
+        if h <= 0.0:
+            continue
         # one hop: the distance should match; more hops: a bent chain is shorter than the sum
         miss = abs(d - expected) if hops == 1 else max(0.0, d - expected)
-        score = b.size * b.mean_prob * np.exp(-0.5 * (miss / (LENGTH_SPREAD * expected)) ** 2)
+        score = b.size * b.mean_prob * h * np.exp(-0.5 * (miss / (LENGTH_SPREAD * expected)) ** 2)
         if score > best_score:
             best, best_score = b, score
     return best
 
 
-def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -> dict[int, Blob]:
+def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float, height: float = 0.0) -> dict[int, Blob]:
     """One blob per part, chosen along the part tree.
 
     The root (:data:`ROOT_PARTS`) takes its best-scored blob; every other part,
@@ -235,6 +273,8 @@ def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -
         Person's height / :data:`REFERENCE_HEIGHT`.
     tolerance : float
         Relative slack on the expected length.
+    height : float, metres
+        The person's height for the leg parts' height prior (:func:`height_factor`); 0: none.
     """
     root = next((PART_IDS[p] for p in ROOT_PARTS if PART_IDS[p] in blobs), None)
     if root is None:
@@ -259,7 +299,7 @@ def choose_blobs(blobs: dict[int, list[Blob]], scale: float, tolerance: float) -
                     anchor, expected, hops = up, expected + up_len, hops + 1
                 if anchor == -1:
                     break
-                best = _best_blob(blobs[nb], chosen[anchor].centroid, expected * scale, hops, tolerance)
+                best = _best_blob(blobs[nb], chosen[anchor].centroid, expected * scale, hops, tolerance, height)
                 # none fits the nearest chosen part (itself a wrong blob, e.g. the
                 # surface of a skirt labelled shin): try the next one up the tree
                 up, up_len = parent[anchor]
@@ -349,7 +389,7 @@ def extract_joints(
     joints = np.full((N_JOINTS, 3), np.nan)
     conf = np.zeros(N_JOINTS)
     blobs = part_blobs(points, labels, prob, config.blob_cell, config.min_blob_points)
-    chosen = choose_blobs(blobs, scale, config.limb_tolerance)
+    chosen = choose_blobs(blobs, scale, config.limb_tolerance, scale * REFERENCE_HEIGHT if config.height_prior else 0.0)
     full = config.full_confidence_points
 
     def get(name: str) -> Blob | None:

@@ -36,8 +36,9 @@ from runtime.frontalize import (
     choose_by_heading,
     facing_candidates,
     frontalize,
+    front_evidence,
     turn_toward,
-    walks_backward,
+    walking_vote,
 )
 from runtime.fuse import FusedPerson, fuse
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
@@ -67,8 +68,10 @@ class Track:
         Reported (after ``birth_hits`` hits).
     heading : (2,) float64 or None
         Facing direction carried over time.
-    backward_s : float, seconds
-        How long the track has been walking away from its heading.
+    against_s : float, seconds
+        Evidence against the heading (frames of walking backwards or feet
+        pointing back, less frames of evidence for it), see
+        :func:`runtime.frontalize.front_evidence`.
     """
 
     id: int
@@ -78,7 +81,7 @@ class Track:
     misses: int = 0
     confirmed: bool = False
     heading: np.ndarray | None = None
-    backward_s: float = 0.0
+    against_s: float = 0.0
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @property
@@ -294,8 +297,8 @@ class Tracker:
         """The facing direction, and the classification already made for it (or None).
 
         See :mod:`runtime.frontalize` for the rules: a carried heading follows
-        the shoulder line at a bounded turn rate and flips only when the track
-        walks away from it; a new track uses ``birth_facing``.
+        the shoulder line at a bounded turn rate and flips only on evidence
+        gathered over ``flip_s`` seconds; a new track uses ``birth_facing``.
         """
         fcfg = self.config.frontalize
         centre = person.floor_xy
@@ -306,17 +309,27 @@ class Tracker:
         with self.times("frontalize"):
             cands = facing_candidates(person.cloud, tuple(fcfg.torso_band))
         if track is not None and track.heading is not None:
-            nearest = cands[choose_by_heading(cands, track.heading)]
-            backward = track.hits > 2 and walks_backward(nearest, track.velocity, fcfg.walking_speed)
-            track.backward_s = track.backward_s + dt if backward else 0.0
-            if track.backward_s >= fcfg.walk_flip_s > 0:
-                track.backward_s = 0.0
+            k = choose_by_heading(cands, track.heading)
+            nearest = cands[k]
+            walking = walking_vote(nearest, track.velocity, fcfg.walking_speed) if track.hits > 2 else 0
+            # Fused views: the feet rule picked the right side in 86 % of suite
+            # frames, the forest in 59 %, so the feet vote. Single views: the
+            # forest (the birth rule there) was right in 53 of 53, the feet in
+            # 87 %, so only walking may overturn the heading.
+            feet = choose_by_feet(person.cloud, cands) if len(person.detections) > 1 else None
+            vote = front_evidence(walking, None if feet is None else (1 if feet == k else -1))
+            track.against_s = max(0.0, track.against_s - vote * dt)
+            if fcfg.flip_s > 0 and track.against_s >= fcfg.flip_s:
+                track.against_s = 0.0
                 return -nearest, None
             return turn_toward(track.heading, nearest, np.radians(fcfg.max_turn_rate_deg) * dt), None
-        if fcfg.birth_facing == "feet":
+        birth = fcfg.birth_facing
+        if birth == "auto":
+            birth = "forest" if len(person.detections) == 1 else "feet"
+        if birth == "feet":
             k = choose_by_feet(person.cloud, cands)
             return cands[k if k is not None else choose_by_camera(cands, centre, ref_xy)], None
-        if fcfg.birth_facing == "camera":
+        if birth == "camera":
             return cands[choose_by_camera(cands, centre, ref_xy)], None
         results = [self._render_and_classify(person, c) for c in cands]
         scores = [float(r[4].max(axis=1).mean()) if len(r[4]) else 0.0 for r in results]

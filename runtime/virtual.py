@@ -1,7 +1,8 @@
 """Stage 5: the virtual frontal depth image (section 3.5 of the paper).
 
 The frontalized cloud is projected into the virtual camera with a z-buffer
-(sort-based: the nearest point of each pixel wins). Points of the far side
+(sort-based: the nearest point of each pixel wins), each point drawn as the
+square its voxel covers (:func:`splat`). Points of the far side
 of the body that show through gaps of the near side are removed (a pixel far
 behind the nearest depth of its window is a see-through), then every empty
 pixel takes the depth of the nearest projected pixel within
@@ -62,6 +63,41 @@ def zbuffer(uv: np.ndarray, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray
         first[1:] = flat[order][1:] != flat[order][:-1]
         out[flat[order][first]] = z[order][first]
     return out.reshape(shape)
+
+
+def splat(uv: np.ndarray, z: np.ndarray, half_width_px_m: float, shape: tuple[int, int]):
+    """Grow each projected point into the square its voxel covers in the image.
+
+    A voxel of the fused cloud stands for a surface patch as wide as the
+    voxel leaf; drawn as one pixel, the near surface is a sieve through which
+    the far side of the body shows (at 3 m a 2 cm voxel covers 3-4 pixels
+    of a 525-pixel focal length). Each point becomes the square of half side
+    ``round(half_width_px_m / z)`` pixels centred on it, clipped to ``shape``,
+    so that the z-buffer lets near surfaces hide far ones.
+
+    Parameters
+    ----------
+    uv : (n, 2) int64, (col, row) inside ``shape``
+    z : (n,) float, metres
+    half_width_px_m : float, pixel-metres: focal length x half the voxel leaf (0: no growth)
+    shape : (h, w)
+
+    Returns
+    -------
+    uv : (k, 2) int64, z : (k,) float64
+    """
+    check_shape("uv", uv, (None, 2))
+    half = np.rint(half_width_px_m / np.maximum(z, 1e-6)).astype(np.int64) if half_width_px_m > 0 else np.zeros(len(z), np.int64)
+    top = int(half.max()) if len(half) else 0
+    if top == 0:
+        return uv, np.asarray(z, dtype=np.float64)
+    grid = np.arange(-top, top + 1)
+    dc, dr = (a.ravel() for a in np.meshgrid(grid, grid))
+    within = (np.abs(dc)[None, :] <= half[:, None]) & (np.abs(dr)[None, :] <= half[:, None])
+    rows, offs = np.nonzero(within)
+    out = uv[rows] + np.stack([dc[offs], dr[offs]], axis=1)
+    ok = (out[:, 0] >= 0) & (out[:, 0] < shape[1]) & (out[:, 1] >= 0) & (out[:, 1] < shape[0])
+    return out[ok], np.asarray(z, dtype=np.float64)[rows[ok]]
 
 
 def remove_see_through(depth: np.ndarray, window: int, margin: float) -> np.ndarray:
@@ -139,7 +175,8 @@ def render_virtual(
     m = config.margin_px
     r0, r1 = max(0, v.min() - m), min(intr.height, v.max() + m + 1)
     c0, c1 = max(0, u.min() - m), min(intr.width, u.max() + m + 1)
-    crop = zbuffer(np.stack([u - c0, v - r0], axis=1), z, (r1 - r0, c1 - c0))
+    uv, z = splat(np.stack([u - c0, v - r0], axis=1), z, intr.fx * config.splat_m / 2.0, (r1 - r0, c1 - c0))
+    crop = zbuffer(uv, z, (r1 - r0, c1 - c0))
     crop = remove_see_through(crop, config.occlusion_window_px, config.occlusion_margin)
     depth[r0:r1, c0:c1] = fill_holes(crop, config.hole_radius_px)
     return VirtualView(depth, intr, world_from_virtual, (int(r0), int(r1), int(c0), int(c1)))

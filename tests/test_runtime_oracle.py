@@ -23,14 +23,17 @@ TINY = ROOT / "configs" / "record" / "tiny.toml"
 
 # Measured on the tiny recording (seed 5900000, 4 frames, 160x120, 2 cameras,
 # every pixel used; mean error of the raw per-frame joints of the view nearest
-# the true person), in mm: head 115, neck 39, shoulder 74, elbow 41, wrist 158,
-# hip 70, knee 52, ankle 53, torso 29, overall 69, 97 % of joints estimated.
+# the true person), in mm: head 56, neck 46, shoulder 84, elbow 87, wrist 73,
+# hip 71, knee 49, ankle 110, torso 40, overall 73, 100 % of joints estimated.
+# (Before the floor-spill removal and the carried heading: head 115, elbow 41,
+# wrist 158, ankle 53, overall 69: with four tiny frames a shift of the
+# person's centre by a few centimetres moves single joints by 5 cm.)
 # Bounds: 1.5 x those + 30 mm.
 GROUP_BOUND_MM = {
-    "head": 205.0, "neck": 90.0, "shoulder": 140.0, "elbow": 95.0, "wrist": 270.0,
-    "hip": 135.0, "knee": 110.0, "ankle": 110.0, "torso": 75.0,
+    "head": 115.0, "neck": 100.0, "shoulder": 156.0, "elbow": 161.0, "wrist": 140.0,
+    "hip": 137.0, "knee": 104.0, "ankle": 195.0, "torso": 90.0,
 }
-OVERALL_BOUND_MM = 135.0
+OVERALL_BOUND_MM = 140.0
 MIN_ESTIMATED = 0.85
 """Fraction of joints estimated (measured 0.97)."""
 

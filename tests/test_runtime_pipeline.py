@@ -56,6 +56,18 @@ def test_wrong_front_is_turned_round_by_walking_forward():
     assert all(_gap_deg(g, 90.0) < 15.0 for g in got[-3:]), got
 
 
+def test_wrong_front_of_a_standing_person_is_turned_round_by_the_feet():
+    """Born facing the camera (wrong), standing still: feet pointing the other way flip it within 0.8 s."""
+    rig = ring_rig(2)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "camera"}))
+    got = []
+    for k in range(12):
+        tracker.process(_frames(rig, Scene(people=[Mannequin(0.0, 0.2, 90.0)])), k, k / 15)
+        got.append(_facing_deg(tracker))
+    assert _gap_deg(got[0], -90.0) < 15.0
+    assert all(_gap_deg(g, 90.0) < 15.0 for g in got[-3:]), got
+
+
 def test_one_frame_swing_of_the_shoulder_line_does_not_flip_the_front():
     """A standing person whose cloud turns 80 degrees for one frame: the heading moves at most 12 degrees."""
     rig = ring_rig(3)

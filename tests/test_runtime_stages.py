@@ -17,10 +17,11 @@ from runtime.frontalize import (
     choose_by_feet,
     choose_by_heading,
     facing_candidates,
+    front_evidence,
     frontalize,
     turn_toward,
     virtual_pose,
-    walks_backward,
+    walking_vote,
 )
 from runtime.fuse import associate, fuse, icp_point_to_point
 from runtime.joints import extract_joints
@@ -171,12 +172,17 @@ def test_heading_turns_at_a_bounded_rate_the_short_way():
     assert np.linalg.norm(turn_toward(east, [0.0, -3.0], np.radians(5))) == pytest.approx(1.0)
 
 
-def test_walking_backward_means_against_the_heading_and_fast():
+def test_walking_votes_along_the_facing_axis_only_and_fast():
     north = np.array([0.0, 1.0])
-    assert walks_backward(north, [0.1, -0.8], 0.4)  # 7 degrees off straight back
-    assert not walks_backward(north, [0.1, -0.3], 0.4)  # too slow
-    assert not walks_backward(north, [0.8, -0.1], 0.4)  # sideways: decides nothing
-    assert not walks_backward(north, [0.0, 0.9], 0.4)  # forward
+    assert walking_vote(north, [0.1, -0.8], 0.4) == -1  # 7 degrees off straight back
+    assert walking_vote(north, [0.0, 0.9], 0.4) == 1  # forward
+    assert walking_vote(north, [0.1, -0.3], 0.4) == 0  # too slow
+    assert walking_vote(north, [0.8, -0.1], 0.4) == 0  # sideways: decides nothing
+
+
+def test_walking_outranks_the_feet_and_unseen_feet_say_nothing():
+    assert front_evidence(-1, 1) == -1 and front_evidence(1, -1) == 1
+    assert front_evidence(0, -1) == -1 and front_evidence(0, None) == 0
 
 
 def test_virtual_image_of_a_square_at_known_distance(cfg):
@@ -186,11 +192,12 @@ def test_virtual_image_of_a_square_at_known_distance(cfg):
     xs, zs = np.meshgrid(np.arange(-0.2, 0.2, 0.01), np.arange(1.0, 1.6, 0.01))
     square = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1)
     behind = square + [0.0, 0.3, 0.0]  # a second square 30 cm farther: hidden
-    vv = render_virtual(np.concatenate([square, behind[::7]]), pose, KINECT_V1, cfg.virtual)
+    vv = render_virtual(np.concatenate([square, behind[::7]]), pose, KINECT_V1, dataclasses.replace(cfg.virtual, splat_m=0.02))
     d = view["distance_m"]
     valid = vv.depth > 0
     assert np.allclose(vv.depth[valid], d, atol=1e-4)
-    r = cfg.virtual.hole_radius_px  # equation 10 grows the silhouette by up to this
+    # equation 10 grows the silhouette by up to the hole radius, the splats by half a voxel
+    r = cfg.virtual.hole_radius_px + round(525 * 0.02 / 2 / d)
     expected_px = (0.4 * 525 / d + 2 * r) * (0.6 * 525 / d + 2 * r)
     assert valid.sum() == pytest.approx(expected_px, rel=0.05)
     # the camera is 1.3 m high, looking level: the image centre sees the square's middle
@@ -343,3 +350,43 @@ def test_cell_components_equal_labelling_the_grown_grid(seed, dims, reach):
     # the same partition of the rows (component numbers may differ)
     pairs = {(a, b) for a, b in zip(got, want)}
     assert len(pairs) == len(set(got)) == len(set(want))
+
+
+def test_splat_covers_the_voxel_footprint_and_hides_the_far_side():
+    from runtime.virtual import splat, zbuffer
+
+    # f = 525 px, 2 cm voxel: at 1.75 m half a voxel is 3 px, at 3.5 m 1.5 -> 2 px (rounded)
+    uv = np.array([[20, 20], [20, 20], [5, 5]])
+    z = np.array([1.75, 1.95, 3.5])
+    out_uv, out_z = splat(uv, z, 525.0 * 0.02 / 2.0, (40, 40))
+    assert (out_z == 1.75).sum() == 49 and (out_z == 1.95).sum() == 49 and (out_z == 3.5).sum() == 25
+    depth = zbuffer(out_uv, out_z, (40, 40))
+    assert np.all(depth[17:24, 17:24] == np.float32(1.75))  # the near point hides the far one behind it
+    assert (depth > 0).sum() == 49 + 25
+    # clipped at the image border, no growth with a zero width
+    assert splat(np.array([[0, 0]]), np.array([1.75]), 5.25, (40, 40))[0].shape == (16, 2)
+    assert splat(uv, z, 0.0, (40, 40))[0].shape == (3, 2)
+
+
+def test_floor_spill_is_dropped_and_the_feet_are_kept():
+    from runtime.fuse import drop_floor_spill
+
+    rng = np.random.default_rng(3)
+    shins = np.column_stack([rng.normal(0.0, 0.03, 200), rng.normal(0.1, 0.03, 200), rng.uniform(0.15, 0.4, 200)])
+    feet = np.column_stack([rng.uniform(0.0, 0.2, 60), rng.normal(0.1, 0.03, 60), rng.uniform(0.0, 0.1, 60)])
+    floor = np.column_stack([rng.uniform(0.5, 1.5, 80), rng.uniform(-0.5, 0.5, 80), rng.uniform(0.03, 0.06, 80)])
+    keep = drop_floor_spill(np.vstack([shins, feet, floor]))
+    assert keep[:260].all() and not keep[260:].any()
+    # legs not seen: nothing is dropped
+    assert drop_floor_spill(np.vstack([feet, floor])).all()
+
+
+def test_leg_parts_height_prior():
+    from depthskel.parts import PART_IDS
+    from runtime.joints import HEIGHT_REJECT, HEIGHT_SPREAD, height_factor
+
+    knee, head = PART_IDS["knee_left"], PART_IDS["head"]
+    assert height_factor(knee, 0.29 * 1.8, 1.8) == pytest.approx(1.0)
+    assert height_factor(knee, 0.29 * 1.8 + HEIGHT_SPREAD * 1.8, 1.8) == pytest.approx(np.exp(-0.5))
+    assert height_factor(knee, 0.29 * 1.8 + (HEIGHT_REJECT + 0.1) * HEIGHT_SPREAD * 1.8, 1.8) == 0.0
+    assert height_factor(head, 0.2, 1.8) == 1.0 and height_factor(knee, 1.5, 0.0) == 1.0
