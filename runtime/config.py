@@ -154,6 +154,10 @@ class VirtualConfig:
     splat_m: float = option(0.0, "metres: draw each point as a square this wide (e.g. the fused cloud's 2 cm voxel "
                             "leaf) so that near surfaces hide far ones; 0: one pixel per point (measured better: "
                             "see RUNTIME.md)", lo=0.0, hi=0.2)
+    max_camera_angle_deg: float = option(
+        180.0, "degrees: cameras farther than this from the person's facing direction (they see the back) are "
+        "left out of the virtual view (180: every camera)", lo=0.0, hi=180.0,
+    )
     hole_radius_px: float = option(4.0, "pixels: empty pixels take the nearest projected depth within this (eq. 10)",
                                    lo=0.0, hi=20.0)
     occlusion_window_px: int = option(7, "pixels: window of the see-through test (points behind a hole)", lo=1, hi=31)

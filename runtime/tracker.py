@@ -26,7 +26,7 @@ from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.alphabeta import AlphaBetaFilter
 from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
-from runtime.cloud import camera_cloud, fit_floor
+from runtime.cloud import camera_cloud, fit_floor, voxel_downsample
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import detect_people
 from runtime.frontalize import (
@@ -40,7 +40,7 @@ from runtime.frontalize import (
     turn_toward,
     walking_vote,
 )
-from runtime.fuse import FusedPerson, fuse
+from runtime.fuse import FusedPerson, drop_floor_spill, fuse
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
 from runtime.timing import StageTimes
 from runtime.virtual import VirtualView, render_virtual
@@ -286,12 +286,36 @@ class Tracker:
         with self.times("frontalize"):
             frontal = frontalize(person.cloud, facing, self.training_view)
         with self.times("virtual"):
-            view = render_virtual(person.cloud, frontal.world_from_virtual, self.virtual_intrinsics, self.config.virtual)
+            cloud = self._front_cloud(person, facing)
+            view = render_virtual(cloud, frontal.world_from_virtual, self.virtual_intrinsics, self.config.virtual)
         with self.times("classify"):
             pixels = foreground_pixels(view.depth, self.config.classify.stride)
             labels, probs = classify_pixels(self.classifier, view.depth, pixels, frontal.world_from_virtual,
                                             self.virtual_intrinsics)
         return frontal, view, pixels, labels, probs
+
+    def _front_cloud(self, person: FusedPerson, facing: np.ndarray) -> np.ndarray:
+        """The fused cloud without the cameras that see the person from behind.
+
+        A camera more than ``virtual.max_camera_angle_deg`` from the facing
+        direction (seen from the person) sees the back: in the frontal view
+        its points lie behind the front surface and show through its gaps.
+        All cameras are kept when none would remain.
+        """
+        limit = self.config.virtual.max_camera_angle_deg
+        if limit >= 180.0 or len(person.detections) < 2:
+            return person.cloud
+        keep = []
+        for det in person.detections:
+            d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
+            cos = float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9)
+            if cos >= np.cos(np.radians(limit)):
+                keep.append(det)
+        if not keep or len(keep) == len(person.detections):
+            return person.cloud
+        clouds = [transform_points(person.corrections.get(d.camera, np.eye(4)), d.cloud) for d in keep]
+        cloud, _ = voxel_downsample(np.concatenate(clouds), self.config.fuse.voxel)
+        return cloud[drop_floor_spill(cloud)]
 
     def _facing(self, person: FusedPerson, track, dt: float) -> tuple[np.ndarray, tuple | None]:
         """The facing direction, and the classification already made for it (or None).
