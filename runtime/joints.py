@@ -156,7 +156,9 @@ def part_blobs(
     labels : (n,) uint8, part ids
     prob : (n,) float, probability of each point's label
     cell : float, metres
-        Points in touching cells (26-connected) are connected.
+        Grid cell; points in cells at most ``2 * BLOB_GAP_CELLS + 1`` cells
+        apart along every axis are connected (touching cells bridged by one
+        empty cell).
     min_points : int
         Smaller blobs are dropped.
 
