@@ -12,6 +12,7 @@ from depthskel.skeletons import read_skeletons
 from runtime import cli, methods, track
 from runtime.config import RuntimeConfig
 from runtime.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
+from runtime.fuse import fuse
 from runtime.tracker import Tracker
 
 
@@ -224,3 +225,22 @@ def test_tracker_rejects_a_classifier_without_training_view():
 
     with pytest.raises(DataError, match="training_view"):
         Tracker(ring_rig(1), Bare())
+
+
+def test_cameras_behind_the_person_can_be_left_out_of_the_virtual_view():
+    """max_camera_angle_deg: a ring of 3 cameras, the person facing cam0; at 60 degrees only cam0's points remain."""
+    rig = ring_rig(3)
+    person = Mannequin(0.0, 0.0, -90.0)  # cam0 is on the -y side
+    frames = _frames(rig, Scene(people=[person]))
+    for limit, expect_all in ((180.0, True), (60.0, False)):
+        cfg = load(RuntimeConfig, None, {"frontalize.birth_facing": "feet", "virtual.max_camera_angle_deg": limit})
+        tracker = Tracker(rig, SilhouetteClassifier(), cfg)
+        people = fuse(tracker._detections(frames), tracker.order, cfg.fuse)
+        (fused,) = people
+        assert len(fused.detections) == 3
+        cloud = tracker._front_cloud(fused, np.array([0.0, -1.0]))
+        if expect_all:
+            assert cloud is fused.cloud
+        else:
+            (cam0,) = [d for d in fused.detections if d.camera == "cam0"]
+            assert 0 < len(cloud) <= len(cam0.cloud) < len(fused.cloud)
