@@ -40,9 +40,11 @@ def make_recording(folder: Path, frames: int) -> Path:
     return write_recording(folder, rig, scenes, noise=True, random_state=7)
 
 
-def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: int) -> StageTimes:
+def run(rec: Recording, all_frames: list[dict], classifier, cameras: list[str], warmup: int,
+        repeats: int) -> StageTimes:
+    """Stage times of ``cameras``, on frames read once (``all_frames``: every camera of each frame)."""
     cfg = load(RuntimeConfig, None, {"cameras": cameras})
-    frames = [rec.frame(i, cameras) for i in range(rec.n_frames)]
+    frames = [{c: f[c] for c in cameras if c in f} for f in all_frames]
     tracker = Tracker(rec.rig, classifier, cfg)
     for i in range(warmup):
         tracker.process(frames[i % len(frames)], i, i / rec.rig.fps)
@@ -74,13 +76,12 @@ def main(argv=None) -> None:
         import time
 
         t = time.perf_counter()
-        for i in range(rec.n_frames):
-            rec.frame(i)
+        all_frames = [rec.frame(i) for i in range(rec.n_frames)]
         read_ms = (time.perf_counter() - t) / rec.n_frames / len(rec.rig.cameras) * 1e3
         print(f"recording: {rec.n_frames} frames x {len(rec.rig.cameras)} cameras 640x480; "
               f"PNG read {read_ms:.1f} ms per camera-frame (not in the figures below)")
         for n in (1, 2, 4):
-            times = run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats)
+            times = run(rec, all_frames, classifier, rec.rig.names[:n], args.warmup, args.repeats)
             med = times.median_ms()
             total = float(np.median(times.total_ms()))
             stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())

@@ -114,8 +114,8 @@ def validate_shard(arrays: dict, where: str) -> int:
     return n
 
 
-def read_shard(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Load every array of one shard into memory."""
+def read_shard(path: str | os.PathLike, image_shape: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
+    """Load every array of one shard into memory; with ``image_shape`` (h, w), check its images' size."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -123,6 +123,11 @@ def read_shard(path: str | os.PathLike) -> dict[str, np.ndarray]:
     except (OSError, ValueError, EOFError) as exc:
         raise DataError(f"{path}: not a readable shard ({exc})") from None
     validate_shard(arrays, str(path))
+    if image_shape is not None and arrays["depth"].shape[1:] != tuple(image_shape):
+        raise DataError(
+            f"{path}: images are {arrays['depth'].shape[2]}x{arrays['depth'].shape[1]}, "
+            f"the manifest says {image_shape[1]}x{image_shape[0]}; a dataset's shards must share one image size"
+        )
     return arrays
 
 
@@ -167,14 +172,7 @@ class Dataset:
     def iter_shards(self) -> Iterator[tuple[Path, dict[str, np.ndarray]]]:
         """Yield (path, arrays) shard by shard; memory stays one shard."""
         for path in self.shards:
-            arrays = read_shard(path)
-            if arrays["depth"].shape[1:] != self.image_shape:
-                raise DataError(
-                    f"{path}: images are {arrays['depth'].shape[2]}x{arrays['depth'].shape[1]}, "
-                    f"the manifest says {self.image_shape[1]}x{self.image_shape[0]}; "
-                    "a dataset's shards must share one image size"
-                )
-            yield path, arrays
+            yield path, read_shard(path, self.image_shape)
 
     def fingerprint(self) -> str:
         """sha256 over the names and sha256 of the dataset's shards.

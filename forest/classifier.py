@@ -77,7 +77,8 @@ class PartClassifier:
         import onnxruntime as ort
 
         self.path = Path(path)
-        self.metadata = read_metadata(self.path)
+        if not self.path.is_file():
+            raise DataError(f"{self.path}: model file not found")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = int(threads)
         opts.inter_op_num_threads = 1
@@ -86,7 +87,12 @@ class PartClassifier:
         # detection threads in the runtime).
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         opts.log_severity_level = 3
-        self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+        try:
+            self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own errors for non-ONNX bytes
+            raise DataError(f"{self.path}: not an ONNX model ({type(exc).__name__})") from None
+        # the metadata from the session: parsing the file a second time with onnx cost ~40 ms
+        self.metadata = _parse_metadata(dict(self._session.get_modelmeta().custom_metadata_map), self.path)
 
     @property
     def training_view(self) -> dict:

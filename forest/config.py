@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
+from depthskel.seeds import HELDOUT_SEED_MIN, TRAINING_SEED_LIMIT
 from forest.features import SHOTTON_MAX_OFFSET
 from forest.model import LEAF_DTYPES, LEARNERS
 
@@ -77,7 +78,8 @@ class DataConfig:
         hi=1.0,
     )
     heldout_images: int = option(600, "held-out images make-model generates (other bodies and poses)", lo=1)
-    heldout_seed: int = option(500000, "root seed of the held-out images (disjoint from train_seed; synth accepts 0..999999)", lo=0)
+    heldout_seed: int = option(HELDOUT_SEED_MIN, "root seed of the held-out images (disjoint from train_seed; synth "
+                               f"accepts 0..{TRAINING_SEED_LIMIT - 1})", lo=0)
     workers: int = option(2, "parallel synth workers", lo=1, hi=256)
 
 

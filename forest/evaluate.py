@@ -44,6 +44,19 @@ def _bin_index(value: float, bins) -> int:
     return -1
 
 
+def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
+    """(24, 24) int64 counts: row = true part 1..24, column = predicted part.
+
+    Parameters
+    ----------
+    y_true, y_pred : (n,) int, part ids 1..24
+    """
+    return np.bincount(
+        (np.asarray(y_true).astype(np.int64) - 1) * N_PARTS + (np.asarray(y_pred).astype(np.int64) - 1),
+        minlength=N_PARTS * N_PARTS,
+    ).reshape(N_PARTS, N_PARTS)
+
+
 def confusion_figures(confusion: np.ndarray) -> dict:
     """Accuracy figures of a (24, 24) confusion matrix (rows true part 1..24, columns predicted)."""
     total = confusion.sum()
@@ -102,10 +115,7 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
                     depth = sampling.depth_metres(units, ds.depth_scale)
                     pred, _ = classifier.predict(depth, pixels)
                     true = labels[pixels[:, 0], pixels[:, 1]]
-                    conf = np.bincount(
-                        (true.astype(np.int64) - 1) * N_PARTS + (pred.astype(np.int64) - 1),
-                        minlength=N_PARTS * N_PARTS,
-                    ).reshape(N_PARTS, N_PARTS)
+                    conf = confusion_matrix(true, pred)
                     overall += conf
                     n_images += 1
                     yaw = abs(float(arrays["yaw_deg"][i]))

@@ -38,20 +38,20 @@ def _generate(synth_cfg, folder: Path, images: int, seed: int, workers: int) -> 
     return time.perf_counter() - start
 
 
-def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> bool:
-    """True when ``out`` was trained from these datasets with this config."""
+def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
+    """The training report of ``out`` when it was trained from these datasets with this config, else None."""
     rep = train.report_path(out)
     if not (out.is_file() and rep.is_file()):
-        return False
+        return None
     try:
         report = json.loads(rep.read_text())
     except json.JSONDecodeError:
-        return False
+        return None
     from depthskel.dataset import Dataset
 
     want = [Dataset(f).fingerprint() for f in folders]
     have = [d.get("fingerprint") for d in report.get("datasets", [])]
-    return have == want and report.get("config") == dsconfig.to_dict(config)
+    return report if have == want and report.get("config") == dsconfig.to_dict(config) else None
 
 
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",
@@ -76,9 +76,9 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     times["generate_train"] = round(_generate(train_cfg, train_dir, dc.train_images, dc.train_seed, dc.workers), 1)
     times["generate_heldout"] = round(_generate(synth_cfg, held_dir, dc.heldout_images, dc.heldout_seed, dc.workers), 1)
     start = time.perf_counter()
-    if _trained(out, config, [train_dir]):
+    report = _trained(out, config, [train_dir])
+    if report is not None:
         summary(f"forest make-model: {out} is up to date with {train_dir}; training skipped")
-        report = json.loads(train.report_path(out).read_text())
     else:
         report = train.main(config, [train_dir], out, backend=backend, scheduler=scheduler, progress=progress)
     times["train"] = round(time.perf_counter() - start, 1)

@@ -42,7 +42,6 @@ PRODUCER = "depthskel.forest"
 
 
 
-_FLOAT_TYPES = {"float16": TensorProto.FLOAT16, "float32": TensorProto.FLOAT}
 
 
 class _Graph:

@@ -167,12 +167,7 @@ def shard_samples(
     """
     from depthskel.dataset import read_shard
 
-    arrays = read_shard(path)
-    if arrays["depth"].shape[1:] != tuple(image_shape):
-        raise DataError(
-            f"{path}: images are {arrays['depth'].shape[2]}x{arrays['depth'].shape[1]}, "
-            f"the manifest says {image_shape[1]}x{image_shape[0]}; a dataset's shards must share one image size"
-        )
+    arrays = read_shard(path, image_shape)
     rng = np.random.default_rng([seed, *rng_key])
     keys = body_keys(arrays, f"{key_prefix}:{path.name}")
     out = {"X": [], "y": [], "X_held": [], "y_held": [], "images": 0, "images_held": 0, "skipped": 0,

@@ -18,7 +18,7 @@ import numpy as np
 from depthskel import config as dsconfig
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir
-from depthskel.parts import N_PARTS, PART_NAMES
+from depthskel.parts import PART_NAMES
 from depthskel.progress import stopwatch, summary
 from depthskel.provenance import git_commit, machine, peak_memory_mb
 from forest import features, onnx_export, sampling
@@ -44,19 +44,9 @@ def accuracy_figures(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
     ----------
     y_true, y_pred : (n,) int, part ids 1..24
     """
-    y_true = np.asarray(y_true)
-    y_pred = np.asarray(y_pred)
-    per_part = {}
-    for p in range(1, N_PARTS + 1):
-        m = y_true == p
-        per_part[PART_NAMES[p]] = float((y_pred[m] == p).mean()) if m.any() else None
-    present = [v for v in per_part.values() if v is not None]
-    return {
-        "pixels": int(len(y_true)),
-        "pixel_accuracy": float((y_true == y_pred).mean()) if len(y_true) else None,
-        "mean_class_accuracy": float(np.mean(present)) if present else None,
-        "per_part": per_part,
-    }
+    from forest.evaluate import confusion_figures, confusion_matrix
+
+    return confusion_figures(confusion_matrix(y_true, y_pred))
 
 
 @contextlib.contextmanager
@@ -178,8 +168,8 @@ def main(
         if len(samples.y_held)
         else None
     )
-    train_acc = accuracy_figures(samples.y[:: max(1, len(samples.y) // 200_000)],
-                                 forest.predict(samples.X[:: max(1, len(samples.y) // 200_000)]))
+    every = max(1, len(samples.y) // 200_000)  # a sample of the training pixels is enough
+    train_acc = accuracy_figures(samples.y[::every], forest.predict(samples.X[::every]))
     view = training_view(samples.views, datasets[0].image_shape)
     tables = forest.tables_
     report = {
@@ -191,7 +181,7 @@ def main(
                 "folder": str(d.folder),
                 "fingerprint": d.fingerprint(),
                 "images": d.n_images,
-                "manifest": json.loads((d.folder / "manifest.json").read_text()),
+                "manifest": d.manifest,
             }
             for d in datasets
         ],

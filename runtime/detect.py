@@ -378,7 +378,8 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + 0.3))[0]
     if len(keep) < config.min_cluster_points:
         return []
-    voxels, inverse = voxel_downsample(pts[keep], config.voxel)
+    above = pts[keep]
+    voxels, inverse = voxel_downsample(above, config.voxel)
     labels = cluster_voxels(voxels, config.cluster_cell)
     counts = np.bincount(labels)
     people: list[tuple[np.ndarray, dict]] = []  # voxel indices and descriptors of each person
@@ -400,23 +401,24 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     out: list[Detection] = []
     origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
     for sel_vox, desc in people:
+        cl = voxels[sel_vox]
+        centroid = cl.mean(axis=0)
+        if np.linalg.norm(centroid[:2] - origin[:2]) > config.max_distance:
+            continue  # too far for the shape tests to mean anything
         chosen = np.zeros(len(voxels), dtype=bool)
         chosen[sel_vox] = True
         inside = chosen[inverse]
-        raw = keep[inside]
-        cl = voxels[sel_vox]
-        if np.linalg.norm(cl.mean(axis=0)[:2] - origin[:2]) > config.max_distance:
-            continue  # too far for the shape tests to mean anything
         if config.reject_objects:
-            if stands_on_something(pts[keep], origin, inside, config.max_float):
+            if stands_on_something(above, origin, inside, config.max_float):
                 continue  # floating on a pot, a stem or a pole: an object on a stand
+        raw = keep[inside]
         out.append(
             Detection(
                 camera=cloud.camera,
                 cloud=cl,
                 points_cam=cloud.points_cam[raw],
                 pixels=cloud.pixels[raw],
-                centroid=cl.mean(axis=0),
+                centroid=centroid,
                 height=desc["top"],
                 descriptors=desc,
             )

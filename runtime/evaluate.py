@@ -44,13 +44,13 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import check_writable_dir
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
-from depthskel.rig import Recording, read_rig
+from depthskel.rig import Recording
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
 from runtime.report import write_report, write_summary
-from runtime.scoring import TRUE_RIG_FILE, ScoreConfig, score, score_files
+from runtime.scoring import ScoreConfig, score, score_files, yaw_rig
 from runtime.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
 
 METHOD_NAMES = ("single-raw", "single-detect", "multi-skeleton", "multi-fused", "multi-no-frontalize", "multi-icp")
@@ -110,6 +110,15 @@ def check_methods(names, where: str, key: str = "methods") -> None:
             raise ConfigError(bad_value(where, key, n, "one of " + ", ".join(METHOD_NAMES)))
 
 
+RAW_GATE_METHODS = ("single-raw",)
+"""Methods whose skeleton comes from the whole image: matched with ``score.raw_gate_m``."""
+
+
+def score_config(method: str, config: ScoreConfig) -> ScoreConfig:
+    """The scorer settings of one method (the raw-image methods' room-sized gate)."""
+    return dataclasses.replace(config, gate_m=config.raw_gate_m) if method in RAW_GATE_METHODS else config
+
+
 def make_method(name: str, rig, classifier: PartClassifierLike, config: EvalConfig):
     """A tracker (``process(depth_by_camera, frame, time) -> persons``) of one of :data:`METHOD_NAMES`."""
     check_methods([name], "method")
@@ -125,12 +134,6 @@ def model_identity(model: str, classifier: PartClassifierLike | None) -> dict:
                 "model_sha256": "none"}
     path = Path(getattr(classifier, "path", None) or model or DEFAULT_MODEL)
     return {"model": str(path), "model_sha256": file_sha256(path) if path.is_file() else "missing"}
-
-
-def _yaw_rig(folder: Path):
-    """The rig whose reference camera defines the yaw bins (the un-perturbed one when known)."""
-    true_rig = folder / TRUE_RIG_FILE
-    return read_rig(true_rig if true_rig.is_file() else folder / "rig.json")
 
 
 def run_methods(rec: Recording, trackers: dict, n_frames: int, desc: str = "eval",
@@ -187,7 +190,7 @@ def _mm(v) -> str:
 
 
 def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progress: bool = True,
-         extra_meta: dict | None = None) -> dict:
+         extra_meta: dict | None = None, identity: dict | None = None) -> dict:
     """Evaluate methods (or a prediction file) on one recording with ground truth.
 
     Everything is checked (recording, ground truth, methods, model, first
@@ -202,6 +205,9 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
         Show the progress bar.
     extra_meta : dict, optional
         Added to the report's header (the suite names the recording's config).
+    identity : dict, optional
+        :func:`model_identity` of the classifier, when the caller has it (the
+        suite: the model is hashed once, not once per recording).
 
     Returns
     -------
@@ -231,12 +237,11 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
 
     frames, seconds, read_s = run_methods(rec, trackers, n, f"eval {rec.folder.name}", progress)
     gt = [f for f in gt if f.frame < n]
-    yaw_rig = _yaw_rig(rec.folder)
+    rig_for_yaw = yaw_rig(rec.folder, rec.rig)
     scores = {}
     for m in config.methods:
         wall = float(seconds[m].sum())
-        scfg = dataclasses.replace(config.score, gate_m=config.score.raw_gate_m) if m == "single-raw" else config.score
-        s = score(frames[m], gt, yaw_rig, fps=n / wall if wall > 0 else None, config=scfg)
+        s = score(frames[m], gt, rig_for_yaw, fps=n / wall if wall > 0 else None, config=score_config(m, config.score))
         s["wall_s"] = wall
         s["ms_per_frame_median"] = float(np.median(seconds[m]) * 1e3)
         scores[m] = s
@@ -247,7 +252,7 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
         "frames": n,
         "cameras": ", ".join(rec.rig.names),
         "reference camera": rec.rig.reference,
-        **model_identity(config.model, classifier),
+        **(identity if identity is not None else model_identity(config.model, classifier)),
         "git_commit": git_commit(),
         "fps": FPS_NOTE,
         "PNG reading": f"{read_s / n * 1e3:.1f} ms per frame (all cameras)",
@@ -255,8 +260,8 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
     }
     if "multi-skeleton" in config.methods:
         meta["multi-skeleton"] = describe(config.skeleton_fusion)
-    if "single-raw" in config.methods:
-        meta["single-raw"] = (f"matched to ground truth within {config.score.raw_gate_m:g} m on the floor plane "
+    for m in (m for m in config.methods if m in RAW_GATE_METHODS):
+        meta[m] = (f"matched to ground truth within {config.score.raw_gate_m:g} m on the floor plane "
                               f"(the other methods: {config.score.gate_m:g} m), as its skeleton is built from the "
                               "whole image")
     report = write_report(scores, out, meta)
@@ -468,7 +473,7 @@ def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None
                                   model=config.model, write_skeletons=config.write_skeletons,
                                   runtime=config.runtime, skeleton_fusion=config.skeleton_fusion,
                                   score=config.score)
-                result = main(ecfg, classifier, progress, {"suite recording": name})
+                result = main(ecfg, classifier, progress, {"suite recording": name}, identity)
                 reports[name] = result["scores"]
                 pbar.update(1)
         targets = check_targets(reports, config.targets)

@@ -5,8 +5,9 @@ the shoulder line; the person faces one of the two horizontal directions
 perpendicular to it. Rather than rotating the cloud, the virtual camera is
 placed in front of the person along the chosen facing direction (at the
 training view's distance and height, pitched down like it), which is the same
-rotation about z seen from the other side: ``virtual_from_world`` maps the
-cloud into the frontal view and ``world_from_virtual`` brings joints back.
+rotation about z seen from the other side: the virtual camera's pose
+``world_from_virtual`` brings joints back, its inverse (taken where the view
+is rendered) maps the cloud into the frontal view.
 
 The paper leaves the 180-degree ambiguity open. Here (see RUNTIME.md) a new
 track takes the ``birth_facing`` rule: by default ('auto') classify both
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from depthskel.camera import invert_rigid, world_from_camera_look_at
+from depthskel.camera import world_from_camera_look_at
 from depthskel.errors import check_shape
 
 FOOT_HEIGHT = 0.12
@@ -73,10 +74,6 @@ class Frontal:
     def yaw_deg(self) -> float:
         """Facing direction as an angle about z, degrees in (-180, 180]."""
         return float(np.degrees(np.arctan2(self.facing[1], self.facing[0])))
-
-    @property
-    def virtual_from_world(self) -> np.ndarray:
-        return invert_rigid(self.world_from_virtual)
 
 
 def facing_candidates(cloud: np.ndarray, torso_band: tuple[float, float] = (0.45, 0.8)) -> np.ndarray:

@@ -61,6 +61,22 @@ def drop_floor_spill(cloud: np.ndarray) -> np.ndarray:
     return keep
 
 
+def union_cloud(clouds: list[np.ndarray], voxel: float) -> np.ndarray:
+    """One person's clouds (world frame) united, voxelized and without floor spill.
+
+    Parameters
+    ----------
+    clouds : list of (m_i, 3) float, metres, world frame (ICP corrections applied)
+    voxel : float, metres, leaf of the voxel grid
+
+    Returns
+    -------
+    (m, 3) float64, metres, world frame
+    """
+    cloud, _ = voxel_downsample(np.concatenate(clouds), voxel)
+    return cloud[drop_floor_spill(cloud)]
+
+
 @dataclass
 class FusedPerson:
     """One person seen by one or more cameras in one frame.
@@ -203,9 +219,7 @@ def fuse_group(group: list[Detection], config: FuseConfig, reference: str | None
                 corr = np.eye(4)  # a large "correction" means ICP slid off: keep the calibration
         corrections[det.camera] = corr
         clouds.append(transform_points(corr, det.cloud) if det is not ref else det.cloud)
-    cloud, _ = voxel_downsample(np.concatenate(clouds), config.voxel)
-    cloud = cloud[drop_floor_spill(cloud)]
-    return FusedPerson(cloud=cloud, detections=list(group), corrections=corrections)
+    return FusedPerson(cloud=union_cloud(clouds, config.voxel), detections=list(group), corrections=corrections)
 
 
 def fuse(detections: dict[str, list[Detection]], order: list[str], config: FuseConfig) -> list[FusedPerson]:

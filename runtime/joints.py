@@ -405,17 +405,21 @@ def extract_joints(
             joints[JOINT_IDS[name]] = value
             conf[JOINT_IDS[name]] = c
 
-    def end_near(blob: Blob, target: np.ndarray) -> np.ndarray:
+    def blob_end(blob: Blob, target: np.ndarray, far: bool = False) -> np.ndarray:
+        # mean of the end_fraction of the blob's points nearest (or farthest from) target
         p = pts(blob)
         d = np.linalg.norm(p - target, axis=1)
         k = max(1, int(np.ceil(config.end_fraction * len(p))))
-        return p[np.argsort(d)[:k]].mean(axis=0)
+        return p[np.argsort(-d if far else d)[:k]].mean(axis=0)
 
-    def end_far(blob: Blob, target: np.ndarray) -> np.ndarray:
-        p = pts(blob)
-        d = np.linalg.norm(p - target, axis=1)
-        k = max(1, int(np.ceil(config.end_fraction * len(p))))
-        return p[np.argsort(-d)[:k]].mean(axis=0)
+    def limb_end(joint: str, middle: str, end: str, anchor: np.ndarray) -> None:
+        # wrist / ankle: the end of the hand / foot blob nearest the forearm /
+        # shin (or the elbow / knee); without it, the far end of the forearm / shin
+        mid_b, end_b = get(middle), get(end)
+        if end_b is not None and (mid_b is not None or np.all(np.isfinite(anchor))):
+            set_joint(joint, blob_end(end_b, mid_b.centroid if mid_b is not None else anchor), _conf(end_b, full))
+        elif mid_b is not None and np.all(np.isfinite(anchor)):
+            set_joint(joint, blob_end(mid_b, anchor, far=True), FALLBACK_CONFIDENCE * _conf(mid_b, full))
 
     if (b := get("head")) is not None:
         set_joint("head", fit_sphere_centre(pts(b), HEAD_RADIUS * scale, view_origin), _conf(b, full))
@@ -446,23 +450,13 @@ def extract_joints(
             p = pts(b)
             set_joint(f"elbow_{side}", p[np.argmax(np.linalg.norm(p - shoulder, axis=1))],
                       FALLBACK_CONFIDENCE * _conf(b, full))
-        elbow = joints[JOINT_IDS[f"elbow_{side}"]]
-        fore, hand = get(f"forearm_{side}"), get(f"hand_{side}")
-        if hand is not None and (fore is not None or np.all(np.isfinite(elbow))):
-            set_joint(f"wrist_{side}", end_near(hand, fore.centroid if fore is not None else elbow), _conf(hand, full))
-        elif fore is not None and np.all(np.isfinite(elbow)):
-            set_joint(f"wrist_{side}", end_far(fore, elbow), FALLBACK_CONFIDENCE * _conf(fore, full))
+        limb_end(f"wrist_{side}", f"forearm_{side}", f"hand_{side}", joints[JOINT_IDS[f"elbow_{side}"]])
         hip = joints[JOINT_IDS[f"hip_{side}"]]
         if (b := get(f"knee_{side}")) is not None:
             set_joint(f"knee_{side}", b.centroid, _conf(b, full))
         elif (b := get(f"thigh_{side}")) is not None and np.all(np.isfinite(hip)):
-            set_joint(f"knee_{side}", end_far(b, hip), FALLBACK_CONFIDENCE * _conf(b, full))
-        knee = joints[JOINT_IDS[f"knee_{side}"]]
-        shin, foot = get(f"shin_{side}"), get(f"foot_{side}")
-        if foot is not None and (shin is not None or np.all(np.isfinite(knee))):
-            set_joint(f"ankle_{side}", end_near(foot, shin.centroid if shin is not None else knee), _conf(foot, full))
-        elif shin is not None and np.all(np.isfinite(knee)):
-            set_joint(f"ankle_{side}", end_far(shin, knee), FALLBACK_CONFIDENCE * _conf(shin, full))
+            set_joint(f"knee_{side}", blob_end(b, hip, far=True), FALLBACK_CONFIDENCE * _conf(b, full))
+        limb_end(f"ankle_{side}", f"shin_{side}", f"foot_{side}", joints[JOINT_IDS[f"knee_{side}"]])
 
     if config.push_inside:
         origin = np.asarray(view_origin, dtype=np.float64)

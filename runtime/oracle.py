@@ -191,10 +191,3 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     tracker = methods.make(method, rig, oracle, config)
     attach(tracker, oracle, SceneBodies(recording))
     return tracker
-
-
-def with_intrinsics(view: dict, intrinsics: Intrinsics) -> dict:
-    """A training view dict with other intrinsics (e.g. a 160x120 test rig's)."""
-    i = intrinsics
-    return {**view, "intrinsics": {"fx": i.fx, "fy": i.fy, "cx": i.cx, "cy": i.cy, "width": i.width,
-                                   "height": i.height}}

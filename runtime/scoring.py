@@ -101,7 +101,7 @@ def person_floor_position(joints: np.ndarray) -> np.ndarray:
     (2,) float64, metres, world x and y; NaN if no joint is finite
     """
     check_shape("joints", joints, (N_JOINTS, 3))
-    for j in (JOINT_IDS["torso"], JOINT_IDS["neck"]):
+    for j in (_TORSO, JOINT_IDS["neck"]):
         if np.all(np.isfinite(joints[j])):
             return joints[j, :2].astype(np.float64)
     ok = np.isfinite(joints).all(axis=1)
@@ -353,6 +353,19 @@ def score(
     return out
 
 
+def yaw_rig(folder: str | os.PathLike, rig: Rig | None = None) -> Rig:
+    """The rig whose reference camera defines the yaw bins of a recording.
+
+    The un-perturbed rig (``rig_true.json``, written when the calibration was
+    made noisy) when there is one, else ``rig`` (the recording's own, already
+    read) or ``rig.json``.
+    """
+    true_rig = Path(folder) / TRUE_RIG_FILE
+    if true_rig.is_file():
+        return read_rig(true_rig)
+    return rig if rig is not None else read_rig(Path(folder) / "rig.json")
+
+
 def score_files(
     pred_path: str | os.PathLike,
     recording_dir: str | os.PathLike,
@@ -380,9 +393,7 @@ def score_files(
     gt_path = recording_dir / "gt.jsonl"
     if not gt_path.is_file():
         raise DataError(f"{recording_dir}: recording has no gt.jsonl; cannot score without ground truth")
-    true_rig = recording_dir / TRUE_RIG_FILE
-    rig = read_rig(true_rig if true_rig.is_file() else recording_dir / "rig.json")
-    result = score(read_skeletons(pred_path), read_skeletons(gt_path), rig, fps=fps, config=config)
+    result = score(read_skeletons(pred_path), read_skeletons(gt_path), yaw_rig(recording_dir), fps=fps, config=config)
     result["pred_path"] = str(pred_path)
     result["recording"] = str(recording_dir)
     return result

@@ -26,7 +26,7 @@ from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.alphabeta import AlphaBetaFilter
 from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
-from runtime.cloud import camera_cloud, fit_floor, voxel_downsample
+from runtime.cloud import camera_cloud, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import detect_people
 from runtime.frontalize import (
@@ -40,7 +40,7 @@ from runtime.frontalize import (
     turn_toward,
     walking_vote,
 )
-from runtime.fuse import FusedPerson, drop_floor_spill, fuse
+from runtime.fuse import FusedPerson, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
 from runtime.timing import StageTimes
 from runtime.virtual import VirtualView, render_virtual
@@ -305,17 +305,16 @@ class Tracker:
         limit = self.config.virtual.max_camera_angle_deg
         if limit >= 180.0 or len(person.detections) < 2:
             return person.cloud
+        centre, min_cos = person.floor_xy, np.cos(np.radians(limit))
         keep = []
         for det in person.detections:
-            d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
-            cos = float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9)
-            if cos >= np.cos(np.radians(limit)):
+            d = self.rig.camera(det.camera).world_from_camera[:2, 3] - centre
+            if float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9) >= min_cos:
                 keep.append(det)
         if not keep or len(keep) == len(person.detections):
             return person.cloud
-        clouds = [transform_points(person.corrections.get(d.camera, np.eye(4)), d.cloud) for d in keep]
-        cloud, _ = voxel_downsample(np.concatenate(clouds), self.config.fuse.voxel)
-        return cloud[drop_floor_spill(cloud)]
+        return union_cloud([transform_points(person.corrections[d.camera], d.cloud) for d in keep],
+                           self.config.fuse.voxel)
 
     def _facing(self, person: FusedPerson, track, dt: float) -> tuple[np.ndarray, tuple | None]:
         """The facing direction, and the classification already made for it (or None).
@@ -340,7 +339,8 @@ class Tracker:
             # frames, the forest in 59 %, so the feet vote. Single views: the
             # forest (the birth rule there) was right in 53 of 53, the feet in
             # 87 %, so only walking may overturn the heading.
-            feet = choose_by_feet(person.cloud, cands) if len(person.detections) > 1 else None
+            # (walking, when it votes, outranks the feet: they are not looked at)
+            feet = choose_by_feet(person.cloud, cands) if not walking and len(person.detections) > 1 else None
             vote = front_evidence(walking, None if feet is None else (1 if feet == k else -1))
             track.against_s = max(0.0, track.against_s - vote * dt)
             if fcfg.flip_s > 0 and track.against_s >= fcfg.flip_s:
@@ -422,12 +422,13 @@ class Tracker:
                 self.tracks.step(np.zeros((0, 2)), dt)
                 return []
         cam = self.rig.camera(name)
+        intr = cam.intrinsics
+        view = VirtualView(depth, intr, cam.world_from_camera, (0, intr.height, 0, intr.width))
         with self.times("classify"):
             pixels = foreground_pixels(depth, self.config.classify.stride)
-            labels, probs = classify_pixels(self.classifier, depth, pixels, cam.world_from_camera, cam.intrinsics)
+            labels, probs = classify_pixels(self.classifier, depth, pixels, cam.world_from_camera, intr)
         with self.times("joints"):
-            world = transform_points(cam.world_from_camera, points_from_pixels(depth, pixels, cam.intrinsics))
-            joints, conf = extract_joints(world, labels, probs, cam.world_from_camera[:3, 3], self.config.joints)
+            joints, conf = self._joints_from_view(view, pixels, labels, probs, 1.0)
         if not np.isfinite(joints).all(axis=1).any():
             with self.times("track"):
                 self.tracks.step(np.zeros((0, 2)), dt)
@@ -435,8 +436,6 @@ class Tracker:
         with self.times("track"):
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
-        intr = cam.intrinsics
-        view = VirtualView(depth, intr, cam.world_from_camera, (0, intr.height, 0, intr.width))
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
 
 

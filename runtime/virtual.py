@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from depthskel.camera import Intrinsics, transform_points
+from depthskel.camera import Intrinsics, project, transform_points
 from depthskel.errors import check_shape
 from runtime.config import VirtualConfig
 
@@ -166,8 +166,7 @@ def render_virtual(
     depth = np.zeros((intr.height, intr.width), np.float32)
     if len(pts) == 0:
         return VirtualView(depth, intr, world_from_virtual, (0, 0, 0, 0))
-    u = np.rint(intr.fx * pts[:, 0] / pts[:, 2] + intr.cx).astype(np.int64)
-    v = np.rint(intr.fy * pts[:, 1] / pts[:, 2] + intr.cy).astype(np.int64)
+    u, v = np.rint(project(pts, intr)).astype(np.int64).T
     inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
     u, v, z = u[inside], v[inside], pts[inside, 2]
     if len(z) == 0:

@@ -955,14 +955,6 @@ class BodyModel:
             pose_kind=pose.kind,
         )
 
-    def internal_joints(self, pose: Pose) -> np.ndarray:
-        """(J, 3) float64, metres, world frame: internal joint positions of a pose (not grounded)."""
-        root = self._rest[0].copy()
-        root[0], root[1] = pose.position_xy
-        G = sk.forward_kinematics(self._offsets, pose.local_rotations(), root_position=root,
-                                  root_rotation=rot_z(pose.heading_rad))
-        return G[:, :3, 3]
-
 
 def posed_mesh_check(posed: PosedBody) -> dict:
     """Mesh health of a posed body: watertightness, Euler number, components.

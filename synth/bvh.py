@@ -53,7 +53,6 @@ _ALIASES: dict[str, str] = {
 """Normalised BVH joint names (lowercase, no prefix/underscores, side removed) -> internal joint stem."""
 
 _SIDED = {"clavicle", "shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe"}
-_SPINE_TARGETS = ("spine_lower", "spine_upper", "chest")
 
 
 def _normalise(name: str) -> str:

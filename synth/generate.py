@@ -22,6 +22,7 @@ the ~1 s cost of building a body over ``images_per_body`` images.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -340,18 +341,8 @@ def _shard_task(cfg: SynthConfig, seed: int, shard: int, start: int, count: int,
 # ---------------------------------------------------------------------------
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, prefix + k + "."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
 def _first_difference(old: dict, new: dict) -> tuple[str, object, object] | None:
-    a, b = _flatten(old), _flatten(new)
+    a, b = cfglib.flatten(old), cfglib.flatten(new)
     for key in sorted(set(a) | set(b)):
         if a.get(key, "<missing>") != b.get(key, "<missing>"):
             return key, a.get(key, "<missing>"), b.get(key, "<missing>")
@@ -566,7 +557,8 @@ def main(
         try:
             for shard, data, count, _seconds in _parallel_results(tasks, workers, backend, scheduler):
                 path = atomic_write_bytes(out / shard_name(shard), data)
-                entries.append({"name": path.name, "images": count, "bytes": len(data), "sha256": file_sha256(path)})
+                entries.append({"name": path.name, "images": count, "bytes": len(data),
+                                "sha256": hashlib.sha256(data).hexdigest()})
                 atomic_write_json(manifest_path, _manifest(cfg, seed, images, entries, bvh_id, created))
                 progress.update(count)
         finally:

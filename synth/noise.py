@@ -215,9 +215,9 @@ def discontinuity_mask(depth: np.ndarray, focal_px: float) -> np.ndarray:
     valid = depth > 0
     thr = edge_threshold(depth, focal_px)
     mask = np.zeros(depth.shape, dtype=bool)
-    for nb in _neighbour_views(depth, 0.0):
+    for nb, nb_thr in zip(_neighbour_views(depth, 0.0), _neighbour_views(thr, 0.0)):
         nb_valid = nb > 0
-        step = np.abs(nb - depth) > np.maximum(thr, edge_threshold(nb, focal_px))
+        step = np.abs(nb - depth) > np.maximum(thr, nb_thr)
         mask |= (valid != nb_valid) | (valid & nb_valid & step)
     return mask
 
@@ -475,12 +475,12 @@ def _kinect_v2(depth, labels, intr, cfg: KinectV2Noise, rng, origin):
     valid0 = depth > 0
     shadow = projector_shadow(depth, intr.fx, cfg.illumination_baseline_m, "right")
     lost = shadow | grazing_dropout(incidence_cosine(depth, intr, origin), cfg.grazing_cos_min, cfg.grazing_cos_soft, rng)
-    # Outline pixels against empty space return little light.
-    outline = valid0 & discontinuity_mask(depth, intr.fx)
+    # Outline pixels against empty space return little light: valid pixels
+    # with an empty 4-neighbour.
     empty_nb = np.zeros(depth.shape, dtype=bool)
     for nb in _neighbour_views(depth, 0.0):
         empty_nb |= nb <= 0
-    outline &= empty_nb
+    outline = valid0 & empty_nb
     lost |= outline & (rng.random(depth.shape) < cfg.silhouette_drop_probability)
     depth, labels = flying_pixels(depth, labels, intr.fx, cfg.flying_probability, rng)
     valid = depth > 0

@@ -54,7 +54,7 @@ from synth.noise import NoiseConfig, apply_noise
 from synth.pose import interpolate_pose, sample_pose, walk_cycle
 from synth.render import DepthRenderer
 from synth.room import Room, RoomConfig, build_room
-from synth.views import wrap_deg, yaw_to_camera_deg
+from synth.views import roll_about_axis, wrap_deg, yaw_to_camera_deg
 
 
 CONFIG_FILE = "config.toml"
@@ -286,10 +286,7 @@ def camera_poses(cfg: CameraNetworkConfig, rng: np.random.Generator) -> list[tup
         aim = np.r_[rng.uniform(-1, 1, size=2) * cfg.aim_offset_m / math.sqrt(2), rng.uniform(*cfg.aim_height_m)]
         roll = np.radians(rng.uniform(-1, 1) * cfg.roll_jitter_deg)
         position = np.array([dist * math.cos(math.radians(az)), dist * math.sin(math.radians(az)), height])
-        pose = world_from_camera_look_at(position, aim)
-        camera_from_rolled = np.eye(4)
-        camera_from_rolled[:2, :2] = [[math.cos(roll), -math.sin(roll)], [math.sin(roll), math.cos(roll)]]
-        out.append((float(wrap_deg(az)), pose @ camera_from_rolled))
+        out.append((float(wrap_deg(az)), roll_about_axis(world_from_camera_look_at(position, aim), roll)))
     return out
 
 
@@ -669,22 +666,12 @@ def _write_labels(path: Path, labels: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
 def _check_resume(out: Path, cfg: RecordConfig, overwrite: bool) -> None:
     saved = out / CONFIG_FILE
     if not saved.is_file() or overwrite:
         return
-    old = _flat(dconfig.to_dict(dconfig.load(RecordConfig, saved)))
-    new = _flat(dconfig.to_dict(cfg))
+    old = dconfig.flatten(dconfig.to_dict(dconfig.load(RecordConfig, saved)))
+    new = dconfig.flatten(dconfig.to_dict(cfg))
     for key in new:
         if old.get(key) != new[key]:
             raise ConfigError(

@@ -34,7 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
-from depthskel.camera import Intrinsics, invert_rigid, opengl_from_opencv
+from depthskel.camera import Intrinsics, invert_rigid, opengl_from_opencv, transform_points
 from depthskel.errors import check_shape
 from depthskel.parts import BACKGROUND, N_PARTS
 
@@ -336,7 +336,7 @@ class DepthRenderer:
         lo = np.array([np.inf, np.inf])
         hi = -lo
         for person in people:
-            pts = np.asarray(person.vertices) @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+            pts = transform_points(cam_from_world, person.vertices)
             z = pts[:, 2]
             if z.min() <= self.znear:
                 return None  # something crosses the near plane: no simple box
