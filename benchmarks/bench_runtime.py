@@ -4,7 +4,7 @@ A fixed recording is made from code (one mannequin turning and walking in a
 ring of four Kinect v1 cameras, 640x480, 2.5 m high, Kinect depth noise),
 written as ``depth-rig/1`` and read back. The classifier is
 ``models/forest.onnx`` when it exists, else the stand-in
-``runtime.mannequin.SilhouetteClassifier`` (printed in the header: its cost is
+``support.mannequin.SilhouetteClassifier`` (printed in the header: its cost is
 not the forest's). Each camera count runs ``--warmup`` frames, then
 ``--repeats`` passes over the recording; the figures are medians over frames.
 
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -25,9 +26,11 @@ from depthskel.provenance import machine_line
 from depthskel.rig import Recording
 from runtime.classify import DEFAULT_MODEL, load_classifier
 from runtime.config import RuntimeConfig
-from runtime.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording
 from runtime.timing import StageTimes
 from runtime.tracker import Tracker
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

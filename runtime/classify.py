@@ -99,7 +99,7 @@ def classify_pixels(
 
     A classifier that has ``set_view(world_from_view, intrinsics)`` is told
     where the image was seen from first (the ground-truth oracle of
-    :mod:`runtime.oracle` needs it; the forest does not).
+    :mod:`runtime.evaluation.oracle` needs it; the forest does not).
 
     Parameters
     ----------

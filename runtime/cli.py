@@ -31,7 +31,7 @@ def _track(args) -> int:
         "max_frames": args.max_frames,
     }
     if args.single_view:
-        overrides["method"] = "single_detect"
+        overrides["method"] = "single-detect"
         overrides["single_view"] = args.single_view
     if args.method:
         overrides["method"] = args.method
@@ -41,7 +41,7 @@ def _track(args) -> int:
 
 
 def _methods_arg(value: str | None) -> list[str] | None:
-    from runtime.evaluate import check_methods
+    from runtime.evaluation.evaluate import check_methods
 
     if value is None:
         return None
@@ -51,7 +51,7 @@ def _methods_arg(value: str | None) -> list[str] | None:
 
 
 def _eval(args) -> int:
-    from runtime import evaluate
+    from runtime.evaluation import evaluate
 
     overrides = {
         "recording": args.recording,
@@ -67,7 +67,7 @@ def _eval(args) -> int:
 
 
 def _eval_suite(args) -> int:
-    from runtime import evaluate
+    from runtime.evaluation import evaluate
 
     overrides = {
         "out": args.out,
@@ -91,14 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
     t.add_argument("--cameras", help="comma-separated cameras to use (default: all)")
     t.add_argument("--single-view", metavar="CAM", help="run the chain on this camera alone")
-    t.add_argument("--method", choices=("multi_fused", "single_detect", "single_raw"), help="pipeline variant")
+    t.add_argument("--method", choices=("multi-fused", "single-detect", "single-raw"), help="pipeline variant")
     t.add_argument("--no-frontalize", action="store_true", help="view people from the reference camera's side")
     t.add_argument("--icp", action="store_true", help="refine each camera's cloud with ICP before fusing")
     t.add_argument("--video", action="store_true", help="also write video.mp4")
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
     t.set_defaults(handler=_track)
 
-    from runtime.evaluate import METHOD_NAMES
+    from runtime.evaluation.evaluate import METHOD_NAMES
 
     e = sub.add_parser("eval", help="score methods (or a skeletons/1 file) against a recording's gt.jsonl")
     e.add_argument("recording", help="recording folder (with rig.json and gt.jsonl)")
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
     e.add_argument("--pred", metavar="SKELETONS", help="score this skeletons/1 file instead of running methods")
     e.add_argument("--name", help="row name of --pred in the report (default: prediction)")
-    e.add_argument("--config", help="TOML config of runtime.evaluate.EvalConfig (runtime, scorer settings)")
+    e.add_argument("--config", help="TOML config of runtime.evaluation.evaluate.EvalConfig (runtime, scorer settings)")
     e.add_argument("--max-frames", type=int, help="evaluate only the first this many frames")
     e.set_defaults(handler=_eval)
 

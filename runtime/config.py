@@ -219,10 +219,10 @@ class RuntimeConfig:
     out: str = option("", "output folder (skeletons.jsonl, config.toml, video.mp4)")
     model: str = option("", "forest ONNX model; empty: models/forest.onnx of the repository")
     method: str = option(
-        "multi_fused", "the pipeline variant", choices=("multi_fused", "single_detect", "single_raw")
+        "multi-fused", "the pipeline variant", choices=("multi-fused", "single-detect", "single-raw")
     )
     cameras: list[str] = option([], "cameras to use (empty: all of the rig)")
-    single_view: str = option("", "single_detect: the one camera to use (empty: the reference camera)")
+    single_view: str = option("", "single-detect: the one camera to use (empty: the reference camera)")
     video: bool = option(False, "write video.mp4 with the skeletons over the reference camera's depth")
     max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
     camera_threads: int = option(

@@ -106,7 +106,7 @@ JOINT_DEPTH_OFFSET: dict[str, float] = {
 }
 """metres at :data:`REFERENCE_HEIGHT`: how far a joint centre lies behind the
 estimate from the visible surface along the view ray. Set from the mean depth
-error of each joint with ground-truth labels (``runtime.oracle``, four
+error of each joint with ground-truth labels (``runtime.evaluation.oracle``, four
 recordings): less than half a limb's thickness, because fused clouds show
 the sides of limbs too. The head is placed by a sphere fit instead (0)."""
 
@@ -437,7 +437,7 @@ def extract_joints(
             p = pts(b)
             # The femoral heads lie level with the middle of our hip part (the
             # torso from the navel down), not its bottom as in the paper's part
-            # set: measured with runtime.oracle, the lowest-8-cm rule put them
+            # set: measured with runtime.evaluation.oracle, the lowest-8-cm rule put them
             # 10 cm low. A slice about the median height keeps a skirt or a
             # hand labelled hip from pulling the joint up or down.
             mid = np.median(p[:, 2])

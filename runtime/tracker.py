@@ -3,7 +3,7 @@
 :class:`Tracker` chains the stages (cloud, detection, fusion, track
 association, frontalization, virtual view, classification, joints, alpha-beta
 smoothing) for every person of every frame; ``runtime.track.main`` runs it
-over a recording and ``runtime.methods`` builds its variants. Identities are
+over a recording and ``runtime.evaluation.methods`` builds its variants. Identities are
 kept by :class:`TrackSet`: assignment on the floor plane with a gate, birth
 after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
 """
@@ -186,9 +186,9 @@ class Tracker:
     rig : Rig
     classifier : PartClassifierLike
     config : RuntimeConfig, optional
-        ``method`` chooses the variant: ``multi_fused`` (the paper: every
-        camera, fused), ``single_detect`` (the chain on ``single_view`` alone)
-        or ``single_raw`` (every valid pixel of the reference camera
+        ``method`` chooses the variant: ``multi-fused`` (the paper: every
+        camera, fused), ``single-detect`` (the chain on ``single_view`` alone)
+        or ``single-raw`` (every valid pixel of the reference camera
         classified directly, no detection).
 
     Attributes
@@ -207,10 +207,10 @@ class Tracker:
         names = list(cfg.cameras) or rig.names
         for n in names:
             rig.camera(n)  # raises naming the unknown camera
-        if cfg.method == "single_detect":
+        if cfg.method == "single-detect":
             names = [cfg.single_view or (rig.reference if rig.reference in names else names[0])]
             rig.camera(names[0])
-        elif cfg.method == "single_raw":
+        elif cfg.method == "single-raw":
             names = [rig.reference if rig.reference in names else names[0]]
         self.rig = rig.subset(names)
         self.cameras = names
@@ -382,7 +382,7 @@ class Tracker:
         dt = 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
         self._last_time = float(time)
         self.last_views = []
-        if self.config.method == "single_raw":
+        if self.config.method == "single-raw":
             persons = self._process_raw(depth_by_camera, dt)
             self.times.end_frame()
             return persons

@@ -414,7 +414,7 @@ def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
 
 
 def _nominal_shape():
-    from synth.body import BodyShape
+    from synth.shape import BodyShape
 
     return BodyShape()
 

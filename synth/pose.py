@@ -27,6 +27,7 @@ from functools import lru_cache
 import numpy as np
 
 from synth import skeleton as sk
+from synth.shape import BodyShape
 
 POSE_KINDS: tuple[str, ...] = ("stand", "walk", "reach", "arms_raised", "crouch", "turn", "lean", "mix")
 """Families of the pose sampler."""
@@ -562,8 +563,6 @@ _SAMPLERS = {
 
 @lru_cache(maxsize=1)
 def _canonical() -> sk.Skeleton:
-    from synth.body import BodyShape
-
     return sk.rest_skeleton(BodyShape())
 
 

@@ -27,15 +27,12 @@ shape's limb-length, width and sex parameters.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from depthskel.errors import check_shape
 from depthskel.joints import JOINT_NAMES, N_JOINTS
-
-if TYPE_CHECKING:  # pragma: no cover
-    from synth.body import BodyShape
+from synth.shape import BodyShape
 
 JOINT_TREE: tuple[tuple[str, str | None], ...] = (
     ("pelvis", None),

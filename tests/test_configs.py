@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _classes():
     from forest.config import ForestConfig
     from runtime.config import RuntimeConfig
-    from runtime.evaluate import SuiteConfig
+    from runtime.evaluation.evaluate import SuiteConfig
     from synth.generate import SynthConfig
     from synth.record import RecordConfig
 

@@ -16,7 +16,7 @@ from depthskel.errors import ConfigError
 from depthskel.io import read_depth_png
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import read_skeletons
-from runtime.scoring import relative_yaw_deg
+from runtime.evaluation.scoring import relative_yaw_deg
 from synth import record, room
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "record"
@@ -120,7 +120,7 @@ def test_yaw_helpers_agree_with_the_scorer(yaw):
     xy = np.array([0.4, -0.7])
     heading = record.heading_for_yaw(xy, yaw, cam[:2])
     assert record.yaw_to_camera_deg(xy, heading, cam[:2]) == pytest.approx(yaw, abs=1e-9)
-    # A skeleton facing `heading` (left shoulder on its left) gets the same yaw from runtime.scoring.
+    # A skeleton facing `heading` (left shoulder on its left) gets the same yaw from runtime.evaluation.scoring.
     c, s = np.cos(heading), np.sin(heading)
     joints = np.tile(np.r_[xy, 1.2], (15, 1))
     joints[3, :2] += 0.18 * np.array([-s, c])  # shoulder_left

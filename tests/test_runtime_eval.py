@@ -12,10 +12,11 @@ from depthskel.config import load
 from depthskel.joints import JOINT_IDS, N_JOINTS
 from depthskel.rig import write_frame, write_rig
 from depthskel.skeletons import Frame, Person, read_skeletons, write_skeletons
-from runtime import cli, evaluate
+from runtime import cli
+from runtime.evaluation import evaluate
 from runtime.config import RuntimeConfig
-from runtime.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
-from runtime.skeleton_fusion import (
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
+from runtime.evaluation.skeleton_fusion import (
     DISPUTED_CONFIDENCE,
     CameraSkeleton,
     SkeletonFusionConfig,

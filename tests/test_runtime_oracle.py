@@ -1,6 +1,6 @@
 """The error floor of frontalization, virtual view and joint extraction, with ground-truth part labels.
 
-:mod:`runtime.oracle` labels the virtual view's pixels with the true part of
+:mod:`runtime.evaluation.oracle` labels the virtual view's pixels with the true part of
 the body surface they show, so what is left of the joint error is the
 pipeline's own (detection, fusion, frontalization, virtual view, joint rules).
 """
@@ -48,7 +48,7 @@ def tiny_recording(tmp_path_factory):
 def test_oracle_floor_on_tiny_recording(tiny_recording):
     from depthskel.config import load
     from runtime.config import RuntimeConfig
-    from runtime.oracle import OracleClassifier, oracle_tracker
+    from runtime.evaluation.oracle import OracleClassifier, oracle_tracker
 
     rec = Recording(tiny_recording)
     # 160x120 images: every pixel, or the person is too sparse to detect
@@ -77,7 +77,7 @@ def test_oracle_labels_are_the_true_parts():
     from types import SimpleNamespace
 
     from depthskel.camera import KINECT_V1, world_from_camera_look_at
-    from runtime.oracle import OracleClassifier
+    from runtime.evaluation.oracle import OracleClassifier
 
     verts = np.array([[2.0, -0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8],   # face 0 at y < 0
                       [2.0, 0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8]])   # face 1 at y > 0

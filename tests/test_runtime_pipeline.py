@@ -9,9 +9,10 @@ from depthskel.errors import DataError
 from depthskel.joints import JOINT_IDS
 from depthskel.rig import frame_path, read_rig
 from depthskel.skeletons import read_skeletons
-from runtime import cli, methods, track
+from runtime import cli, track
+from runtime.evaluation import methods
 from runtime.config import RuntimeConfig
-from runtime.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
+from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
 from runtime.fuse import fuse
 from runtime.tracker import Tracker
 

@@ -25,7 +25,7 @@ from runtime.frontalize import (
 )
 from runtime.fuse import associate, fuse, icp_point_to_point
 from runtime.joints import extract_joints
-from runtime.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
+from support.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
 from runtime.tracker import HAND_JOINTS, TrackSet
 from runtime.virtual import fill_holes, render_virtual, zbuffer
 

@@ -11,7 +11,7 @@ from depthskel.camera import KINECT_V1, world_from_camera_look_at
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import CameraSpec, Rig, write_rig
 from depthskel.skeletons import Frame, Person, write_skeletons
-from runtime import report, scoring
+from runtime.evaluation import report, scoring
 
 # A standing person facing +x in its own frame (forward, left, up), metres; left is +y.
 BODY_FRAME_JOINTS = np.array(

@@ -1,11 +1,11 @@
 """The pipeline variants the evaluation compares, as ready-made trackers.
 
-- ``multi_fused``: the paper's method, every camera detected, fused and
+- ``multi-fused``: the paper's method, every camera detected, fused and
   frontalized (``frontalize=False`` and ``icp=True`` give its variants);
-- ``single_detect``: the same chain on one camera alone;
-- ``single_raw``: the single-view forest on the whole raw depth image of the
+- ``single-detect``: the same chain on one camera alone;
+- ``single-raw``: the single-view forest on the whole raw depth image of the
   reference camera (every valid pixel classified, no people detection);
-- ``per_camera``: one ``single_detect`` tracker per camera, for a
+- ``per_camera``: one ``single-detect`` tracker per camera, for a
   skeleton-level fusion baseline (fuse their skeletons afterwards).
 """
 
@@ -19,7 +19,7 @@ from runtime.classify import PartClassifierLike
 from runtime.config import RuntimeConfig
 from runtime.tracker import Tracker
 
-METHODS = ("multi_fused", "multi_no_frontalize", "multi_icp", "single_detect", "single_raw")
+METHODS = ("multi-fused", "multi-no-frontalize", "multi-icp", "single-detect", "single-raw")
 """Names accepted by :func:`make`."""
 
 
@@ -34,18 +34,18 @@ def _config(config: RuntimeConfig | None, **changes) -> RuntimeConfig:
 def multi_fused(rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None,
                 frontalize: bool = True, icp: bool = False) -> Tracker:
     """The paper's method on every camera of ``config.cameras`` (all by default)."""
-    return Tracker(rig, classifier, _config(config, method="multi_fused", frontalize=frontalize, icp=icp))
+    return Tracker(rig, classifier, _config(config, method="multi-fused", frontalize=frontalize, icp=icp))
 
 
 def single_detect(rig: Rig, classifier: PartClassifierLike, camera: str,
                   config: RuntimeConfig | None = None, frontalize: bool = True) -> Tracker:
     """Detection, frontalization, virtual view and classification on one camera."""
-    return Tracker(rig, classifier, _config(config, method="single_detect", single_view=camera, frontalize=frontalize))
+    return Tracker(rig, classifier, _config(config, method="single-detect", single_view=camera, frontalize=frontalize))
 
 
 def single_raw(rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None) -> Tracker:
     """Every valid pixel of the reference camera classified directly, then the same joint extraction."""
-    return Tracker(rig, classifier, _config(config, method="single_raw"))
+    return Tracker(rig, classifier, _config(config, method="single-raw"))
 
 
 def per_camera(rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None) -> dict[str, Tracker]:
@@ -57,14 +57,14 @@ def per_camera(rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig |
 def make(name: str, rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None,
          camera: str | None = None) -> Tracker:
     """A tracker for one of :data:`METHODS`."""
-    if name == "multi_fused":
+    if name == "multi-fused":
         return multi_fused(rig, classifier, config)
-    if name == "multi_no_frontalize":
+    if name == "multi-no-frontalize":
         return multi_fused(rig, classifier, config, frontalize=False)
-    if name == "multi_icp":
+    if name == "multi-icp":
         return multi_fused(rig, classifier, config, icp=True)
-    if name == "single_detect":
+    if name == "single-detect":
         return single_detect(rig, classifier, camera or rig.reference, config)
-    if name == "single_raw":
+    if name == "single-raw":
         return single_raw(rig, classifier, config)
     raise ValueError(f"method: {name!r} is not one of {', '.join(METHODS)}")

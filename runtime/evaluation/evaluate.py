@@ -3,26 +3,26 @@
 :func:`main` runs the methods of :data:`METHOD_NAMES` on one ``depth-rig/1``
 recording (each frame's PNGs are read once and fed to every method; a
 method's fps is frames / wall seconds of its own processing, reading
-excluded), scores each against ``gt.jsonl`` with :func:`runtime.scoring.score`
-and writes the report with :func:`runtime.report.write_report`; with
+excluded), scores each against ``gt.jsonl`` with :func:`runtime.evaluation.scoring.score`
+and writes the report with :func:`runtime.evaluation.report.write_report`; with
 ``pred`` it scores an existing ``skeletons/1`` file instead, so any other
 system's output is scored the same way.
 
 :func:`suite_main` renders the suite's recordings (``synth.record``, resumable,
 into a git-ignored work folder), evaluates each and writes the summary with
-:func:`runtime.report.write_summary`, stating the commit, the model (path and
+:func:`runtime.evaluation.report.write_summary`, stating the commit, the model (path and
 sha256) and whether each target of :class:`SuiteTargets` is met, computed
 from the figures.
 
 Methods:
 
 - ``single-raw``: the forest on the reference camera's whole depth image, no
-  people detection (``runtime.methods.single_raw``);
+  people detection (``runtime.evaluation.methods.single_raw``);
 - ``single-detect``: the single-view chain with detection on the reference
-  camera (``runtime.methods.single_detect``);
+  camera (``runtime.evaluation.methods.single_detect``);
 - ``multi-skeleton``: single-view skeletons of every camera fused at the
-  skeleton level (:mod:`runtime.skeleton_fusion`);
-- ``multi-fused``: the paper's method (``runtime.methods.multi_fused``);
+  skeleton level (:mod:`runtime.evaluation.skeleton_fusion`);
+- ``multi-fused``: the paper's method (``runtime.evaluation.methods.multi_fused``);
 - ``multi-no-frontalize``, ``multi-icp``: its ablations.
 """
 
@@ -46,31 +46,24 @@ from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
 from depthskel.rig import Recording
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
-from runtime import methods
+from runtime.evaluation import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
-from runtime.report import write_report, write_summary
-from runtime.scoring import ScoreConfig, score, score_files, yaw_rig
-from runtime.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
+from runtime.evaluation.report import write_report, write_summary
+from runtime.evaluation.scoring import ScoreConfig, score, score_files, yaw_rig
+from runtime.evaluation.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
 
 METHOD_NAMES = ("single-raw", "single-detect", "multi-skeleton", "multi-fused", "multi-no-frontalize", "multi-icp")
-"""Methods ``runtime eval`` knows, in report order."""
-
-RUNTIME_METHOD = {
-    "single-raw": "single_raw",
-    "single-detect": "single_detect",
-    "multi-fused": "multi_fused",
-    "multi-no-frontalize": "multi_no_frontalize",
-    "multi-icp": "multi_icp",
-}
-"""Name of each method in ``runtime.methods.make`` (``multi-skeleton`` is :mod:`runtime.skeleton_fusion`)."""
+"""Methods ``runtime eval`` knows, in report order: those of
+:data:`runtime.evaluation.methods.METHODS` (the same spelling as ``runtime track
+--method``) and ``multi-skeleton`` (:mod:`runtime.evaluation.skeleton_fusion`)."""
 
 SKELETONS_DIR = "skeletons"
 """Folder of each method's ``<method>.jsonl`` output beside the report."""
 
 CONFIG_FILE = "config.toml"
 DEFAULT_PRED_NAME = "prediction"
-DEFAULT_SUITE = Path(__file__).resolve().parents[1] / "configs" / "eval" / "suite.toml"
+DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "configs" / "eval" / "suite.toml"
 """The suite ``runtime eval-suite`` (and ``make eval``) runs when no config is named."""
 
 WORK_HASH_DIGITS = 8
@@ -124,7 +117,7 @@ def make_method(name: str, rig, classifier: PartClassifierLike, config: EvalConf
     check_methods([name], "method")
     if name == "multi-skeleton":
         return SkeletonFusionTracker(rig, classifier, config.runtime, config.skeleton_fusion)
-    return methods.make(RUNTIME_METHOD[name], rig, classifier, config.runtime)
+    return methods.make(name, rig, classifier, config.runtime)
 
 
 def model_identity(model: str, classifier: PartClassifierLike | None) -> dict:

@@ -7,7 +7,7 @@ joints). Depth skeletons cannot be triangulated (each camera already gives 3D
 joints, with errors that are not rays), so this module combines them
 directly in the world frame:
 
-1. every camera runs the single-view chain (``runtime.methods.per_camera``:
+1. every camera runs the single-view chain (``runtime.evaluation.methods.per_camera``:
    detection, frontalization, virtual view, forest, joints) and gives its
    *untracked* skeletons of the frame (the raw joints of
    ``Tracker.last_views``, so that smoothing is applied once, after fusion);
@@ -33,11 +33,11 @@ from depthskel.errors import check_shape
 from depthskel.joints import N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
-from runtime import methods
+from runtime.evaluation import methods
 from runtime.classify import PartClassifierLike
 from runtime.config import RuntimeConfig
 from runtime.fuse import associate
-from runtime.scoring import person_floor_position
+from runtime.evaluation.scoring import person_floor_position
 from runtime.timing import StageTimes
 from runtime.tracker import TrackSet, Tracker
 
@@ -225,7 +225,7 @@ class SkeletonFusionTracker:
     fusion : SkeletonFusionConfig, optional
     trackers : dict of camera name to Tracker, optional
         The per-camera single-view trackers (default:
-        ``runtime.methods.per_camera(rig, classifier, config)``).
+        ``runtime.evaluation.methods.per_camera(rig, classifier, config)``).
 
     Attributes
     ----------

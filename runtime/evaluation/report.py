@@ -2,7 +2,7 @@
 
 :func:`write_report` writes one recording's report (``report.md``,
 ``report.json``, ``joint_error.png``, ``error_vs_yaw.png``,
-``error_over_time.png``) from the :func:`runtime.scoring.score` results of
+``error_over_time.png``) from the :func:`runtime.evaluation.scoring.score` results of
 several methods; :func:`write_summary` gathers reports of several recordings
 into ``summary.md`` + ``summary.json`` (+ ``summary.png``), stating the git
 commit and model they were made with.
@@ -195,7 +195,7 @@ def write_report(scores_by_method: dict[str, dict], out_dir: str | os.PathLike, 
     Parameters
     ----------
     scores_by_method : dict
-        Method name -> :func:`runtime.scoring.score` result.
+        Method name -> :func:`runtime.evaluation.scoring.score` result.
     out_dir : path
         Folder of ``report.md``, ``report.json`` and the PNG plots.
     meta : dict, optional

@@ -15,7 +15,7 @@ the view and the frame: :func:`attach` wraps a :class:`runtime.tracker.Tracker`
 instance so that before each classification the oracle learns the virtual
 camera pose the tracker chose (``runtime.frontalize.frontalize`` on the same
 inputs, the function the tracker itself calls) and, on each ``process``,
-the frame's bodies; ``single_raw`` trackers classify the reference camera's
+the frame's bodies; ``single-raw`` trackers classify the reference camera's
 raw image, whose pose is the camera's. :func:`oracle_tracker` builds such a
 tracker for a recording written by ``synth record``.
 """
@@ -114,7 +114,7 @@ class OracleClassifier:
         check_shape("depth", depth, (None, None))
         check_shape("pixels", pixels, (None, 2))
         if self._tree is None or self.world_from_view is None:
-            raise DataError("oracle: predict before set_bodies and set_view (runtime.oracle.attach and the tracker call them)")
+            raise DataError("oracle: predict before set_bodies and set_view (runtime.evaluation.oracle.attach and the tracker call them)")
         cam = points_from_pixels(depth, pixels, self.intrinsics)
         dist, idx = self._tree.query(transform_points(self.world_from_view, cam))
         labels = self._parts[idx]
@@ -169,23 +169,23 @@ class SceneBodies:
         return self._bodies
 
 
-def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi_fused",
+def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi-fused",
                    training_view: dict | None = None):
-    """A tracker of ``runtime.methods.make(method)`` whose classifier is the oracle of ``recording``.
+    """A tracker of ``runtime.evaluation.methods.make(method)`` whose classifier is the oracle of ``recording``.
 
     Parameters
     ----------
     rig : Rig, the recording's rig (``depthskel.rig.Recording(recording).rig``)
     recording : path of a ``synth record`` recording
     config : RuntimeConfig, optional
-    method : str, one of ``runtime.methods.METHODS``
+    method : str, one of ``runtime.evaluation.methods.METHODS``
     training_view : dict, optional (default :data:`DEFAULT_TRAINING_VIEW`)
 
     Returns
     -------
     Tracker, with ``.classifier`` the :class:`OracleClassifier`
     """
-    from runtime import methods
+    from runtime.evaluation import methods
 
     oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view)
     tracker = methods.make(method, rig, oracle, config)
