@@ -21,7 +21,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tomllib
+try:  # Python 3.11+
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser, published as tomli
+    import tomli as tomllib
 import typing
 from dataclasses import MISSING, dataclass, fields, is_dataclass
 from pathlib import Path
