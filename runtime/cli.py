@@ -3,7 +3,8 @@
 - ``runtime track RECORDING --out DIR [...]``: skeletons of a recording;
 - ``runtime eval RECORDING --out DIR [--methods ...] [--model M]``: every method scored against ``gt.jsonl``;
 - ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
-- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite.
+- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite;
+- ``runtime fidelity RECORDING --out DIR``: the virtual view against the ideal one (true body, same camera).
 """
 
 from __future__ import annotations
@@ -81,6 +82,21 @@ def _eval_suite(args) -> int:
     return 0
 
 
+def _fidelity(args) -> int:
+    from runtime.evaluation import fidelity
+
+    overrides = {
+        "recording": args.recording,
+        "out": args.out,
+        "model": args.model,
+        "renderers": [r for r in args.renderers.split(",") if r] if args.renderers else None,
+        "camera_counts": [int(k) for k in args.cameras.split(",") if k] if args.cameras else None,
+        "max_frames": args.max_frames,
+    }
+    fidelity.main(load(fidelity.FidelityConfig, args.config, overrides))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="runtime", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -120,6 +136,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, help="frames of every recording (default: the config's)")
     s.add_argument("--work", help="folder of the rendered recordings (default: the config's, data/eval)")
     s.set_defaults(handler=_eval_suite)
+
+    f = sub.add_parser("fidelity", help="the virtual view against the true body rendered from the same camera")
+    f.add_argument("recording", help="a recording written by synth record")
+    f.add_argument("--out", required=True, help="report folder (fidelity.md, fidelity.json, views_*.png)")
+    f.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
+    f.add_argument("--renderers", help="comma-separated: points, surfaces (default: both)")
+    f.add_argument("--cameras", help="comma-separated camera counts (default: 1..n)")
+    f.add_argument("--max-frames", type=int, help="only the first this many frames")
+    f.add_argument("--config", help="TOML config of runtime.evaluation.fidelity.FidelityConfig")
+    f.set_defaults(handler=_fidelity)
     return parser
 
 

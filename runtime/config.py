@@ -147,6 +147,25 @@ class FrontalizeConfig:
 class VirtualConfig:
     """Stage 5: the virtual frontal depth image."""
 
+    renderer: str = option(
+        "surfaces", "surfaces: each camera's person pixels as a triangle mesh, z-buffered with back faces culled "
+        "and the cameras' layers merged; points: the fused voxel cloud projected point by point (see RUNTIME.md)",
+        choices=("surfaces", "points"),
+    )
+    mesh_max_step_m: float = option(0.05, "metres: neighbouring pixels whose depths differ by more are not joined "
+                                    "(surfaces)", lo=0.005, hi=0.5)
+    max_triangle_px: int = option(12, "pixels (of the full-size virtual image): a triangle whose image box is "
+                                  "wider spans a depth edge and is skipped (surfaces)", lo=1, hi=64)
+    cull_back_faces: bool = option(True, "surfaces seen from behind (the camera saw the back) are not drawn")
+    merge_m: float = option(0.03, "metres: cameras' surfaces within this of the nearest are averaged into one "
+                            "(calibration error), farther ones are hidden (surfaces)", lo=0.0, hi=0.3)
+    surface_hole_radius_px: float = option(4.0, "pixels (of the full-size virtual image): hole filling radius of "
+                                           "the surfaces renderer", lo=0.0, hi=20.0)
+    surface_see_through: bool = option(False, "also run the see-through test on the surfaces rendering")
+    surface_scale: float = option(0.5, "the surfaces are rasterized at this fraction of the virtual image's "
+                                  "resolution (0.5: the forest's stride-2 grid exactly), then enlarged by nearest "
+                                  "neighbour", choices=(0.5, 1.0))
+
     intrinsics: str = option(
         "reference", "virtual camera intrinsics: the reference camera's (paper) or the forest's training view's",
         choices=("reference", "training"),

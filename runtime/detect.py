@@ -90,7 +90,9 @@ class Detection:
     points_cam : (k, 3) float64, metres, camera frame
         The camera-frame points the detection came from.
     pixels : (k, 2) int64
-        Their (row, col) in the camera image.
+        Their (row, col) in the camera image (on the cloud's pixel grid).
+    points_world : (k, 3) float64, metres, world frame (floor-corrected)
+        The same points in the world: the surface the camera saw.
     centroid : (3,) float64, metres, world frame
     height : float, metres
         Top of the cloud above the floor.
@@ -105,6 +107,7 @@ class Detection:
     centroid: np.ndarray
     height: float
     descriptors: dict = field(default_factory=dict)
+    points_world: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def floor_xy(self) -> np.ndarray:
@@ -421,6 +424,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
                 centroid=centroid,
                 height=desc["top"],
                 descriptors=desc,
+                points_world=pts[raw],
             )
         )
     return out

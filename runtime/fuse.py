@@ -37,7 +37,7 @@ MIN_SHIN_POINTS = 5
 """Fewer shin points than this (legs hidden) and the low points are all kept."""
 
 
-def drop_floor_spill(cloud: np.ndarray) -> np.ndarray:
+def drop_floor_spill(cloud: np.ndarray, shins_of: np.ndarray | None = None) -> np.ndarray:
     """(m,) bool: the points of a person's cloud to keep.
 
     Floor points within the noise of the floor clearance (a Kinect v1 at
@@ -49,11 +49,16 @@ def drop_floor_spill(cloud: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     cloud : (m, 3) float, metres, world frame, floor at z = 0
+    shins_of : (p, 3) float, metres, world frame, optional
+        Cloud whose shin points count (default ``cloud``): one camera's
+        points are tested against the whole fused person's shins.
     """
     check_shape("cloud", cloud, (None, 3))
+    ref = cloud if shins_of is None else shins_of
+    check_shape("shins_of", ref, (None, 3))
     keep = np.ones(len(cloud), dtype=bool)
     low = cloud[:, 2] < SPILL_HEIGHT
-    shins = cloud[(cloud[:, 2] >= SHIN_BAND[0]) & (cloud[:, 2] < SHIN_BAND[1]), :2]
+    shins = ref[(ref[:, 2] >= SHIN_BAND[0]) & (ref[:, 2] < SHIN_BAND[1]), :2]
     if not low.any() or len(shins) < MIN_SHIN_POINTS:
         return keep
     dist, _ = cKDTree(shins).query(cloud[low, :2], k=1, distance_upper_bound=FOOT_REACH)
@@ -94,6 +99,8 @@ class FusedPerson:
     cloud: np.ndarray
     detections: list[Detection]
     corrections: dict = field(default_factory=dict)
+    patches: list | None = None
+    """The cameras' surface meshes (:class:`runtime.virtual.SurfacePatch`), made once per frame when needed."""
 
     @property
     def floor_xy(self) -> np.ndarray:

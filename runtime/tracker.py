@@ -40,10 +40,10 @@ from runtime.frontalize import (
     turn_toward,
     walking_vote,
 )
-from runtime.fuse import FusedPerson, fuse, union_cloud
+from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
 from runtime.timing import StageTimes
-from runtime.virtual import VirtualView, render_virtual
+from runtime.virtual import SurfacePatch, VirtualView, grid_triangles, render_surfaces, render_virtual
 
 log = logging.getLogger(__name__)
 
@@ -286,16 +286,40 @@ class Tracker:
         with self.times("frontalize"):
             frontal = frontalize(person.cloud, facing, self.training_view)
         with self.times("virtual"):
-            cloud = self._front_cloud(person, facing)
-            view = render_virtual(cloud, frontal.world_from_virtual, self.virtual_intrinsics, self.config.virtual)
+            view = self._virtual_view(person, facing, frontal.world_from_virtual)
         with self.times("classify"):
             pixels = foreground_pixels(view.depth, self.config.classify.stride)
             labels, probs = classify_pixels(self.classifier, view.depth, pixels, frontal.world_from_virtual,
                                             self.virtual_intrinsics)
         return frontal, view, pixels, labels, probs
 
-    def _front_cloud(self, person: FusedPerson, facing: np.ndarray) -> np.ndarray:
-        """The fused cloud without the cameras that see the person from behind.
+    def _virtual_view(self, person: FusedPerson, facing: np.ndarray, world_from_virtual: np.ndarray) -> VirtualView:
+        """Stage 5 with the configured renderer, on the cameras :meth:`_front_detections` keeps."""
+        vcfg = self.config.virtual
+        dets = self._front_detections(person, facing)
+        if vcfg.renderer == "points":
+            return render_virtual(self._front_cloud(person, facing), world_from_virtual, self.virtual_intrinsics, vcfg)
+        if person.patches is None:
+            person.patches = self._surface_patches(person)
+        keep = {d.camera for d in dets}
+        patches = [p for p in person.patches if p.camera in keep]
+        return render_surfaces(patches, world_from_virtual, self.virtual_intrinsics, vcfg)
+
+    def _surface_patches(self, person: FusedPerson) -> list[SurfacePatch]:
+        """Each camera's person pixels as a mesh in the world (ICP applied, floor spill left out)."""
+        stride, step = self.config.cloud.pixel_stride, self.config.virtual.mesh_max_step_m
+        patches = []
+        for det in person.detections:
+            world = transform_points(person.corrections.get(det.camera, np.eye(4)), det.points_world)
+            tris = grid_triangles(det.pixels, det.points_cam[:, 2], stride, step)
+            # the fused cloud's floor-spill rule, on the raw points against the whole person's shins
+            keep = drop_floor_spill(world, shins_of=person.cloud)
+            footprint = stride * det.points_cam[:, 2] / self.rig.camera(det.camera).intrinsics.fx
+            patches.append(SurfacePatch(det.camera, world[keep], _reindex(tris, keep), footprint[keep]))
+        return patches
+
+    def _front_detections(self, person: FusedPerson, facing: np.ndarray) -> list:
+        """The person's detections without the cameras that see the person from behind.
 
         A camera more than ``virtual.max_camera_angle_deg`` from the facing
         direction (seen from the person) sees the back: in the frontal view
@@ -304,16 +328,21 @@ class Tracker:
         """
         limit = self.config.virtual.max_camera_angle_deg
         if limit >= 180.0 or len(person.detections) < 2:
-            return person.cloud
+            return list(person.detections)
         centre, min_cos = person.floor_xy, np.cos(np.radians(limit))
         keep = []
         for det in person.detections:
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - centre
             if float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9) >= min_cos:
                 keep.append(det)
-        if not keep or len(keep) == len(person.detections):
+        return keep or list(person.detections)
+
+    def _front_cloud(self, person: FusedPerson, facing: np.ndarray) -> np.ndarray:
+        """The fused cloud of the cameras :meth:`_front_detections` keeps (the ``points`` renderer's input)."""
+        dets = self._front_detections(person, facing)
+        if len(dets) == len(person.detections):
             return person.cloud
-        return union_cloud([transform_points(person.corrections[d.camera], d.cloud) for d in keep],
+        return union_cloud([transform_points(person.corrections[d.camera], d.cloud) for d in dets],
                            self.config.fuse.voxel)
 
     def _facing(self, person: FusedPerson, track, dt: float) -> tuple[np.ndarray, tuple | None]:
@@ -437,6 +466,12 @@ class Tracker:
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
+
+
+def _reindex(triangles: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Triangles of the kept vertices only, renumbered for ``vertices[keep]``."""
+    new_index = np.cumsum(keep) - 1
+    return new_index[triangles[keep[triangles].all(axis=1)]]
 
 
 def check_method(config: RuntimeConfig, rig: Rig, where: str = "<config>") -> None:
