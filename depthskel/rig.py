@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -20,14 +19,17 @@ import numpy as np
 
 from depthskel import tolerances
 from depthskel.camera import Intrinsics, rigidity_error
-from depthskel.errors import DataError
+from depthskel import validate
+from depthskel.errors import DataError, bad_value
 from depthskel.io import atomic_write_json, read_depth_png, write_depth_png
+from depthskel.validate import FRAME_DIGITS, JsonSource
 
 FORMAT = "depth-rig/1"
-FRAME_DIGITS = 6
 log = logging.getLogger(__name__)
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+DEFAULT_MAX_GAP = 30
+"""frames: longest run of frames missing from every camera accepted in a recording (1 s at 30 fps); a
+longer one is an error (a stray ``cam0/999999.png`` would otherwise mean a million empty frames)."""
 
 
 @dataclass(frozen=True)
@@ -113,74 +115,97 @@ class Rig:
         }
 
 
-def _require(obj: dict, key: str, where: str, kind, expected: str):
-    if not isinstance(obj, dict):
-        raise DataError(f"{where}: expected an object, got {type(obj).__name__}")
-    if key not in obj:
-        raise DataError(f"{where}: missing required key '{key}'")
-    value = obj[key]
-    if kind is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
-    elif kind is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    else:
-        ok = isinstance(value, kind)
-    if not ok:
-        raise DataError(f"{where}: key '{key}' is {value!r}; expected {expected}")
+MAX_IMAGE_SIDE = 16384
+"""pixels: largest width or height of a camera image accepted in rig.json (depth sensors give at most 1920)."""
+
+MAX_FPS = 1000.0
+"""frames per second: highest rig frame rate accepted (depth sensors run at 5-90)."""
+
+PRINCIPAL_POINT_MARGIN = 0.5
+"""The principal point may lie outside the image by at most this fraction of its width (cx) or height (cy):
+cropped sensors put it off-centre, never farther out."""
+
+
+def _principal_point(value: float, size: int, where, key: str) -> float:
+    lo, hi = -PRINCIPAL_POINT_MARGIN * size, (1.0 + PRINCIPAL_POINT_MARGIN) * size
+    if not lo <= value <= hi:
+        side = "width" if key == "cx" else "height"
+        raise DataError(bad_value(validate.at(where, key), key, value,
+                                  f"a principal point inside or near the image: in [{lo:g}, {hi:g}] "
+                                  f"(image {side} {size} pixels, margin {PRINCIPAL_POINT_MARGIN:g} of it)"))
     return value
 
 
-def camera_from_json(obj: dict, where: str) -> CameraSpec:
-    """Parse and validate one camera entry of ``rig.json``."""
-    name = _require(obj, "name", where, str, "a string")
-    if not _NAME_RE.match(name):
-        raise DataError(f"{where}: key 'name' is {name!r}; expected letters, digits, '_', '-' or '.'")
-    where = f"{where} (camera '{name}')"
-    width = _require(obj, "width", where, int, "a positive integer")
-    height = _require(obj, "height", where, int, "a positive integer")
-    values = {k: float(_require(obj, k, where, float, "a number")) for k in ("fx", "fy", "cx", "cy")}
-    scale = float(obj.get("depth_scale", 0.001))
-    if width <= 0 or height <= 0:
-        raise DataError(f"{where}: image size {width}x{height}; expected positive width and height")
-    if values["fx"] <= 0 or values["fy"] <= 0:
-        raise DataError(f"{where}: focal lengths fx={values['fx']}, fy={values['fy']}; expected > 0")
-    if not np.isfinite(scale) or scale <= 0:
-        raise DataError(f"{where}: key 'depth_scale' is {scale!r}; expected a number > 0")
-    raw = _require(obj, "world_from_camera", where, list, "a 4x4 list of numbers (row-major)")
-    try:
-        pose = np.array(raw, dtype=np.float64)
-    except (TypeError, ValueError):
-        pose = np.zeros(0)
-    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
-        raise DataError(f"{where}: key 'world_from_camera' expected a 4x4 list of numbers (row-major)")
+def _pose(obj, where) -> np.ndarray:
+    expected = "a 4x4 list of numbers (row-major)"
+    rows = validate.items(obj, "world_from_camera", where, length=4, what=expected)
+    pose = np.zeros((4, 4))
+    for r, row in enumerate(rows):
+        row = validate.check_items(row, where, f"world_from_camera[{r}]", length=4, what="a list of 4 numbers")
+        for c, v in enumerate(row):
+            pose[r, c] = validate.check_number(v, where, f"world_from_camera[{r}][{c}]")
     err = rigidity_error(pose)
-    if err > tolerances.RIGID_TOLERANCE:
+    if not err <= tolerances.RIGID_TOLERANCE:
         raise DataError(
-            f"{where}: key 'world_from_camera' is not a rigid transform "
+            f"{validate.at(where, 'world_from_camera')}: key 'world_from_camera' is not a rigid transform "
             f"(rotation not orthonormal with det +1 or last row not 0 0 0 1; error {err:.2g})"
         )
-    intr = Intrinsics(width=width, height=height, depth_scale=scale, **values)
+    return pose
+
+
+def camera_from_json(obj: dict, where) -> CameraSpec:
+    """Parse and validate one camera entry of ``rig.json``.
+
+    Parameters
+    ----------
+    obj : dict, the camera's JSON object
+    where : str or depthskel.validate.JsonSource
+        Where it came from (file, line and path, for messages).
+    """
+    validate.table(obj, where, "a camera object")
+    name = validate.check_name(validate.string(obj, "name", where), where)
+    if isinstance(where, validate.JsonSource):
+        where = JsonSource(where.file, where.text, where.path, f"{where.label} (camera '{name}')", where._lines)
+    else:
+        where = f"{where} (camera '{name}')"
+    width = validate.integer(obj, "width", where, ge=1, le=MAX_IMAGE_SIDE)
+    height = validate.integer(obj, "height", where, ge=1, le=MAX_IMAGE_SIDE)
+    fx = validate.number(obj, "fx", where, gt=0)
+    fy = validate.number(obj, "fy", where, gt=0)
+    cx = _principal_point(validate.number(obj, "cx", where), width, where, "cx")
+    cy = _principal_point(validate.number(obj, "cy", where), height, where, "cy")
+    scale = validate.number(obj, "depth_scale", where, default=0.001, gt=0, le=1.0)
+    pose = _pose(obj, where)
+    intr = Intrinsics(width=width, height=height, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=scale)
     return CameraSpec(name=name, intrinsics=intr, world_from_camera=pose)
 
 
-def rig_from_json(obj: dict, where: str) -> Rig:
-    """Parse and validate the contents of a ``rig.json``."""
-    fmt = _require(obj, "format", where, str, f"'{FORMAT}'")
+def rig_from_json(obj: dict, where) -> Rig:
+    """Parse and validate the contents of a ``rig.json``.
+
+    Every field's type and range is checked (unknown keys are ignored, as
+    the spec says); errors name the file, the line when known, and the key.
+
+    Parameters
+    ----------
+    obj : the parsed JSON document
+    where : str or depthskel.validate.JsonSource
+    """
+    validate.table(obj, where, "a rig.json object")
+    fmt = validate.string(obj, "format", where)
     if fmt != FORMAT:
-        raise DataError(f"{where}: key 'format' is {fmt!r}; expected '{FORMAT}'")
-    fps = float(obj.get("fps", 30.0))
-    if not np.isfinite(fps) or fps <= 0:
-        raise DataError(f"{where}: key 'fps' is {obj.get('fps')!r}; expected a number > 0")
-    cams = _require(obj, "cameras", where, list, "a non-empty list of cameras")
-    if not cams:
-        raise DataError(f"{where}: key 'cameras' is empty; expected at least one camera")
-    cameras = tuple(camera_from_json(c, f"{where}: cameras[{i}]") for i, c in enumerate(cams))
+        raise DataError(bad_value(validate.at(where, "format"), "format", fmt, f"'{FORMAT}'"))
+    fps = validate.number(obj, "fps", where, default=30.0, gt=0, le=MAX_FPS)
+    cams = validate.items(obj, "cameras", where, min_length=1, what="a non-empty list of cameras")
+    child = where.child if isinstance(where, validate.JsonSource) else None
+    cameras = tuple(
+        camera_from_json(c, child("cameras").child(i, f" cameras[{i}]") if child else f"{where}: cameras[{i}]")
+        for i, c in enumerate(cams)
+    )
     names = [c.name for c in cameras]
     if len(set(names)) != len(names):
-        raise DataError(f"{where}: camera names must be unique, got {names}")
-    reference = obj.get("reference", names[0])
-    if reference not in names:
-        raise DataError(f"{where}: key 'reference' is {reference!r}; expected one of {names}")
+        raise DataError(bad_value(validate.at(where, "cameras"), "cameras", names, "unique camera names"))
+    reference = validate.string(obj, "reference", where, default=names[0], choices=names)
     return Rig(cameras=cameras, fps=fps, reference=reference)
 
 
@@ -191,11 +216,9 @@ def read_rig(path: str | os.PathLike) -> Rig:
         path = path / "rig.json"
     if not path.is_file():
         raise DataError(f"{path}: rig.json not found (a depth-rig/1 recording needs one)")
-    try:
-        obj = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not valid JSON: {exc}") from None
-    return rig_from_json(obj, str(path))
+    text = validate.read_text(path, "rig.json")
+    obj = validate.parse_json(text, str(path))
+    return rig_from_json(obj, JsonSource(str(path), text))
 
 
 def write_rig(folder: str | os.PathLike, rig: Rig) -> Path:
@@ -221,66 +244,136 @@ def depth_from_units(units: np.ndarray, intr: Intrinsics) -> np.ndarray:
 
 
 class Recording:
-    """Read access to a ``depth-rig/1`` recording folder.
+    """Read access to a ``depth-rig/1`` recording folder, checked when opened.
+
+    Opening reads ``rig.json`` (every field typed and ranged), lists every
+    camera's frame files (names must be frame numbers), checks that no more
+    than ``max_gap`` frames in a row are missing from every camera, and reads
+    the PNG header of every frame file to be used: a frame of the wrong size,
+    bit depth or channel count is an error here, before any output is
+    written. A file whose header cannot be read at all is an unreadable
+    frame: skipped with a warning and counted, like a file whose image data
+    turns out unreadable when the frame is read, and like a dropped frame (no
+    file), counted per camera (:meth:`frame_counts`).
 
     Parameters
     ----------
     folder : path
         The recording folder (holding ``rig.json``).
+    cameras : list of str, optional
+        Cameras whose frames are checked and read (default: all of the rig).
+    max_gap : int >= 0
+        Longest run of frames missing from every camera accepted (:data:`DEFAULT_MAX_GAP`).
+    frames : int, optional
+        Check the headers of the first this many frames only (a run that stops early).
+
+    Attributes
+    ----------
+    rig : Rig
+    cameras : list of str
+    n_frames : int, frames 0 .. n_frames - 1 (the last frame any checked camera has, plus one)
+    unreadable : dict of camera name to set of int, frames whose file could not be read
     """
 
-    def __init__(self, folder: str | os.PathLike):
+    def __init__(self, folder: str | os.PathLike, cameras: list[str] | None = None,
+                 max_gap: int = DEFAULT_MAX_GAP, frames: int | None = None):
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise DataError(f"{self.folder}: recording folder not found")
         self.rig = read_rig(self.folder / "rig.json")
+        self.cameras = [self.rig.camera(n).name for n in (cameras or self.rig.names)]
         for cam in self.rig.cameras:
             if not (self.folder / cam.name).is_dir():
                 raise DataError(f"{self.folder}: camera folder '{cam.name}/' named in rig.json is missing")
-        self.n_frames = self._count_frames()
+        self._files = {name: validate.list_frames(self.folder / name) for name in self.cameras}
+        present = set().union(*(f.keys() for f in self._files.values()))
+        if not present:
+            raise DataError(f"{self.folder}: recording has no frame files (expected "
+                            f"{self.cameras[0]}/{0:0{FRAME_DIGITS}d}.png ...)")
+        validate.check_gaps(present, self._file_of, max_gap)
+        self.n_frames = max(present) + 1
+        self.unreadable: dict[str, set[int]] = {name: set() for name in self.cameras}
+        self._check_headers(self.n_frames if frames is None else min(self.n_frames, frames))
 
-    def _count_frames(self) -> int:
-        last = -1
-        for cam in self.rig.cameras:
-            for p in (self.folder / cam.name).glob("*.png"):
-                if p.stem.isdigit():
-                    last = max(last, int(p.stem))
-        return last + 1
+    def _file_of(self, index: int) -> Path:
+        for name in self.cameras:
+            if index in self._files[name]:
+                return self._files[name][index]
+        return frame_path(self.folder, self.cameras[0], index)
+
+    def _check_headers(self, n: int) -> None:
+        """Read the header of every frame file below ``n``: format errors raise, unreadable files are counted."""
+        for name in self.cameras:
+            cam = self.rig.camera(name)
+            shape = (cam.intrinsics.height, cam.intrinsics.width)
+            context = f" as rig.json says for camera '{name}'"
+            first = None
+            for index, path in self._files[name].items():
+                if index >= n:
+                    break
+                try:
+                    header = validate.read_png_header(path)
+                except validate.PngHeaderError as exc:
+                    self.unreadable[name].add(index)
+                    first = first or str(exc)
+                    continue
+                validate.check_depth_header(header, shape, str(path), context)
+            if self.unreadable[name]:
+                log.warning("camera %s: %d frame file(s) unreadable, skipped (first: %s)",
+                            name, len(self.unreadable[name]), first)
+        readable = sum(1 for name in self.cameras for i in self._files[name] if i < n) \
+            - sum(len(u) for u in self.unreadable.values())
+        if n > 0 and readable == 0:
+            raise DataError(f"{self.folder}: no frame file of cameras {', '.join(self.cameras)} is readable")
 
     @property
     def gt_path(self) -> Path:
         return self.folder / "gt.jsonl"
 
+    def frame_counts(self, n: int | None = None) -> dict[str, dict[str, int]]:
+        """Per camera, of frames 0 .. n - 1 (default all): ``dropped`` (no file) and ``unreadable``."""
+        n = self.n_frames if n is None else n
+        return {name: {"dropped": n - sum(1 for i in self._files[name] if i < n),
+                       "unreadable": sum(1 for i in self.unreadable[name] if i < n)}
+                for name in self.cameras}
+
+    def frame_report(self, n: int | None = None) -> str:
+        """One phrase for a summary: ``dropped frames cam0 0, cam1 2; unreadable cam0 0, cam1 1``."""
+        counts = self.frame_counts(n)
+        return ("dropped frames " + ", ".join(f"{c} {v['dropped']}" for c, v in counts.items())
+                + "; unreadable " + ", ".join(f"{c} {v['unreadable']}" for c, v in counts.items()))
+
     def depth(self, camera: str, index: int) -> np.ndarray | None:
         """Depth of one camera at one frame in metres, (h, w) float32.
 
         Returns None when that camera dropped the frame (no file) or the file
-        cannot be read (logged as a warning so the run can go on). A frame of
-        the wrong size or bit depth is an error: the recording is inconsistent.
+        cannot be read (logged as a warning and counted, so the run can go
+        on). A frame of the wrong size or bit depth is an error: the
+        recording is inconsistent (found when the recording is opened).
         """
         cam = self.rig.camera(camera)
-        path = frame_path(self.folder, camera, index)
-        if not path.exists():
+        bad = self.unreadable.setdefault(camera, set())
+        if index in bad:
             return None
+        files = self._files.get(camera)
+        path = files.get(index) if files is not None else frame_path(self.folder, camera, index)
+        if path is None or not path.exists():
+            return None
+        shape = (cam.intrinsics.height, cam.intrinsics.width)
         try:
-            units = read_depth_png(path)
+            units = read_depth_png(path, shape)
         except DataError as exc:
             if "not a readable PNG" in str(exc):
+                bad.add(index)
                 log.warning("%s; frame skipped for camera %s", exc, camera)
                 return None
             raise
-        shape = (cam.intrinsics.height, cam.intrinsics.width)
-        if units.shape != shape:
-            raise DataError(
-                f"{path}: expected a {shape[1]}x{shape[0]} image as rig.json says for camera "
-                f"'{camera}', got {units.shape[1]}x{units.shape[0]}"
-            )
         return depth_from_units(units, cam.intrinsics)
 
     def frame(self, index: int, cameras: list[str] | None = None) -> dict[str, np.ndarray]:
         """Depth of every (or the named) camera at frame ``index``; dropped ones are absent."""
         out = {}
-        for name in cameras or self.rig.names:
+        for name in cameras or self.cameras:
             d = self.depth(name, index)
             if d is not None:
                 out[name] = d

@@ -19,7 +19,8 @@ from typing import Iterable, TextIO
 
 import numpy as np
 
-from depthskel.errors import DataError
+from depthskel import validate
+from depthskel.errors import DataError, bad_value
 from depthskel.joints import N_JOINTS
 
 
@@ -75,59 +76,97 @@ class Frame:
         }
 
 
-def _parse_person(obj, where: str) -> Person:
-    if not isinstance(obj, dict) or "joints" not in obj or "id" not in obj:
-        raise DataError(f"{where}: a person needs keys 'id' and 'joints'")
-    joints = obj["joints"]
-    if not isinstance(joints, list) or len(joints) != N_JOINTS:
-        raise DataError(f"{where}: key 'joints' must list {N_JOINTS} joints, got {joints!r:.80}")
+def _parse_joints(obj: dict, where: str) -> np.ndarray:
+    """(15, 3) float64 of a person's ``joints`` (NaN rows for null)."""
+    joints = validate.items(obj, "joints", where, length=N_JOINTS, what=f"a list of {N_JOINTS} joints")
     arr = np.full((N_JOINTS, 3), np.nan)
     for k, j in enumerate(joints):
         if j is None:
             continue
-        if not isinstance(j, list) or len(j) != 3:
-            raise DataError(f"{where}: joints[{k}] is {j!r}; expected [x, y, z] or null")
-        arr[k] = j
+        key = f"joints[{k}]"
+        validate.check_items(j, where, key, length=3, what="[x, y, z] (metres) or null")
+        arr[k] = [validate.check_number(v, where, f"{key}[{c}]") for c, v in enumerate(j)]
+    return arr
+
+
+def _parse_confidence(obj: dict, where: str, joints: np.ndarray) -> np.ndarray | None:
+    """(15,) float64 in [0, 1] of a person's ``confidence`` (0 for null and for null joints), or None."""
     conf = obj.get("confidence")
-    if conf is not None:
-        if not isinstance(conf, list) or len(conf) != N_JOINTS:
-            raise DataError(f"{where}: key 'confidence' must list {N_JOINTS} numbers")
-        conf = np.array([0.0 if c is None else c for c in conf], dtype=np.float64)
-        conf[~np.isfinite(arr).all(axis=1)] = 0.0
-    return Person(id=int(obj["id"]), joints=arr, confidence=conf)
+    if conf is None:
+        return None
+    validate.check_items(conf, where, "confidence", length=N_JOINTS, what=f"a list of {N_JOINTS} numbers in [0, 1]")
+    out = np.array([0.0 if c is None else validate.check_number(c, where, f"confidence[{k}]", ge=0.0, le=1.0)
+                    for k, c in enumerate(conf)], dtype=np.float64)
+    out[~np.isfinite(joints).all(axis=1)] = 0.0
+    return out
 
 
-def read_skeletons(path: str | os.PathLike) -> list[Frame]:
-    """Read a ``skeletons/1`` file; frames must be increasing."""
+def _parse_person(obj, where: str) -> Person:
+    validate.table(obj, where, "a person object with keys 'id' and 'joints'")
+    person_id = validate.integer(obj, "id", where)
+    joints = _parse_joints(obj, where)
+    return Person(id=person_id, joints=joints, confidence=_parse_confidence(obj, where, joints))
+
+
+def parse_frame(line: str, where: str) -> Frame:
+    """One ``skeletons/1`` line (a JSON object) as a :class:`Frame`, every field typed and ranged.
+
+    ``frame`` is an integer >= 0 (2.0 is 2; 2.7 is an error, never rounded),
+    ``time`` a finite number of seconds (0 when absent), ``persons`` a list
+    of persons with integer ids, unique within the frame.
+    """
+    obj = validate.table(validate.parse_json(line, where), where, "a frame object")
+    index = validate.integer(obj, "frame", where, ge=0)
+    time = validate.number(obj, "time", where, default=0.0)
+    persons_json = validate.items(obj, "persons", where, what="a list of persons")
+    persons = [_parse_person(p, f"{where} persons[{k}]") for k, p in enumerate(persons_json)]
+    ids = [p.id for p in persons]
+    if len(set(ids)) != len(ids):
+        raise DataError(bad_value(where, "persons", ids, "each person id at most once in a frame"))
+    return Frame(frame=index, time=time, persons=persons)
+
+
+def read_skeletons(path: str | os.PathLike, allow_empty: bool = False) -> list[Frame]:
+    """Read a ``skeletons/1`` file; frames must be increasing.
+
+    Parameters
+    ----------
+    path : path
+    allow_empty : bool
+        Accept a file without frames (otherwise an error: a run of n frames
+        writes n lines, so an empty file is a broken one).
+
+    Raises
+    ------
+    DataError
+        Naming the file, the line and the key: not UTF-8 text, not JSON, a
+        field of the wrong type or range, frames not increasing, no frames.
+    """
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: skeleton file not found")
+    text = validate.read_text(path, "a skeletons/1 file")
     frames: list[Frame] = []
-    with path.open() as fh:
-        for lineno, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            where = f"{path}:{lineno}"
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise DataError(f"{where}: not valid JSON: {exc.msg}") from None
-            if not isinstance(obj, dict) or "frame" not in obj or "persons" not in obj:
-                raise DataError(f"{where}: a frame needs keys 'frame' and 'persons'")
-            index = int(obj["frame"])
-            if frames and index <= frames[-1].frame:
-                raise DataError(f"{where}: frame {index} after frame {frames[-1].frame}; frames must increase")
-            persons = [_parse_person(p, f"{where} persons[{k}]") for k, p in enumerate(obj["persons"])]
-            frames.append(Frame(frame=index, time=float(obj.get("time", 0.0)), persons=persons))
+    for lineno, line in enumerate(text.split("\n"), 1):  # not splitlines(): U+2028 may sit inside a string
+        if not line.strip():
+            continue
+        where = f"{path}:{lineno}"
+        frame = parse_frame(line, where)
+        if frames and frame.frame <= frames[-1].frame:
+            raise DataError(bad_value(where, "frame", frame.frame,
+                                      f"a frame after frame {frames[-1].frame} (frames must increase)"))
+        frames.append(frame)
+    if not frames and not allow_empty:
+        raise DataError(f"{path}: no frames (an empty skeletons/1 file); expected one JSON object per frame")
     return frames
 
 
 class SkeletonWriter:
     """Append frames to a ``skeletons/1`` file, written as ``.tmp`` then renamed on close.
 
-    Use as a context manager; an exception leaves the partial file under its
-    temporary name and no final file, so nothing complete is ever replaced by
-    a partial one.
+    Use as a context manager; an exception removes the partial temporary
+    file and writes no final one, so nothing complete is ever replaced by a
+    partial one and no ``.tmp`` is left behind.
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -151,6 +190,7 @@ class SkeletonWriter:
             self.close()
         else:
             self._fh.close()
+            self._tmp.unlink(missing_ok=True)
 
 
 def write_skeletons(path: str | os.PathLike, frames: Iterable[Frame]) -> Path:

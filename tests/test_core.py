@@ -157,12 +157,15 @@ def test_wrong_size_and_8bit_frames_are_errors_and_corrupt_png_is_skipped(tmp_pa
     cv2.imwrite(str(tmp_path / "cam0" / "000000.png"), np.zeros((240, 320), np.uint16))
     cv2.imwrite(str(tmp_path / "cam1" / "000000.png"), np.zeros((480, 640), np.uint8))
     (tmp_path / "cam0" / "000001.png").write_bytes(b"not a png")
-    rec = rig.Recording(tmp_path)
+    # format errors are found when the recording is opened (headers only), before any frame is used
     with pytest.raises(DataError, match="expected a 640x480 image"):
-        rec.depth("cam0", 0)
+        rig.Recording(tmp_path)
     with pytest.raises(DataError, match="16-bit single-channel"):
-        rec.depth("cam1", 0)
+        rig.Recording(tmp_path, cameras=["cam1"])
+    cv2.imwrite(str(tmp_path / "cam0" / "000000.png"), np.zeros((480, 640), np.uint16))
+    rec = rig.Recording(tmp_path, cameras=["cam0"])
     assert rec.depth("cam0", 1) is None
+    assert rec.frame_counts() == {"cam0": {"dropped": 0, "unreadable": 1}}
 
 
 def test_skeletons_round_trip_with_null_joints(tmp_path):
@@ -181,8 +184,8 @@ def test_skeletons_round_trip_with_null_joints(tmp_path):
 def test_skeletons_errors_name_line(tmp_path):
     path = tmp_path / "bad.jsonl"
     path.write_text('{"frame": 0, "persons": []}\n{"frame": 0, "persons": []}\n')
-    with pytest.raises(DataError, match=r"bad.jsonl:2: frame 0 after frame 0"):
+    with pytest.raises(DataError, match=r"bad.jsonl:2: key 'frame' is 0; expected a frame after frame 0"):
         skeletons.read_skeletons(path)
     path.write_text('{"frame": 0, "persons": [{"id": 1, "joints": [[0,0,0]]}]}\n')
-    with pytest.raises(DataError, match=r"bad.jsonl:1 persons\[0\]: key 'joints' must list 15"):
+    with pytest.raises(DataError, match=r"bad.jsonl:1 persons\[0\]: key 'joints' is \[\[0, 0, 0\]\]; expected a list of 15 joints"):
         skeletons.read_skeletons(path)
