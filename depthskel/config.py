@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # Python 3.10: the same parser, published as tomli
@@ -32,6 +33,7 @@ from typing import Any, Sequence
 
 from depthskel.errors import ConfigError, bad_value
 from depthskel.io import atomic_write_text
+from depthskel.validate import read_text
 
 __all__ = ["option", "load", "from_dict", "to_dict", "save", "dumps", "describe", "dataclass"]
 
@@ -87,72 +89,191 @@ def _expected(meta: dict, kind: str) -> str:
     return " ".join(parts)
 
 
+class TomlSource:
+    """Where config values came from, for messages: the file and the line of each key.
+
+    ``str(source)`` is the file; :meth:`at` adds the line of a dotted key
+    (``cloud.min_depth``) when the file's text names it on a line of its own.
+    """
+
+    def __init__(self, file: str, text: str | None = None):
+        self.file = file
+        self.lines = toml_key_lines(text) if text else {}
+
+    def at(self, key: str | None = None) -> str:
+        line = self.lines.get(key.split("[")[0]) if key else None
+        return self.file if line is None else f"{self.file}:{line}"
+
+    def __str__(self) -> str:
+        return self.file
+
+
+_TOML_TABLE = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+_TOML_KEY = re.compile(r"^\s*((?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|\"[^\"]*\"|'[^']*'))*)\s*=")
+
+
+def _dotted(key: str) -> str:
+    return ".".join(part.strip().strip("\"'") for part in re.split(r"\.(?=(?:[^\"']|\"[^\"]*\"|'[^']*')*$)", key))
+
+
+def toml_key_lines(text: str) -> dict[str, int]:
+    """Line (1-based) of each dotted key set in TOML text, tables included (best effort, for messages).
+
+    >>> toml_key_lines("a = 1\\n[cloud]\\nmin_depth = 0.4")["cloud.min_depth"]
+    3
+    """
+    lines: dict[str, int] = {}
+    prefix = ""
+    for n, line in enumerate(text.split("\n"), 1):
+        m = _TOML_TABLE.match(line)
+        if m:
+            prefix = _dotted(m.group(1)) + "."
+            lines.setdefault(prefix[:-1], n)
+            continue
+        m = _TOML_KEY.match(line)
+        if m:
+            lines.setdefault(prefix + _dotted(m.group(1)), n)
+    return lines
+
+
+def _at(where, key: str) -> str:
+    return where.at(key) if hasattr(where, "at") else str(where)
+
+
+def _bad(where, key: str, value, expected: str) -> ConfigError:
+    return ConfigError(bad_value(_at(where, key), key, value, expected))
+
+
 def _check_number(value, meta, where, key, kind):
     if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(bad_value(where, key, value, _expected(meta, kind)))
+        raise _bad(where, key, value, _expected(meta, kind))
     lo, hi = meta.get("lo"), meta.get("hi")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ConfigError(bad_value(where, key, value, _expected(meta, kind)))
+        raise _bad(where, key, value, _expected(meta, kind))
 
 
-def _coerce(value, hint, meta, where, key):
+def _unwrap_optional(hint):
+    """``X`` of ``Optional[X]`` / ``X | None`` (and whether None is allowed), else ``hint``."""
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
     if origin is typing.Union or (origin is not None and str(origin) == "<class 'types.UnionType'>"):
-        if value is None and type(None) in args:
-            return None
-        hint = next(a for a in args if a is not type(None))
-        origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(bad_value(where, key, value, "true or false"))
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(bad_value(where, key, value, _expected(meta, "an integer")))
-        _check_number(value, meta, where, key, "an integer")
-    elif hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(bad_value(where, key, value, _expected(meta, "a number")))
-        value = float(value)
-        _check_number(value, meta, where, key, "a number")
-    elif hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(bad_value(where, key, value, _expected(meta, "a string")))
-    elif origin in (list, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(bad_value(where, key, value, _expected(meta, "a list")))
-        if meta.get("length") is not None and len(value) != meta["length"]:
-            raise ConfigError(bad_value(where, key, value, _expected(meta, "a list")))
-        inner = args[0] if args else Any
-        item_meta = dict(meta, length=None, choices=meta.get("choices"))
-        value = [
-            _coerce(v, inner, item_meta, where, f"{key}[{i}]") if inner is not Any else v
-            for i, v in enumerate(value)
-        ]
-        return value
-    elif is_dataclass(hint):
-        if not isinstance(value, dict):
-            raise ConfigError(bad_value(where, key, value, "a table"))
-        return from_dict(hint, value, where, prefix=key + ".")
-    if meta.get("choices") and value not in meta["choices"]:
-        raise ConfigError(bad_value(where, key, value, _expected(meta, "a value")))
+        return next(a for a in args if a is not type(None)), type(None) in args
+    return hint, False
+
+
+def _coerce_bool(value, hint, meta, where, key):
+    if not isinstance(value, bool):
+        raise _bad(where, key, value, "true or false")
     return value
 
 
-def from_dict(cls, data: dict, where: str = "<config>", prefix: str = ""):
+def _coerce_int(value, hint, meta, where, key):
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _bad(where, key, value, _expected(meta, "an integer"))
+    _check_number(value, meta, where, key, "an integer")
+    return value
+
+
+def _coerce_float(value, hint, meta, where, key):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _bad(where, key, value, _expected(meta, "a number"))
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise _bad(where, key, value, _expected(meta, "a number")) from None
+    _check_number(value, meta, where, key, "a number")
+    return value
+
+
+def _coerce_str(value, hint, meta, where, key):
+    if not isinstance(value, str):
+        raise _bad(where, key, value, _expected(meta, "a string"))
+    return value
+
+
+def _coerce_list(value, hint, meta, where, key):
+    if not isinstance(value, (list, tuple)):
+        raise _bad(where, key, value, _expected(meta, "a list"))
+    if meta.get("length") is not None and len(value) != meta["length"]:
+        raise _bad(where, key, value, _expected(meta, "a list"))
+    args = typing.get_args(hint)
+    inner = args[0] if args else Any
+    if inner is Any:
+        return list(value)
+    item_meta = dict(meta, length=None)
+    out = [_coerce(v, inner, item_meta, where, f"{key}[{i}]") for i, v in enumerate(value)]
+    if _is_range(hint, meta) and out[0] > out[1]:
+        raise _bad(where, key, value, f"(low, high) with low <= high, {_expected(meta, 'a list')}")
+    return out
+
+
+def _coerce_table(value, hint, meta, where, key):
+    if not isinstance(value, dict):
+        raise _bad(where, key, value, "a table")
+    return from_dict(hint, value, where, prefix=key + ".")
+
+
+def _is_range(hint, meta) -> bool:
+    """A length-2 list of numbers is a (low, high) range (every such option of the project's configs is)."""
+    args = typing.get_args(hint)
+    return meta.get("length") == 2 and bool(args) and args[0] in (int, float)
+
+
+_COERCE = {bool: _coerce_bool, int: _coerce_int, float: _coerce_float, str: _coerce_str}
+"""Checker of each scalar field type: value, hint, meta, where, key -> the checked value."""
+
+
+def _coerce(value, hint, meta, where, key):
+    """``value`` checked against the field's type ``hint`` and its option ``meta``, or ConfigError."""
+    hint, nullable = _unwrap_optional(hint)
+    if value is None and nullable:
+        return None
+    if hint in _COERCE:
+        value = _COERCE[hint](value, hint, meta, where, key)
+    elif typing.get_origin(hint) in (list, tuple):
+        return _coerce_list(value, hint, meta, where, key)
+    elif is_dataclass(hint):
+        return _coerce_table(value, hint, meta, where, key)
+    if meta.get("choices") and value not in meta["choices"]:
+        raise _bad(where, key, value, _expected(meta, "a value"))
+    return value
+
+
+def _check_min_max(obj, where, prefix: str) -> None:
+    """Every ``min_X`` below its ``max_X`` in one config dataclass (cross-field rule of every config)."""
+    names = {f.name for f in fields(obj)}
+    for name in sorted(names):
+        if name.startswith("min_") and "max_" + name[4:] in names:
+            lo, hi = getattr(obj, name), getattr(obj, "max_" + name[4:])
+            if isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and not lo < hi:
+                raise _bad(where, prefix + name, lo, f"< {prefix}max_{name[4:]} ({hi!r})")
+
+
+def from_dict(cls, data: dict, where="<config>", prefix: str = ""):
     """Build and validate a config dataclass from a plain dict.
 
     Missing keys take their defaults; unknown keys are an error naming them.
+    Besides each field's type and range, two cross-field rules hold for
+    every config: ``min_X < max_X`` when a class has both, and ``low <=
+    high`` in every length-2 list of numbers (all of them are ranges).
+
+    Parameters
+    ----------
+    cls : dataclass type
+    data : dict
+    where : str or TomlSource
+        Where the values came from (the file, and the line of each key).
+    prefix : str
+        Dotted path of ``cls`` in the whole config (``"cloud."``).
     """
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a table of settings, got {type(data).__name__}")
+        raise ConfigError(f"{_at(where, prefix[:-1])}: expected a table of settings, got {type(data).__name__}")
     hints = _type_hints(cls)
     known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
+    unknown = sorted(set(data) - set(known), key=str)
     if unknown:
         raise ConfigError(
-            f"{where}: unknown key '{prefix}{unknown[0]}'; known keys are "
+            f"{_at(where, prefix + str(unknown[0]))}: unknown key '{prefix}{unknown[0]}'; known keys are "
             + ", ".join(prefix + k for k in known)
         )
     kwargs = {}
@@ -162,10 +283,36 @@ def from_dict(cls, data: dict, where: str = "<config>", prefix: str = ""):
         elif f.default is MISSING and f.default_factory is MISSING:
             raise ConfigError(f"{where}: missing required key '{prefix}{name}'")
     obj = cls(**kwargs)
+    _check_min_max(obj, where, prefix)
     check = getattr(obj, "validate", None)
     if check is not None:
-        check(where)
+        check(str(where))
     return obj
+
+
+def read_toml(path: str | os.PathLike) -> tuple[dict, str]:
+    """A TOML file's tables and its text; ConfigError naming the file (and line) if it is not UTF-8 TOML."""
+    text = read_text(path, "a TOML config", ConfigError)
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except (RecursionError, ValueError) as exc:  # nesting too deep for the parser, huge integers
+        raise ConfigError(f"{path}: not valid TOML: {type(exc).__name__}: {exc}") from None
+
+
+def _apply_overrides(data: dict, overrides: dict, where: str) -> None:
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        node = data
+        *parents, leaf = key.split(".")
+        for depth, p in enumerate(parents):
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                table = ".".join(parents[: depth + 1])
+                raise ConfigError(bad_value(where, table, node, f"a table (the command line sets '{key}')"))
+        node[leaf] = value
 
 
 def load(cls, path: str | os.PathLike | None, overrides: dict | None = None):
@@ -178,25 +325,23 @@ def load(cls, path: str | os.PathLike | None, overrides: dict | None = None):
     overrides : dict, optional
         Values that replace the file's (command-line options); dotted keys
         (``"noise.model"``) reach nested tables.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the line of the key (when the file names it on a
+        line of its own) and the key: not UTF-8, not TOML, an unknown key, a
+        value of the wrong type or out of range, a broken cross-field rule.
     """
-    where = str(path) if path is not None else "<defaults>"
+    where: str | TomlSource = str(path) if path is not None else "<defaults>"
     data: dict = {}
     if path is not None:
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"{where}: config file not found")
-        try:
-            data = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{where}: not valid TOML: {exc}") from None
-    for key, value in (overrides or {}).items():
-        if value is None:
-            continue
-        node = data
-        *parents, leaf = key.split(".")
-        for p in parents:
-            node = node.setdefault(p, {})
-        node[leaf] = value
+        data, text = read_toml(path)
+        where = TomlSource(str(path), text)
+    _apply_overrides(data, overrides or {}, str(where))
     return from_dict(cls, data, where)
 
 

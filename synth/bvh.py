@@ -37,6 +37,20 @@ NOMINAL_HEIGHT_M = 1.70
 
 BVH_SUFFIXES = (".bvh",)
 
+MAX_CHANNELS = 6
+"""Channels a BVH joint can have: three positions and three rotations."""
+
+MAX_JOINT_DEPTH = 256
+"""Deepest joint nesting accepted (a human skeleton is about 10 deep); deeper is not a skeleton and
+would exhaust the parser's stack."""
+
+MAX_COUNT_DIGITS = 12
+"""Digits of a count (frames, channels) accepted: Python refuses to convert integers of more than
+4300 digits, and a clip of 10^12 frames does not exist."""
+
+MIN_FRAME_TIME_S = 1e-4
+"""seconds: shortest frame time accepted (10 kHz; motion capture runs at 30-480 Hz)."""
+
 _ALIASES: dict[str, str] = {
     # side-free names (after removing a left/right marker)
     "hips": "pelvis", "hip": "pelvis", "pelvis": "pelvis", "root": "pelvis",
@@ -126,26 +140,35 @@ class _Tokens:
         return tok
 
     def number(self, what: str) -> float:
+        """The next token as a finite number (NaN and infinities are not values of a clip)."""
         tok = self.peek()
         try:
             value = float(tok)  # type: ignore[arg-type]
         except (TypeError, ValueError):
             self.fail(what)
+        if not np.isfinite(value):
+            self.fail(f"{what} (a finite number)")
         self.i += 1
         return value
 
     def integer(self, what: str) -> int:
         tok = self.peek()
-        if tok is None or not re.fullmatch(r"\d+", tok):
-            self.fail(what)
+        if tok is None or not re.fullmatch(r"\d{1,%d}" % MAX_COUNT_DIGITS, tok):
+            self.fail(f"{what} (an integer of at most {MAX_COUNT_DIGITS} digits)")
         self.i += 1
         return int(tok)
+
+    def remaining(self) -> int:
+        """Tokens not read yet."""
+        return len(self.items) - self.i
 
 
 _CHANNELS = {"xposition", "yposition", "zposition", "xrotation", "yrotation", "zrotation"}
 
 
-def _parse_joint(t: _Tokens, joints: list[_Joint], parent: int) -> None:
+def _parse_joint(t: _Tokens, joints: list[_Joint], parent: int, depth: int = 0) -> None:
+    if depth > MAX_JOINT_DEPTH:
+        t.fail(f"at most {MAX_JOINT_DEPTH} levels of nested JOINTs")
     name = t.take()
     t.take("{")
     t.take("OFFSET")
@@ -155,6 +178,9 @@ def _parse_joint(t: _Tokens, joints: list[_Joint], parent: int) -> None:
     if (t.peek() or "").upper() == "CHANNELS":
         t.take()
         n = t.integer("the number of channels")
+        if n > MAX_CHANNELS:
+            t.i -= 1
+            t.fail(f"a number of channels of at most {MAX_CHANNELS}")
         for _ in range(n):
             ch = t.peek()
             if ch is None or ch.lower() not in _CHANNELS:
@@ -164,7 +190,7 @@ def _parse_joint(t: _Tokens, joints: list[_Joint], parent: int) -> None:
         tok = (t.peek() or "").upper()
         if tok == "JOINT":
             t.take()
-            _parse_joint(t, joints, index)
+            _parse_joint(t, joints, index, depth + 1)
         elif tok == "END":
             t.take()
             t.take("Site")
@@ -204,15 +230,24 @@ def parse_bvh(text: str, path: str = "<bvh>"):
         t.fail("MOTION (only one ROOT is supported)")
     t.take("MOTION")
     t.take("Frames:")
+    frames_line = t.line()
     n_frames = t.integer("the number of frames")
+    if n_frames == 0:
+        raise DataError(f"{path}: line {frames_line}: 'Frames: 0'; expected at least one frame of motion")
     t.take("Frame")
     t.take("Time:")
     frame_time = t.number("the frame time in seconds")
-    if not frame_time > 0:
-        raise DataError(f"{path}: line {t.items[t.i - 1][1]}: expected a frame time > 0, got {frame_time}")
+    if not frame_time >= MIN_FRAME_TIME_S:
+        raise DataError(f"{path}: line {t.items[t.i - 1][1]}: expected a frame time >= {MIN_FRAME_TIME_S:g} s, "
+                        f"got {frame_time}")
     n_ch = sum(len(j.channels) for j in joints)
-    motion = np.empty((n_frames, n_ch))
-    for f in range(n_frames):
+    if n_ch == 0:
+        raise DataError(f"{path}: no joint declares CHANNELS; expected motion channels (Xposition ... Zrotation)")
+    # never more rows than the file has values for: a header claiming 10^11 frames must not take all
+    # memory; the short file then fails below at the line where its values run out
+    rows = min(n_frames, t.remaining() // n_ch + 1)
+    motion = np.empty((rows, n_ch))
+    for f in range(rows):
         start_line = t.line()
         for c in range(n_ch):
             if t.peek() is None:
@@ -221,6 +256,9 @@ def parse_bvh(text: str, path: str = "<bvh>"):
             if t.line() != start_line:
                 raise DataError(f"{path}: line {start_line}: expected {n_ch} channel values in frame {f}, got {c}")
             motion[f, c] = t.number(f"a channel value (frame {f}, channel {c})")
+    if rows < n_frames:
+        raise DataError(f"{path}: line {frames_line}: 'Frames: {n_frames}' of {n_ch} channel values needs "
+                        f"{n_frames * n_ch} values; the file has fewer")
     if t.peek() is not None:
         t.fail(f"the end of the file after {n_frames} frames")
     if not np.all(np.isfinite(motion)):
@@ -442,7 +480,10 @@ def load_bvh(path: str | os.PathLike) -> BvhMotion:
     except OSError as exc:
         raise DataError(f"{path}: cannot read BVH file ({exc.strerror or exc})") from None
     joints, frame_time, motion = parse_bvh(text, path)
-    R, heading, pos, mapping = _retarget(joints, motion, path)
+    with np.errstate(over="ignore", invalid="ignore"):
+        R, heading, pos, mapping = _retarget(joints, motion, path)
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(heading)) and np.all(np.isfinite(pos))):
+        raise DataError(f"{path}: OFFSET or MOTION values too large to make a skeleton of (non-finite poses)")
     return BvhMotion(path=path, fps=1.0 / frame_time, n_frames=len(motion), mapping=mapping,
                      rotations=R, heading_rad=heading, position_xy=pos)
 
@@ -453,12 +494,15 @@ def load_bvh_dir(folder: str | os.PathLike) -> list[BvhMotion]:
     Raises
     ------
     DataError
-        The folder does not exist, or a file in it is malformed.
+        The folder does not exist, holds no BVH file, or a file in it is malformed.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(f"{folder}: BVH folder not found")
-    return [load_bvh(p) for p in sorted(folder.iterdir()) if p.suffix.lower() in BVH_SUFFIXES]
+    paths = [p for p in sorted(folder.iterdir()) if p.suffix.lower() in BVH_SUFFIXES and p.is_file()]
+    if not paths:
+        raise DataError(f"{folder}: no BVH file in the folder (expected *.bvh files)")
+    return [load_bvh(p) for p in paths]
 
 
 # keep the axis helpers importable from here for tests that build rotations
