@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from depthskel.camera import Intrinsics
-from depthskel.errors import DataError, check_shape
+from depthskel.errors import DataError, bad_value, check_shape
 from depthskel.parts import N_PARTS
 
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "forest.onnx"
@@ -54,7 +54,101 @@ def load_classifier(path: str | Path | None = None, threads: int = 1) -> PartCla
     except Exception as exc:  # onnxruntime raises its own types for non-models
         raise DataError(f"{path}: not a forest ONNX model ({type(exc).__name__}: {exc})") from None
     check_training_view(clf.training_view, str(path))
+    session = getattr(clf, "_session", None)  # the onnxruntime session PartClassifier opened
+    if session is not None:
+        check_graph(_signature(session.get_inputs()), _signature(session.get_outputs()), str(path))
+    check_runs(clf, str(path))
     return clf
+
+
+GRAPH_INPUTS = (("depth", "tensor(float)", (None, None)), ("pixels", "tensor(int64)", (None, 2)))
+"""Inputs of our forest graphs (forest/onnx_export.py), in order: name, type, shape (None: any size, symbolic)."""
+
+GRAPH_OUTPUTS = (("probabilities", "tensor(float)", (None, N_PARTS)), ("label", "tensor(uint8)", (None,)))
+"""Outputs of our forest graphs, in the order ``PartClassifier`` reads them."""
+
+
+def _signature(args) -> list[tuple[str, str, tuple]]:
+    """(name, type, shape) of onnxruntime NodeArgs; symbolic dimensions become their names (str)."""
+    return [(a.name, a.type, tuple(a.shape) if a.shape is not None else None) for a in args]
+
+
+def _shape_text(shape) -> str:
+    return "(" + ", ".join("any" if d is None else str(d) for d in shape) + ")"
+
+
+def check_graph(inputs: list[tuple], outputs: list[tuple], where: str) -> None:
+    """Raise DataError unless a graph's inputs and outputs are those of our forest models.
+
+    Metadata can be copied onto any graph; the runtime feeds ``depth`` (h, w)
+    float32 of any size and ``pixels`` (n, 2) int64, and reads
+    ``probabilities`` (n, 24) float32 then ``label`` (n,) uint8, so those
+    names, types, ranks and fixed sizes are what a model must have. A
+    dimension given as None in :data:`GRAPH_INPUTS` must be symbolic (a
+    graph fixed to one image size cannot take the virtual views).
+
+    Parameters
+    ----------
+    inputs, outputs : list of (name, type, shape)
+        As onnxruntime reports them: type like ``"tensor(float)"``, shape a
+        tuple of int (fixed) or str/None (symbolic) dimensions.
+    where : str, the model file (for messages)
+    """
+    for role, got, want in (("inputs", inputs, GRAPH_INPUTS), ("outputs", outputs, GRAPH_OUTPUTS)):
+        names = [g[0] for g in got]
+        if names != [w[0] for w in want]:
+            raise DataError(bad_value(where, f"graph {role}", names,
+                                      f"{[w[0] for w in want]} (not a depthskel forest graph)"))
+        for (name, kind, shape), (_, want_kind, want_shape) in zip(got, want, strict=True):
+            expected = f"{want_kind} of shape {_shape_text(want_shape)}"
+            ok = kind == want_kind and shape is not None and len(shape) == len(want_shape) and all(
+                (isinstance(d, int) and d == w) if w is not None else not isinstance(d, int)
+                for d, w in zip(shape, want_shape, strict=True))
+            if not ok:
+                raise DataError(bad_value(where, f"graph {role[:-1]} '{name}'", f"{kind} {shape}", expected))
+
+
+SMOKE_DEPTH_M = 2.5
+"""metres: depth of the test image a model must classify when it is loaded (a person's distance)."""
+
+SMOKE_SIZE = 16
+"""pixels: side of that test image."""
+
+PROBABILITY_SUM_TOLERANCE = 1e-3
+"""Each pixel's 24 probabilities must sum to 1 within this (float32 means of the trees' leaves)."""
+
+
+def check_runs(classifier: PartClassifierLike, where: str) -> None:
+    """Raise DataError unless ``classifier`` labels a small test image as a forest must.
+
+    A 16 x 16 image at 2.5 m with a hole, 4 pixels: labels (4,) in 1..24 and
+    probabilities (4, 24) in [0, 1] summing to 1. This catches a graph with
+    our inputs and outputs whose operators fail or compute something else,
+    before the first frame.
+    """
+    depth = np.full((SMOKE_SIZE, SMOKE_SIZE), SMOKE_DEPTH_M, np.float32)
+    depth[: SMOKE_SIZE // 4, : SMOKE_SIZE // 4] = 0.0
+    pixels = np.array([[0, 0], [SMOKE_SIZE // 2, SMOKE_SIZE // 2], [SMOKE_SIZE - 1, 0],
+                       [SMOKE_SIZE - 1, SMOKE_SIZE - 1]], np.int64)
+    try:
+        labels, probs = classifier.predict(depth, pixels)
+        labels, probs = np.asarray(labels), np.asarray(probs, dtype=np.float64)
+    except DataError:
+        raise
+    except Exception as exc:  # onnxruntime raises its own types for a graph that cannot run
+        raise DataError(f"{where}: the model fails on a {SMOKE_SIZE}x{SMOKE_SIZE} test image "
+                        f"({type(exc).__name__}: {str(exc)[:200]})") from None
+    n = len(pixels)
+    if labels.shape != (n,) or probs.shape != (n, N_PARTS):
+        raise DataError(f"{where}: on a test image of {n} pixels the model returned labels {labels.shape} and "
+                        f"probabilities {probs.shape}; expected ({n},) and ({n}, {N_PARTS})")
+    sums = probs.sum(axis=1) if np.all(np.isfinite(probs)) else np.full(n, np.nan)
+    if not (np.all((labels >= 1) & (labels <= N_PARTS)) and np.all((probs >= 0) & (probs <= 1))
+            and np.all(np.abs(sums - 1.0) <= PROBABILITY_SUM_TOLERANCE)
+            and np.all(labels == np.argmax(probs, axis=1) + 1)):
+        raise DataError(f"{where}: on a test image the model returned labels {labels.tolist()} and probability "
+                        f"sums {np.round(sums, 4).tolist()}; expected part ids 1..{N_PARTS}, each the most probable "
+                        "part, and sums of 1")
 
 
 def check_training_view(view, where: str) -> None:

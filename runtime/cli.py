@@ -13,7 +13,7 @@ import logging
 import sys
 
 from depthskel.config import load
-from depthskel.errors import ProjectError
+from depthskel.errors import Interrupted, ProjectError, exit_code
 from runtime.config import RuntimeConfig
 
 
@@ -29,6 +29,7 @@ def _track(args) -> int:
         "fuse.icp": True if args.icp else None,
         "frontalize.enabled": False if args.no_frontalize else None,
         "max_frames": args.max_frames,
+        "max_frame_gap": args.max_gap,
     }
     if args.single_view:
         overrides["method"] = "single-detect"
@@ -96,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--icp", action="store_true", help="refine each camera's cloud with ICP before fusing")
     t.add_argument("--video", action="store_true", help="also write video.mp4")
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
+    t.add_argument("--max-gap", type=int, help="longest run of frames missing from every camera accepted (default 30)")
     t.set_defaults(handler=_track)
 
     from runtime.evaluation.evaluate import METHOD_NAMES
@@ -128,9 +130,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
+    except Interrupted as exc:
+        print(f"runtime: interrupted: {exc}", file=sys.stderr)
+        return exc.exit_code
     except ProjectError as exc:
         print(f"runtime: error: {exc}", file=sys.stderr)
-        return 2
+        return exit_code(exc)
+    except KeyboardInterrupt:  # SIGINT outside a job's frame loop: nothing was being written
+        print("runtime: interrupted: SIGINT before any output was written (earlier outputs kept)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

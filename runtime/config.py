@@ -225,6 +225,10 @@ class RuntimeConfig:
     single_view: str = option("", "single-detect: the one camera to use (empty: the reference camera)")
     video: bool = option(False, "write video.mp4 with the skeletons over the reference camera's depth")
     max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
+    max_frame_gap: int = option(
+        30, "frames: longest run of frames missing from every camera accepted in a recording (1 s at 30 fps); "
+        "a longer gap is an error naming the file after it (a stray cam0/999999.png)", lo=0,
+    )
     camera_threads: int = option(
         2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",
         lo=1, hi=64,

@@ -1,15 +1,26 @@
-"""``runtime track``: a recording in, ``skeletons/1`` (and optionally a video) out."""
+"""``runtime track``: a recording in, ``skeletons/1`` (and optionally a video) out.
+
+:func:`main` is :func:`check_inputs` (everything that can be wrong with the
+recording, the cameras, the frames' headers and the model, before anything
+is written) then :func:`run` (the frames, into an :class:`~depthskel.outputs.OutputFolder`
+that replaces the command's earlier outputs whole). SIGINT or SIGTERM stop
+the run after the current frame with valid, complete files of the frames
+done (:class:`~depthskel.errors.Interrupted`, exit status 130 / 143).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 from depthskel.config import save
 from depthskel.errors import ConfigError
-from depthskel.io import check_writable_dir
+from depthskel.interrupt import StopRequest
+from depthskel.outputs import OutputFolder
 from depthskel.progress import bar, summary
-from depthskel.rig import Recording
+from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, SkeletonWriter
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
@@ -18,18 +29,126 @@ from runtime.video import PANEL_WIDTH, VideoWriter, compose
 
 log = logging.getLogger(__name__)
 
+COMMAND = "runtime track"
 SKELETONS = "skeletons.jsonl"
 CONFIG = "config.toml"
 VIDEO = "video.mp4"
+OUTPUTS = (SKELETONS, CONFIG, VIDEO)
+"""Every file ``runtime track`` writes in its output folder (a re-run replaces them all)."""
+
+
+@dataclass
+class TrackInputs:
+    """What :func:`check_inputs` found valid, ready for :func:`run`."""
+
+    recording: Recording
+    tracker: Tracker
+    frames: int
+    """Frames to track (the recording's, or ``max_frames``)."""
+
+
+def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = None) -> TrackInputs:
+    """Check everything a run needs, writing nothing.
+
+    The arguments, ``rig.json``, the camera selection, the model, the frame
+    listing (gaps) and the PNG header of every frame to be tracked.
+
+    Raises
+    ------
+    ConfigError, DataError
+        Naming the file, key or value and what was expected.
+    """
+    if not config.recording:
+        raise ConfigError("recording: no recording folder given")
+    if not config.out:
+        raise ConfigError("out: no output folder given")
+    rig = read_rig(config.recording)
+    check_method(config, rig, "command line")
+    if classifier is None:
+        classifier = load_classifier(config.model or None, config.classify.threads)
+    tracker = Tracker(rig, classifier, config)
+    rec = Recording(config.recording, tracker.cameras, max_gap=config.max_frame_gap,
+                    frames=config.max_frames or None)
+    n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
+    return TrackInputs(recording=rec, tracker=tracker, frames=n)
+
+
+def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWriter | None,
+                  stop: StopRequest) -> tuple[int, int]:
+    """Track frames until the last one or a stop request; returns (frames done, person-frames written)."""
+    rec, tracker = inputs.recording, inputs.tracker
+    ref = tracker.rig.reference_camera
+    done = written = 0
+    with bar(inputs.frames, "track", unit="frame") as progress:
+        for i in range(inputs.frames):
+            if stop.requested:
+                break
+            with tracker.times("read"):
+                depth = rec.frame(i, tracker.cameras)
+            persons = tracker.process(depth, i, i / rec.rig.fps)
+            if video is not None:
+                with tracker.times("video"):
+                    video.write(compose(depth.get(ref.name), ref, persons, tracker.last_views))
+                tracker.times.fold_into_last()
+            writer.write(Frame(frame=i, time=i / rec.rig.fps, persons=persons))
+            written += len(persons)
+            done += 1
+            progress.update(1)
+    return done, written
+
+
+def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest) -> dict:
+    """Track the checked inputs into ``config.out``; see :func:`main` for what is returned."""
+    rec, tracker = inputs.recording, inputs.tracker
+    ref = tracker.rig.reference_camera
+    out = OutputFolder(config.out, COMMAND, OUTPUTS)
+    video = None
+    try:
+        if config.video:
+            video = VideoWriter(out.path(VIDEO), rec.rig.fps,
+                                (ref.intrinsics.width + PANEL_WIDTH, ref.intrinsics.height))
+        with SkeletonWriter(out.path(SKELETONS)) as writer:
+            done, written = _track_frames(inputs, writer, video, stop)
+            if done == 0:
+                raise stop.interrupted("stopped before the first frame; nothing written (earlier outputs kept)")
+        if video is not None:
+            video.close()
+        # an interrupted run's config says how many frames its outputs hold
+        save(config if done == inputs.frames else dataclasses.replace(config, max_frames=done), out.path(CONFIG))
+        out.commit()
+    except BaseException:
+        if video is not None:
+            video.abort()
+        out.abort()
+        raise
+    folder = Path(config.out)
+    result = {
+        "skeletons": folder / SKELETONS,
+        "config": folder / CONFIG,
+        "video": folder / VIDEO if video is not None else None,
+        "frames": done,
+        "persons": written,
+        "times": tracker.times,
+        "frame_counts": rec.frame_counts(done),
+    }
+    if done < inputs.frames:
+        raise stop.interrupted(
+            f"stopped after frame {done - 1}: {folder / SKELETONS} is a complete skeletons/1 file of the {done} of "
+            f"{inputs.frames} frames done" + (f", {folder / VIDEO} a complete video of them" if video else "")
+            + f"; {CONFIG} says max_frames = {done}", result)
+    summary(f"runtime track: {done} frames, {written} person-frames -> {folder / SKELETONS}; "
+            f"{rec.frame_report(done)}; {tracker.times.summary()}")
+    return result
 
 
 def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) -> dict:
     """Track every person of a recording.
 
-    Everything is checked (recording, cameras, first frames, model) before
-    anything is written; the skeletons and video are written under temporary
-    names and renamed when complete, and ``config.toml`` is saved beside
-    them at the end, so a failed run never replaces a previous output.
+    Everything is checked (recording, cameras, every frame's PNG header,
+    model) before anything is written; the outputs are written into a
+    staging folder and replace the command's earlier outputs only when the
+    run ends, so a failed run leaves the earlier outputs as they were and a
+    re-run never leaves a mix of old and new files.
 
     Parameters
     ----------
@@ -40,54 +159,14 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
     Returns
     -------
     dict with ``skeletons``, ``config``, ``video`` (paths or None), ``frames``,
-    ``persons`` (person-frames written) and ``times`` (StageTimes)
+    ``persons`` (person-frames written), ``times`` (StageTimes) and
+    ``frame_counts`` (camera -> dropped / unreadable frames)
+
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM: the outputs hold the frames done (its ``result``).
     """
-    if not config.recording:
-        raise ConfigError("recording: no recording folder given")
-    if not config.out:
-        raise ConfigError("out: no output folder given")
-    rec = Recording(config.recording)
-    check_method(config, rec.rig, "command line")
-    names = list(config.cameras) or rec.rig.names
-    for name in names:  # a folder of wrong-sized or 8-bit frames fails here, before any output
-        for i in range(min(rec.n_frames, 1)):
-            rec.depth(name, i)
-    if classifier is None:
-        classifier = load_classifier(config.model or None, config.classify.threads)
-    out = check_writable_dir(config.out)
-    tracker = Tracker(rec.rig, classifier, config)
-    ref = tracker.rig.reference_camera
-    n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
-    video = None
-    if config.video:
-        video = VideoWriter(out / VIDEO, rec.rig.fps, (ref.intrinsics.width + PANEL_WIDTH, ref.intrinsics.height))
-    written = 0
-    try:
-        with SkeletonWriter(out / SKELETONS) as writer, bar(n, "track", unit="frame") as progress:
-            for i in range(n):
-                with tracker.times("read"):
-                    depth = rec.frame(i, tracker.cameras)
-                persons = tracker.process(depth, i, i / rec.rig.fps)
-                if video is not None:
-                    with tracker.times("video"):
-                        video.write(compose(depth.get(ref.name), ref, persons, tracker.last_views))
-                    tracker.times.fold_into_last()
-                writer.write(Frame(frame=i, time=i / rec.rig.fps, persons=persons))
-                written += len(persons)
-                progress.update(1)
-    except BaseException:
-        if video is not None:
-            video.abort()
-        raise
-    if video is not None:
-        video.close()
-    cfg_path = save(config, out / CONFIG)
-    summary(f"runtime track: {n} frames, {written} person-frames -> {out / SKELETONS}; {tracker.times.summary()}")
-    return {
-        "skeletons": out / SKELETONS,
-        "config": Path(cfg_path),
-        "video": out / VIDEO if video is not None else None,
-        "frames": n,
-        "persons": written,
-        "times": tracker.times,
-    }
+    with StopRequest() as stop:
+        inputs = check_inputs(config, classifier)
+        return run(config, inputs, stop)
