@@ -14,7 +14,6 @@ their files would mix.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path

@@ -41,15 +41,16 @@ from depthskel import config as dconfig
 from depthskel.config import option
 from depthskel.dataset import file_sha256
 from depthskel.errors import ConfigError, DataError, bad_value
-from depthskel.io import check_writable_dir
+from depthskel.interrupt import StopRequest
+from depthskel.outputs import OutputFolder
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
-from depthskel.rig import Recording
+from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime.evaluation import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
-from runtime.evaluation.report import write_report, write_summary
+from runtime.evaluation.report import REPORT_JSON, REPORT_MD, SUMMARY_JSON, SUMMARY_MD, write_report, write_summary
 from runtime.evaluation.scoring import ScoreConfig, score, score_files, yaw_rig
 from runtime.evaluation.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
 
@@ -130,7 +131,8 @@ def model_identity(model: str, classifier: PartClassifierLike | None) -> dict:
 
 
 def run_methods(rec: Recording, trackers: dict, n_frames: int, desc: str = "eval",
-                progress: bool = True) -> tuple[dict[str, list[Frame]], dict[str, np.ndarray], float]:
+                progress: bool = True, stop: StopRequest | None = None
+                ) -> tuple[dict[str, list[Frame]], dict[str, np.ndarray], float]:
     """Feed every frame of a recording, read once, to every method.
 
     Parameters
@@ -140,19 +142,24 @@ def run_methods(rec: Recording, trackers: dict, n_frames: int, desc: str = "eval
     n_frames : int
     desc : str, progress bar label
     progress : bool
+    stop : StopRequest, optional
+        Stop after the current frame when it is requested (SIGINT / SIGTERM).
 
     Returns
     -------
-    frames : dict of method name to list of Frame (one per recording frame)
-    seconds : dict of method name to (n_frames,) float64, wall seconds of each frame's processing
+    frames : dict of method name to list of Frame (one per frame done)
+    seconds : dict of method name to (frames done,) float64, wall seconds of each frame's processing
     read_s : float, wall seconds spent reading PNGs (shared, not in any method's time)
     """
     cameras = sorted({c for t in trackers.values() for c in t.cameras})
     frames = {m: [] for m in trackers}
     seconds = {m: np.zeros(n_frames) for m in trackers}
     read_s = 0.0
+    done = 0
     with bar(n_frames, desc, unit="frame", disable=not progress) as pbar:
         for i in range(n_frames):
+            if stop is not None and stop.requested:
+                break
             start = time.perf_counter()
             depth = rec.frame(i, cameras)
             read_s += time.perf_counter() - start
@@ -162,32 +169,176 @@ def run_methods(rec: Recording, trackers: dict, n_frames: int, desc: str = "eval
                 persons = tracker.process(depth, i, t)
                 seconds[m][i] = time.perf_counter() - start
                 frames[m].append(Frame(frame=i, time=t, persons=persons))
+            done += 1
             pbar.update(1)
-    return frames, seconds, read_s
-
-
-def _score_prediction(config: EvalConfig, out: Path) -> dict:
-    name = config.name or DEFAULT_PRED_NAME
-    result = score_files(config.pred, config.recording, config=config.score)
-    meta = {"recording": str(Path(config.recording)), "prediction": str(Path(config.pred)),
-            "command": f"runtime eval --pred {config.pred}", "frames": result["frames"]}
-    report = write_report({name: result}, out, meta)
-    dconfig.save(config, out / CONFIG_FILE)
-    summary(f"runtime eval: {name}: {result['frames']} frames, overall error "
-            f"{_mm(result['overall_error_mm'])} -> {report}")
-    return {"report": report, "scores": {name: result}, "out": out, "meta": meta}
+    return frames, {m: v[:done] for m, v in seconds.items()}, read_s
 
 
 def _mm(v) -> str:
     return "n/a" if v is None else f"{v:.1f} mm"
 
 
+@dataclass
+class EvalInputs:
+    """What :func:`check_inputs` found valid, ready for :func:`run`."""
+
+    folder: Path
+    """The recording folder."""
+    gt: list[Frame]
+    """Its ground truth."""
+    recording: Recording | None = None
+    """The opened recording (None when scoring a prediction file)."""
+    frames: int = 0
+    """Frames to evaluate."""
+    trackers: dict | None = None
+    """Method name -> tracker (None when scoring a prediction file)."""
+    classifier: PartClassifierLike | None = None
+
+
+def _read_gt(folder: Path) -> list[Frame]:
+    path = folder / "gt.jsonl"
+    if not path.is_file():
+        raise DataError(f"{folder}: recording has no gt.jsonl; runtime eval needs ground truth to score against")
+    return read_skeletons(path)
+
+
+def check_inputs(config: EvalConfig, classifier: PartClassifierLike | None = None) -> EvalInputs:
+    """Check everything an evaluation needs, writing nothing.
+
+    The arguments, the recording (``rig.json``, frame listing, every frame's
+    PNG header), ``gt.jsonl`` (every line typed, not empty, frames inside the
+    recording), the methods and the model; with ``pred``, the prediction file.
+
+    Raises
+    ------
+    ConfigError, DataError
+        Naming the file (and line), the key or value and what was expected.
+    """
+    if not config.recording:
+        raise ConfigError("recording: no recording folder given")
+    if not config.out:
+        raise ConfigError("out: no output folder given")
+    folder = Path(config.recording)
+    if config.pred:  # scoring needs the rig and the ground truth, not the frames
+        read_rig(folder)
+        gt = _read_gt(folder)
+        read_skeletons(config.pred)
+        return EvalInputs(folder=folder, gt=gt)
+    check_methods(config.methods, "methods")
+    rec = Recording(folder, max_gap=config.runtime.max_frame_gap, frames=config.max_frames or None)
+    gt = _read_gt(folder)
+    n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
+    if not any(f.frame < n for f in gt):
+        raise DataError(f"{rec.gt_path}: no ground-truth frame among the recording's frames 0..{n - 1} "
+                        f"(its frames are {gt[0].frame}..{gt[-1].frame})")
+    if classifier is None:
+        classifier = load_classifier(config.model or None, config.runtime.classify.threads)
+    trackers = {m: make_method(m, rec.rig, classifier, config) for m in config.methods}
+    return EvalInputs(folder=folder, gt=gt, recording=rec, frames=n, trackers=trackers, classifier=classifier)
+
+
+COMMAND = "runtime eval"
+OUTPUTS = (REPORT_MD, REPORT_JSON, "joint_error.png", "error_vs_yaw.png", "error_over_time.png",
+           SKELETONS_DIR, CONFIG_FILE)
+"""Everything ``runtime eval`` writes in its report folder (a re-run replaces it all)."""
+
+
+def _score_prediction(config: EvalConfig, out: OutputFolder) -> dict:
+    name = config.name or DEFAULT_PRED_NAME
+    result = score_files(config.pred, config.recording, config=config.score)
+    meta = {"recording": str(Path(config.recording)), "prediction": str(Path(config.pred)),
+            "command": f"runtime eval --pred {config.pred}", "frames": result["frames"]}
+    write_report({name: result}, out.stage, meta)
+    dconfig.save(config, out.path(CONFIG_FILE))
+    out.commit()
+    report = out.folder / REPORT_MD
+    summary(f"runtime eval: {name}: {result['frames']} frames, overall error "
+            f"{_mm(result['overall_error_mm'])} -> {report}")
+    return {"report": report, "scores": {name: result}, "out": out.folder, "meta": meta}
+
+
+def _score_methods(config: EvalConfig, inputs: EvalInputs, frames: dict, seconds: dict, done: int) -> dict:
+    """Each method's score dict (with wall seconds and median ms per frame) over the frames done."""
+    rec = inputs.recording
+    gt = [f for f in inputs.gt if f.frame < done]
+    rig_for_yaw = yaw_rig(rec.folder, rec.rig)
+    scores = {}
+    for m in config.methods:
+        wall = float(seconds[m].sum())
+        s = score(frames[m], gt, rig_for_yaw, fps=done / wall if wall > 0 else None,
+                  config=score_config(m, config.score))
+        s["wall_s"] = wall
+        s["ms_per_frame_median"] = float(np.median(seconds[m]) * 1e3)
+        scores[m] = s
+    return scores
+
+
+def _report_meta(config: EvalConfig, inputs: EvalInputs, done: int, read_s: float, extra_meta, identity) -> dict:
+    rec = inputs.recording
+    meta = {
+        "recording": str(rec.folder),
+        "frames": done,
+        "cameras": ", ".join(rec.rig.names),
+        "reference camera": rec.rig.reference,
+        **(identity if identity is not None else model_identity(config.model, inputs.classifier)),
+        "git_commit": git_commit(),
+        "fps": FPS_NOTE,
+        "PNG reading": f"{read_s / done * 1e3:.1f} ms per frame (all cameras)",
+        "frame files": rec.frame_report(done),
+        **(extra_meta or {}),
+    }
+    if "multi-skeleton" in config.methods:
+        meta["multi-skeleton"] = describe(config.skeleton_fusion)
+    for m in (m for m in config.methods if m in RAW_GATE_METHODS):
+        meta[m] = (f"matched to ground truth within {config.score.raw_gate_m:g} m on the floor plane "
+                   f"(the other methods: {config.score.gate_m:g} m), as its skeleton is built from the "
+                   "whole image")
+    return meta
+
+
+def run(config: EvalConfig, inputs: EvalInputs, stop: StopRequest, progress: bool = True,
+        extra_meta: dict | None = None, identity: dict | None = None) -> dict:
+    """Evaluate the checked inputs into ``config.out``; see :func:`main`."""
+    out = OutputFolder(config.out, COMMAND, OUTPUTS)
+    try:
+        if config.pred:
+            return _score_prediction(config, out)
+        rec, n = inputs.recording, inputs.frames
+        frames, seconds, read_s = run_methods(rec, inputs.trackers, n, f"eval {rec.folder.name}", progress, stop)
+        done = len(next(iter(frames.values())))
+        if done == 0:
+            raise stop.interrupted("stopped before the first frame; nothing written (earlier outputs kept)")
+        scores = _score_methods(config, inputs, frames, seconds, done)
+        if config.write_skeletons:
+            for m in config.methods:
+                write_skeletons(out.path(SKELETONS_DIR) / f"{m}.jsonl", frames[m])
+        meta = _report_meta(config, inputs, done, read_s, extra_meta, identity)
+        if done < n:
+            meta["interrupted"] = f"{stop.interrupted('').signal_name} after {done} of {n} frames: scores of those"
+        write_report(scores, out.stage, meta)
+        dconfig.save(config if done == n else dataclasses.replace(config, max_frames=done), out.path(CONFIG_FILE))
+        out.commit()
+    except BaseException:
+        out.abort()
+        raise
+    report = out.folder / REPORT_MD
+    result = {"report": report, "scores": scores, "out": out.folder, "meta": meta}
+    if done < n:
+        raise stop.interrupted(f"stopped after frame {done - 1}: {report} scores the {done} of {n} frames done "
+                               f"(complete report, skeletons and config of those)", result)
+    summary(f"runtime eval: {rec.folder.name}: {n} frames; overall error (fps): "
+            + ", ".join(f"{m} {_mm(s['overall_error_mm'])} ({s['fps'] or 0:.1f})" for m, s in scores.items())
+            + f"; {rec.frame_report(n)} -> {report}")
+    return result
+
+
 def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progress: bool = True,
          extra_meta: dict | None = None, identity: dict | None = None) -> dict:
     """Evaluate methods (or a prediction file) on one recording with ground truth.
 
-    Everything is checked (recording, ground truth, methods, model, first
-    frames) before anything is written.
+    :func:`check_inputs` (recording, ground truth, methods, model, every
+    frame's PNG header) before anything is written, then :func:`run`, whose
+    outputs replace the command's earlier ones in ``config.out`` whole.
 
     Parameters
     ----------
@@ -206,63 +357,15 @@ def main(config: EvalConfig, classifier: PartClassifierLike | None = None, progr
     -------
     dict with ``report`` (path of report.md), ``scores`` (method -> score dict),
     ``out`` (folder) and ``meta``
-    """
-    if not config.recording:
-        raise ConfigError("recording: no recording folder given")
-    if not config.out:
-        raise ConfigError("out: no output folder given")
-    rec = Recording(config.recording)
-    if not rec.gt_path.is_file():
-        raise DataError(f"{rec.folder}: recording has no gt.jsonl; runtime eval needs ground truth to score against")
-    if config.pred:
-        return _score_prediction(config, check_writable_dir(config.out))
-    check_methods(config.methods, "methods")
-    gt = read_skeletons(rec.gt_path)
-    n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
-    if n == 0:
-        raise DataError(f"{rec.folder}: recording has no frames")
-    for name in rec.rig.names:  # wrong-sized or 8-bit frames fail here, before any output
-        rec.depth(name, 0)
-    if classifier is None:
-        classifier = load_classifier(config.model or None, config.runtime.classify.threads)
-    trackers = {m: make_method(m, rec.rig, classifier, config) for m in config.methods}
-    out = check_writable_dir(config.out)
 
-    frames, seconds, read_s = run_methods(rec, trackers, n, f"eval {rec.folder.name}", progress)
-    gt = [f for f in gt if f.frame < n]
-    rig_for_yaw = yaw_rig(rec.folder, rec.rig)
-    scores = {}
-    for m in config.methods:
-        wall = float(seconds[m].sum())
-        s = score(frames[m], gt, rig_for_yaw, fps=n / wall if wall > 0 else None, config=score_config(m, config.score))
-        s["wall_s"] = wall
-        s["ms_per_frame_median"] = float(np.median(seconds[m]) * 1e3)
-        scores[m] = s
-        if config.write_skeletons:
-            write_skeletons(out / SKELETONS_DIR / f"{m}.jsonl", frames[m])
-    meta = {
-        "recording": str(rec.folder),
-        "frames": n,
-        "cameras": ", ".join(rec.rig.names),
-        "reference camera": rec.rig.reference,
-        **(identity if identity is not None else model_identity(config.model, classifier)),
-        "git_commit": git_commit(),
-        "fps": FPS_NOTE,
-        "PNG reading": f"{read_s / n * 1e3:.1f} ms per frame (all cameras)",
-        **(extra_meta or {}),
-    }
-    if "multi-skeleton" in config.methods:
-        meta["multi-skeleton"] = describe(config.skeleton_fusion)
-    for m in (m for m in config.methods if m in RAW_GATE_METHODS):
-        meta[m] = (f"matched to ground truth within {config.score.raw_gate_m:g} m on the floor plane "
-                              f"(the other methods: {config.score.gate_m:g} m), as its skeleton is built from the "
-                              "whole image")
-    report = write_report(scores, out, meta)
-    dconfig.save(config, out / CONFIG_FILE)
-    summary(f"runtime eval: {rec.folder.name}: {n} frames; overall error (fps): "
-            + ", ".join(f"{m} {_mm(s['overall_error_mm'])} ({s['fps'] or 0:.1f})" for m, s in scores.items())
-            + f" -> {report}")
-    return {"report": report, "scores": scores, "out": out, "meta": meta}
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM: the report scores the frames done (its ``result``).
+    """
+    with StopRequest() as stop:
+        inputs = check_inputs(config, classifier)
+        return run(config, inputs, stop, progress, extra_meta, identity)
 
 
 # ---------------------------------------------------------------------------
@@ -435,6 +538,11 @@ def ensure_recording(suite: SuiteConfig, name: str, progress: bool = True) -> tu
     return folder, "rendered"
 
 
+SUITE_COMMAND = "runtime eval-suite"
+SUITE_OUTPUTS = (SUMMARY_MD, SUMMARY_JSON, "summary.png", CONFIG_FILE)
+"""What ``runtime eval-suite`` writes at the top of its folder, beside one ``runtime eval`` folder per recording."""
+
+
 def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None, progress: bool = True) -> dict:
     """Render the suite's recordings, evaluate every method on each, write the summary.
 
@@ -455,28 +563,35 @@ def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None
         _record_config(config, name)
     if classifier is None:
         classifier = load_classifier(config.model or None, config.runtime.classify.threads)
-    out = check_writable_dir(config.out)
+    out = OutputFolder(config.out, SUITE_COMMAND, SUITE_OUTPUTS)
     identity = model_identity(config.model, classifier)
     reports, how = {}, {}
-    with stopwatch() as elapsed:
-        with bar(len(config.recordings), "eval-suite", unit="recording", disable=not progress) as pbar:
-            for name in config.recordings:
-                folder, how[name] = ensure_recording(config, name, progress)
-                ecfg = EvalConfig(recording=str(folder), out=str(out / name), methods=list(config.methods),
-                                  model=config.model, write_skeletons=config.write_skeletons,
-                                  runtime=config.runtime, skeleton_fusion=config.skeleton_fusion,
-                                  score=config.score)
-                result = main(ecfg, classifier, progress, {"suite recording": name}, identity)
-                reports[name] = result["scores"]
-                pbar.update(1)
-        targets = check_targets(reports, config.targets)
-        meta = {**identity, "git_commit": git_commit(), "frames per recording": config.frames or "as in each config",
-                "recordings": ", ".join(f"{n} ({how[n]})" for n in config.recordings), "fps": FPS_NOTE}
-        for t in targets:
-            meta[f"target: {t['name']} ({t['scope']})"] = target_sentence(t)
-        meta["targets"] = targets
-        path = write_summary(reports, out, meta)
-        dconfig.save(config, out / CONFIG_FILE)
+    try:
+        with stopwatch() as elapsed:
+            with bar(len(config.recordings), "eval-suite", unit="recording", disable=not progress) as pbar:
+                for name in config.recordings:
+                    folder, how[name] = ensure_recording(config, name, progress)
+                    ecfg = EvalConfig(recording=str(folder), out=str(out.folder / name), methods=list(config.methods),
+                                      model=config.model, write_skeletons=config.write_skeletons,
+                                      runtime=config.runtime, skeleton_fusion=config.skeleton_fusion,
+                                      score=config.score)
+                    result = main(ecfg, classifier, progress, {"suite recording": name}, identity)
+                    reports[name] = result["scores"]
+                    pbar.update(1)
+            targets = check_targets(reports, config.targets)
+            meta = {**identity, "git_commit": git_commit(),
+                    "frames per recording": config.frames or "as in each config",
+                    "recordings": ", ".join(f"{n} ({how[n]})" for n in config.recordings), "fps": FPS_NOTE}
+            for t in targets:
+                meta[f"target: {t['name']} ({t['scope']})"] = target_sentence(t)
+            meta["targets"] = targets
+            write_summary(reports, out.stage, meta)
+            dconfig.save(config, out.path(CONFIG_FILE))
+            out.commit(keep=config.recordings)
+            path = out.folder / SUMMARY_MD
+    except BaseException:
+        out.abort()
+        raise
     seconds = elapsed()
     met = sum(1 for t in targets if t["met"])
     summary(f"runtime eval-suite: {len(reports)} recordings in {seconds / 60:.1f} min; targets met: {met}/{len(targets)} "
