@@ -25,6 +25,7 @@ from typing import Iterator
 
 import numpy as np
 
+from depthskel import validate
 from depthskel.errors import DataError
 
 FORMAT = "depthskel-dataset/1"
@@ -155,19 +156,26 @@ class Dataset:
         path = self.folder / MANIFEST
         if not path.is_file():
             raise DataError(f"{self.folder}: not a dataset (no {MANIFEST}; make one with 'synth generate')")
-        try:
-            self.manifest = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise DataError(f"{path}: not valid JSON: {exc}") from None
-        if self.manifest.get("format") != FORMAT:
-            raise DataError(f"{path}: key 'format' is {self.manifest.get('format')!r}; expected '{FORMAT}'")
-        entries = self.manifest.get("shards", [])
-        self.shards = [self.folder / e["name"] for e in entries if (self.folder / e["name"]).is_file()]
+        where = validate.JsonSource(str(path), text := validate.read_text(path, MANIFEST))
+        self.manifest = validate.table(validate.parse_json(text, str(path)), where, "a manifest object")
+        fmt = self.manifest.get("format")
+        if fmt != FORMAT:
+            raise DataError(f"{path}: key 'format' is {fmt!r}; expected '{FORMAT}'")
+        entries = validate.items(self.manifest, "shards", where, default=[], what="a list of shard entries")
+        shards = where.child("shards")
+        for k, e in enumerate(entries):
+            validate.table(e, shards.child(k), "a shard entry object")
+            validate.check_name(validate.string(e, "name", shards.child(k)), shards.child(k))
+            validate.integer(e, "images", shards.child(k), ge=0)
+        present = [e for e in entries if (self.folder / e["name"]).is_file()]
+        self.shards = [self.folder / e["name"] for e in present]
         if not self.shards:
             raise DataError(f"{self.folder}: dataset is empty (no finished shards)")
-        self.image_shape = tuple(self.manifest["image_shape"])
-        self.depth_scale = float(self.manifest.get("depth_scale", 0.001))
-        self.n_images = int(sum(e["images"] for e in entries if (self.folder / e["name"]).is_file()))
+        shape = validate.items(self.manifest, "image_shape", where, length=2, what="[height, width] in pixels")
+        self.image_shape = tuple(validate.check_integer(v, where, f"image_shape[{k}]", ge=1)
+                                 for k, v in enumerate(shape))
+        self.depth_scale = validate.number(self.manifest, "depth_scale", where, default=0.001, gt=0.0)
+        self.n_images = int(sum(e["images"] for e in present))
 
     def iter_shards(self) -> Iterator[tuple[Path, dict[str, np.ndarray]]]:
         """Yield (path, arrays) shard by shard; memory stays one shard."""
