@@ -260,7 +260,7 @@ class Recording:
     folder : path
         The recording folder (holding ``rig.json``).
     cameras : list of str, optional
-        Cameras whose frames are checked and read (default: all of the rig).
+        Cameras whose frame headers are checked and whose frames are read (default: all of the rig).
     max_gap : int >= 0
         Longest run of frames missing from every camera accepted (:data:`DEFAULT_MAX_GAP`).
     frames : int, optional
@@ -270,7 +270,7 @@ class Recording:
     ----------
     rig : Rig
     cameras : list of str
-    n_frames : int, frames 0 .. n_frames - 1 (the last frame any checked camera has, plus one)
+    n_frames : int, frames 0 .. n_frames - 1 (the last frame any camera has, plus one)
     unreadable : dict of camera name to set of int, frames whose file could not be read
     """
 
@@ -284,18 +284,19 @@ class Recording:
         for cam in self.rig.cameras:
             if not (self.folder / cam.name).is_dir():
                 raise DataError(f"{self.folder}: camera folder '{cam.name}/' named in rig.json is missing")
-        self._files = {name: validate.list_frames(self.folder / name) for name in self.cameras}
+        # every camera's listing: the recording's length and gaps do not depend on the cameras used
+        self._files = {name: validate.list_frames(self.folder / name) for name in self.rig.names}
         present = set().union(*(f.keys() for f in self._files.values()))
         if not present:
             raise DataError(f"{self.folder}: recording has no frame files (expected "
-                            f"{self.cameras[0]}/{0:0{FRAME_DIGITS}d}.png ...)")
+                            f"{self.rig.names[0]}/{0:0{FRAME_DIGITS}d}.png ...)")
         validate.check_gaps(present, self._file_of, max_gap)
         self.n_frames = max(present) + 1
         self.unreadable: dict[str, set[int]] = {name: set() for name in self.cameras}
         self._check_headers(self.n_frames if frames is None else min(self.n_frames, frames))
 
     def _file_of(self, index: int) -> Path:
-        for name in self.cameras:
+        for name in self.rig.names:
             if index in self._files[name]:
                 return self._files[name][index]
         return frame_path(self.folder, self.cameras[0], index)

@@ -81,7 +81,7 @@ class _Demo:
 def test_config_validation_names_file_and_key(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text("images = 0\n")
-    with pytest.raises(ConfigError, match=r"c.toml: key 'images' is 0; expected an integer >= 1"):
+    with pytest.raises(ConfigError, match=r"c.toml:1: key 'images' is 0; expected an integer >= 1"):
         config.load(_Demo, path)
     path.write_text("imagez = 3\n")
     with pytest.raises(ConfigError, match="unknown key 'imagez'"):
