@@ -136,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     except ProjectError as exc:
         print(f"runtime: error: {exc}", file=sys.stderr)
         return exit_code(exc)
-    except KeyboardInterrupt:  # SIGINT outside a job's frame loop: nothing was being written
-        print("runtime: interrupted: SIGINT before any output was written (earlier outputs kept)", file=sys.stderr)
+    except KeyboardInterrupt:  # SIGINT outside a job's frame loop (rendering the suite's recordings)
+        print("runtime: interrupted: SIGINT; staged outputs dropped, earlier outputs kept", file=sys.stderr)
         return 130
 
 

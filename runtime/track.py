@@ -62,13 +62,13 @@ def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = 
         raise ConfigError("recording: no recording folder given")
     if not config.out:
         raise ConfigError("out: no output folder given")
-    rig = read_rig(config.recording)
-    check_method(config, rig, "command line")
+    check_method(config, read_rig(config.recording), "command line")
+    # the frames first (cheap: listings and headers), the model (seconds to load) after
+    rec = Recording(config.recording, list(config.cameras) or None, max_gap=config.max_frame_gap,
+                    frames=config.max_frames or None)
     if classifier is None:
         classifier = load_classifier(config.model or None, config.classify.threads)
-    tracker = Tracker(rig, classifier, config)
-    rec = Recording(config.recording, tracker.cameras, max_gap=config.max_frame_gap,
-                    frames=config.max_frames or None)
+    tracker = Tracker(rec.rig, classifier, config)
     n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
     return TrackInputs(recording=rec, tracker=tracker, frames=n)
 

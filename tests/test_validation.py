@@ -93,7 +93,8 @@ def test_rig_fps_string_names_file_line_and_key(recording, tmp_path):
 def test_rig_depth_scale_null_is_an_error(recording, tmp_path):
     rec = _copy(recording, tmp_path)
     _edit_rig(rec, lambda o: o["cameras"][1].update(depth_scale=None))
-    with pytest.raises(DataError, match=r"cameras\[1\] \(camera 'cam1'\): key 'depth_scale' is None; expected a number"):
+    with pytest.raises(DataError,
+                       match=r"cameras\[1\] \(camera 'cam1'\): key 'depth_scale' is None; expected a number"):
         read_rig(rec)
 
 
@@ -101,7 +102,8 @@ def test_rig_depth_scale_null_is_an_error(recording, tmp_path):
 def test_camera_names_must_be_path_safe(recording, tmp_path, name):
     rec = _copy(recording, tmp_path)
     _edit_rig(rec, lambda o: o["cameras"][0].update(name=name))
-    with pytest.raises(DataError, match=r"rig.json:\d+ cameras\[0\]: key 'name' is .*; expected (a folder name|a string)"):
+    with pytest.raises(DataError,
+                       match=r"rig.json:\d+ cameras\[0\]: key 'name' is .*; expected (a folder name|a string)"):
         read_rig(rec)
 
 
@@ -224,7 +226,8 @@ def test_config_not_utf8_names_file_and_line(tmp_path):
 def test_min_depth_above_max_depth_is_an_error_with_line(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text("[cloud]\n# metres\nmin_depth = 4.0\nmax_depth = 3.0\n")
-    with pytest.raises(ConfigError, match=r"c.toml:3: key 'cloud.min_depth' is 4.0; expected < cloud.max_depth \(3.0\)"):
+    with pytest.raises(ConfigError,
+                       match=r"c.toml:3: key 'cloud.min_depth' is 4.0; expected < cloud.max_depth \(3.0\)"):
         load(RuntimeConfig, path)
     with pytest.raises(ConfigError, match=r"key 'detect.head_width_range' is \[0.3, 0.1\]; expected \(low, high\)"):
         load(RuntimeConfig, None, {"detect.head_width_range": [0.3, 0.1]})
@@ -283,9 +286,12 @@ def test_recording_without_frame_files_is_an_error(tmp_path, capsys):
     assert not (tmp_path / "out" / "skeletons.jsonl").exists()
 
 
+NOT_DEPTH = "expected a 16-bit single-channel depth PNG,"
+
+
 @pytest.mark.parametrize("bad, message", [
-    (np.zeros((480, 640), np.uint8), "expected a 16-bit single-channel depth PNG, got a 640x480 8-bit PNG with 1 channel"),
-    (np.zeros((480, 640, 3), np.uint16), "expected a 16-bit single-channel depth PNG, got a 640x480 16-bit PNG with 3 channel"),
+    (np.zeros((480, 640), np.uint8), f"{NOT_DEPTH} got a 640x480 8-bit PNG with 1 channel"),
+    (np.zeros((480, 640, 3), np.uint16), f"{NOT_DEPTH} got a 640x480 16-bit PNG with 3 channel"),
     (np.zeros((240, 320), np.uint16), "expected a 640x480 image as rig.json says for camera 'cam1', got 320x240"),
 ])
 def test_bad_frame_late_in_the_recording_stops_before_anything_is_written(recording, tmp_path, capsys, bad, message):
@@ -376,12 +382,18 @@ def test_bvh_zero_frames_and_absurd_frame_counts(tmp_path):
         load_bvh(nan)
 
 
-def test_bvh_folder_without_bvh_files_is_an_error(tmp_path):
+def test_bvh_folder_without_bvh_files_is_an_error(tmp_path, capsys):
+    from synth import cli as synth_cli
     from synth.bvh import load_bvh_dir
 
-    (tmp_path / "notes.txt").write_text("no motion here")
-    with pytest.raises(DataError, match=r"no BVH file in the folder"):
-        load_bvh_dir(tmp_path)
+    motions = tmp_path / "motions"
+    motions.mkdir()
+    (motions / "notes.txt").write_text("no motion here")
+    with pytest.raises(DataError, match=r"motions: no BVH file in the folder"):
+        load_bvh_dir(motions)
+    code = synth_cli.main(["generate", "--out", str(tmp_path / "data"), "--images", "2", "--bvh", str(motions)])
+    assert code == 2 and "no BVH file in the folder" in capsys.readouterr().err
+    assert not (tmp_path / "data").exists()
 
 
 # ---------------------------------------------------------------------------
@@ -414,7 +426,8 @@ def test_foreign_graph_with_our_metadata_is_rejected(tmp_path):
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["n"])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["n"])],
         [helper.make_node("Identity", ["x"], ["y"])])
-    with pytest.raises(DataError, match=r"identity.onnx: key 'graph inputs' is \['x'\]; expected \['depth', 'pixels'\]"):
+    with pytest.raises(DataError,
+                       match=r"identity.onnx: key 'graph inputs' is \['x'\]; expected \['depth', 'pixels'\]"):
         load_classifier(identity)
 
 

@@ -40,7 +40,7 @@ import numpy as np
 from depthskel import config as dconfig
 from depthskel.config import option
 from depthskel.dataset import file_sha256
-from depthskel.errors import ConfigError, DataError, bad_value
+from depthskel.errors import ConfigError, DataError, Interrupted, bad_value
 from depthskel.interrupt import StopRequest
 from depthskel.outputs import OutputFolder
 from depthskel.progress import bar, stopwatch, summary
@@ -575,7 +575,12 @@ def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None
                                       model=config.model, write_skeletons=config.write_skeletons,
                                       runtime=config.runtime, skeleton_fusion=config.skeleton_fusion,
                                       score=config.score)
-                    result = main(ecfg, classifier, progress, {"suite recording": name}, identity)
+                    try:
+                        result = main(ecfg, classifier, progress, {"suite recording": name}, identity)
+                    except Interrupted as exc:
+                        raise Interrupted(f"{exc}; eval-suite stopped at recording '{name}' (the reports of the "
+                                          "recordings before it are complete; no summary written)",
+                                          exc.signal_name, exc.exit_code, exc.result) from None
                     reports[name] = result["scores"]
                     pbar.update(1)
             targets = check_targets(reports, config.targets)
