@@ -18,7 +18,7 @@ import os
 import shutil
 from pathlib import Path
 
-from depthskel.errors import DataError
+from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_json, check_writable_dir
 from depthskel.validate import parse_json, read_text
 
@@ -31,6 +31,14 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
     elif path.exists() or path.is_symlink():
         path.unlink()
+
+
+def check_out_folder(out: str | os.PathLike, *inputs: str | os.PathLike) -> None:
+    """ConfigError if the output folder is one of the input folders (its files would be replaced)."""
+    target = Path(out).resolve()
+    for folder in inputs:
+        if Path(folder).resolve() == target:
+            raise ConfigError(bad_value("command line", "out", str(out), f"a folder other than the input {folder}"))
 
 
 class OutputFolder:

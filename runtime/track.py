@@ -18,7 +18,7 @@ from pathlib import Path
 from depthskel.config import save
 from depthskel.errors import ConfigError
 from depthskel.interrupt import StopRequest
-from depthskel.outputs import OutputFolder
+from depthskel.outputs import OutputFolder, check_out_folder
 from depthskel.progress import bar, summary
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, SkeletonWriter
@@ -62,6 +62,7 @@ def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = 
         raise ConfigError("recording: no recording folder given")
     if not config.out:
         raise ConfigError("out: no output folder given")
+    check_out_folder(config.out, config.recording)
     check_method(config, read_rig(config.recording), "command line")
     # the frames first (cheap: listings and headers), the model (seconds to load) after
     rec = Recording(config.recording, list(config.cameras) or None, max_gap=config.max_frame_gap,

@@ -515,6 +515,13 @@ def test_folder_of_another_command_is_refused(people, tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "config.toml", "skeletons.jsonl"]
 
 
+def test_output_folder_cannot_be_the_recording(recording, tmp_path, capsys):
+    rec = _copy(recording, tmp_path)
+    code, err = _cli(["track", str(rec), "--out", str(rec)], capsys)
+    assert code == 2 and "key 'out' is" in err and "expected a folder other than the input" in err
+    assert not (rec / "skeletons.jsonl").exists()
+
+
 def test_killed_run_leaves_earlier_outputs_and_the_next_run_clears_its_staging(people, tmp_path):
     out = tmp_path / "out"
     track.main(_track_config(people, out), classifier=SilhouetteClassifier())

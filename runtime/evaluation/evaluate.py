@@ -42,7 +42,7 @@ from depthskel.config import option
 from depthskel.dataset import file_sha256
 from depthskel.errors import ConfigError, DataError, Interrupted, bad_value
 from depthskel.interrupt import StopRequest
-from depthskel.outputs import OutputFolder
+from depthskel.outputs import OutputFolder, check_out_folder
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
 from depthskel.rig import Recording, read_rig
@@ -218,6 +218,7 @@ def check_inputs(config: EvalConfig, classifier: PartClassifierLike | None = Non
         raise ConfigError("recording: no recording folder given")
     if not config.out:
         raise ConfigError("out: no output folder given")
+    check_out_folder(config.out, config.recording)
     folder = Path(config.recording)
     if config.pred:  # scoring needs the rig and the ground truth, not the frames
         read_rig(folder)
