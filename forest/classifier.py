@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,19 @@ from depthskel.parts import N_PARTS
 from forest import features
 from forest.onnx_export import FORMAT
 
-JSON_KEYS = ("training_view", "labels", "offsets", "offset_columns", "report")
+VOTE_OUTPUTS = ("vote_offsets", "vote_weights", "vote_joints")
+"""Graph outputs of a forest with offset joint votes (forest/votes.py)."""
+
+
+@dataclass
+class Votes:
+    """Offset joint votes of classified pixels (see :meth:`PartClassifier.predict_votes`)."""
+
+    offsets: np.ndarray
+    weights: np.ndarray
+    joints: np.ndarray
+
+JSON_KEYS = ("training_view", "labels", "offsets", "offset_columns", "report", "votes")
 """Metadata values stored as JSON text (parsed by :attr:`PartClassifier.metadata`)."""
 
 
@@ -93,6 +106,7 @@ class PartClassifier:
             raise DataError(f"{self.path}: not an ONNX model ({type(exc).__name__})") from None
         # the metadata from the session: parsing the file a second time with onnx cost ~40 ms
         self.metadata = _parse_metadata(dict(self._session.get_modelmeta().custom_metadata_map), self.path)
+        self.has_votes = "vote_offsets" in {o.name for o in self._session.get_outputs()}
 
     @property
     def training_view(self) -> dict:
@@ -124,16 +138,40 @@ class PartClassifier:
         probs, labels = self._run(depth, pixels)
         return labels.astype(np.uint8), probs
 
-    def _run(self, depth, pixels):
+    def predict_votes(self, depth: np.ndarray, pixels: np.ndarray):
+        """Most probable part of pixels and, when the model has them, their offset joint votes.
+
+        Returns
+        -------
+        labels : (n,) uint8, part ids 1..24
+        probs : (n, 24) float32
+        votes : Votes or None
+            Per pixel, tree and vote: ``offsets`` (n, T, K, 3) float32 metres
+            in the image's camera frame (joint minus the pixel's surface point),
+            ``weights`` (n, T, K) float32 and ``joints`` (n, T, K) int32 joint
+            indices (-1: none); None for a model without votes.
+        """
+        if not self.has_votes:
+            labels, probs = self.predict(depth, pixels)
+            return labels, probs, None
+        out = self._run(depth, pixels, votes=True)
+        return out[1].astype(np.uint8), out[0], Votes(*out[2:])
+
+    def _run(self, depth, pixels, votes: bool = False):
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         if depth.ndim != 2:
             raise ValueError(f"depth: expected shape (h, w), got {depth.shape}")
         pixels = np.ascontiguousarray(pixels, dtype=np.int64).reshape(-1, 2)
         features.check_pixels(pixels, depth.shape)
+        names = ["probabilities", "label"] + (list(VOTE_OUTPUTS) if votes else [])
         if len(pixels) == 0:
-            return np.zeros((0, N_PARTS), np.float32), np.zeros(0, np.uint8)
-        probs, labels = self._session.run(None, {"depth": depth, "pixels": pixels})
-        return probs, labels
+            empty = [np.zeros((0, N_PARTS), np.float32), np.zeros(0, np.uint8)]
+            if votes:
+                t, k = int(self.metadata.get("n_trees", 1)), int(self.metadata["votes"]["per_leaf"])
+                empty += [np.zeros((0, t, k, 3), np.float32), np.zeros((0, t, k), np.float32),
+                          np.zeros((0, t, k), np.int32)]
+            return empty
+        return self._session.run(names, {"depth": depth, "pixels": pixels})
 
 
 def classify_image(classifier: PartClassifier, depth: np.ndarray, stride: int = 1) -> np.ndarray:

@@ -67,6 +67,10 @@ GRAPH_INPUTS = (("depth", "tensor(float)", (None, None)), ("pixels", "tensor(int
 GRAPH_OUTPUTS = (("probabilities", "tensor(float)", (None, N_PARTS)), ("label", "tensor(uint8)", (None,)))
 """Outputs of our forest graphs, in the order ``PartClassifier`` reads them."""
 
+VOTE_OUTPUTS = (("vote_offsets", "tensor(float)", 4), ("vote_weights", "tensor(float)", 3),
+                ("vote_joints", "tensor(int32)", 3))
+"""Optional further outputs of a forest with offset joint votes (forest/votes.py): name, type, rank."""
+
 
 def _signature(args) -> list[tuple[str, str, tuple]]:
     """(name, type, shape) of onnxruntime NodeArgs; symbolic dimensions become their names (str)."""
@@ -94,6 +98,17 @@ def check_graph(inputs: list[tuple], outputs: list[tuple], where: str) -> None:
         tuple of int (fixed) or str/None (symbolic) dimensions.
     where : str, the model file (for messages)
     """
+    extra = outputs[len(GRAPH_OUTPUTS):]
+    if extra:
+        if [e[0] for e in extra] != [v[0] for v in VOTE_OUTPUTS]:
+            raise DataError(bad_value(where, "graph outputs", [o[0] for o in outputs],
+                                      f"{[w[0] for w in GRAPH_OUTPUTS]}, optionally followed by "
+                                      f"{[v[0] for v in VOTE_OUTPUTS]} (not a depthskel forest graph)"))
+        for (name, kind, shape), (_, want_kind, rank) in zip(extra, VOTE_OUTPUTS, strict=True):
+            if kind != want_kind or shape is None or len(shape) != rank:
+                raise DataError(bad_value(where, f"graph output '{name}'", f"{kind} {shape}",
+                                          f"{want_kind} of rank {rank}"))
+        outputs = outputs[: len(GRAPH_OUTPUTS)]
     for role, got, want in (("inputs", inputs, GRAPH_INPUTS), ("outputs", outputs, GRAPH_OUTPUTS)):
         names = [g[0] for g in got]
         if names != [w[0] for w in want]:
@@ -225,3 +240,31 @@ def classify_pixels(
             f"expected ({len(pixels)},) and ({len(pixels)}, {N_PARTS})"
         )
     return labels.astype(np.uint8), probs
+
+
+def classify_with_votes(
+    classifier: PartClassifierLike,
+    depth: np.ndarray,
+    pixels: np.ndarray,
+    world_from_view: np.ndarray | None = None,
+    intrinsics: Intrinsics | None = None,
+):
+    """:func:`classify_pixels` plus the offset joint votes of a forest that has them.
+
+    Returns
+    -------
+    labels : (n,) uint8, probs : (n, 24) float32, as :func:`classify_pixels`
+    votes : forest.classifier.Votes or None
+        None for a classifier without votes (no ``predict_votes``, or a model
+        made without them).
+    """
+    predict_votes = getattr(classifier, "predict_votes", None)
+    if predict_votes is None or not getattr(classifier, "has_votes", False) or len(pixels) == 0:
+        return (*classify_pixels(classifier, depth, pixels, world_from_view, intrinsics), None)
+    check_shape("pixels", pixels, (None, 2))
+    labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels)
+    n = len(pixels)
+    if labels.shape != (n,) or probs.shape != (n, N_PARTS) or votes.offsets.shape[0] != n:
+        raise DataError(f"classifier: predict_votes returned labels {labels.shape}, probs {probs.shape} and votes "
+                        f"{votes.offsets.shape}; expected ({n},), ({n}, {N_PARTS}) and ({n}, T, K, 3)")
+    return np.asarray(labels, np.uint8), np.asarray(probs, np.float32), votes

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from depthskel.config import option
+from depthskel.joints import JOINT_NAMES
 from depthskel.errors import ConfigError, bad_value
 
 
@@ -141,6 +142,14 @@ class FrontalizeConfig:
         [0.62, 0.82], "fractions of the person's height between which the shoulder axis is measured",
         lo=0.0, hi=1.0, length=2,
     )
+    recheck_s: float = option(
+        0.5, "seconds: how often the forest compares both candidate views of a person seen by one camera, as "
+        "evidence for or against the carried heading (0: only at the track's birth)", lo=0.0, hi=60.0,
+    )
+    forest_margin: float = option(
+        0.02, "a recheck votes only when the two views' mean max-probabilities differ by at least this",
+        lo=0.0, hi=1.0,
+    )
 
 
 @dataclass
@@ -210,6 +219,13 @@ class JointsConfig:
     push_inside: bool = option(True, "push surface centroids along the view ray to joint centres")
     height_prior: bool = option(True, "choose leg-part blobs near their expected height above the floor "
                                 "(runtime.joints.PART_HEIGHT_FRACTION)")
+    vote_joints: list[str] = option(
+        [], "joints taken from the forest's offset votes (runtime.votes) when the model has them, the others "
+        "from the part blobs; names of depthskel.joints, or 'all'", choices=("all",) + JOINT_NAMES,
+    )
+    vote_bandwidth: float = option(0.06, "metres: mean-shift kernel of the joint votes", lo=0.01, hi=0.5)
+    min_vote_share: float = option(0.05, "a voted joint whose mode holds less than this share of its votes' weight "
+                                   "falls back to the blob rule", lo=0.0, hi=1.0)
 
 
 @dataclass

@@ -217,3 +217,109 @@ def frontalize(cloud: np.ndarray, facing: np.ndarray, view: dict) -> Frontal:
     check_shape("cloud", cloud, (None, 3))
     centre = cloud[:, :2].mean(axis=0)
     return Frontal(np.asarray(facing, dtype=np.float64), centre, virtual_pose(centre, facing, view))
+
+
+UPRIGHT_FRACTION = 0.9
+"""The feet vote only while the person stands at least this fraction of the tallest height seen on the track:
+crouching (knees ahead of the feet, shins slanted) turned the feet rule round on the cameras_3/4 suite
+recordings and flipped the front for 8 frames."""
+
+
+@dataclass
+class FacingDecision:
+    """What :func:`decide_facing` chose for one person in one frame.
+
+    Attributes
+    ----------
+    facing : (2,) float64, unit direction the person faces, world frame
+    against_s : float, seconds of evidence against the heading carried on
+    forest_choice : int or None
+        Index into the candidates when the decision classified them (birth
+        or recheck with the forest): the caller may reuse that classification.
+    """
+
+    facing: np.ndarray
+    against_s: float
+    forest_choice: int | None = None
+
+
+def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, reference_xy: np.ndarray,
+                  heading: np.ndarray | None, against_s: float, velocity: np.ndarray, hits: int,
+                  standing_height: float, dt: float, config, forest_scores=None,
+                  recheck: bool = False) -> FacingDecision:
+    """The front/back policy of one person in one frame (stage 4's decision, the tracker only calls it).
+
+    - Frontalization off: the side facing the reference camera.
+    - A new track (``heading`` None) takes ``config.birth_facing``: 'auto'
+      is 'forest' for a person seen by one camera and 'feet' for a fused
+      one; 'forest' classifies both candidate views (``forest_scores``) and
+      keeps the surer one.
+    - A carried heading turns toward the nearer candidate at most
+      ``max_turn_rate_deg`` x ``dt`` and flips only on evidence summed over
+      ``flip_s``: walking along the facing axis, the feet in fused views
+      while upright (:data:`UPRIGHT_FRACTION`), and, when ``recheck`` is
+      set (every ``recheck_s`` for people seen by one camera), the forest's
+      comparison of both views, so that a wrong facing of someone standing
+      still does not persist.
+
+    Parameters
+    ----------
+    cloud : (m, 3) float, metres, world frame: the person's fused cloud
+    n_cameras : int, cameras that see the person
+    centre : (2,) float, metres: floor position
+    reference_xy : (2,) float, metres: floor position of the reference camera
+    heading : (2,) float or None: the track's carried heading
+    against_s : float, seconds of evidence against ``heading`` so far
+    velocity : (2,) float, metres/second: the track's floor velocity
+    hits : int, frames the track has been seen
+    standing_height : float, metres: tallest height seen on the track
+    dt : float, seconds since the last frame
+    config : runtime.config.FrontalizeConfig
+    forest_scores : callable, optional
+        ``forest_scores(candidates) -> (2,) scores`` (mean max-probability
+        of the classified candidate views); needed by the 'forest' rules.
+    recheck : bool
+        Let the forest vote on a carried heading this frame.
+
+    Returns
+    -------
+    FacingDecision
+    """
+    centre = np.asarray(centre, dtype=np.float64)
+    if not config.enabled:
+        d = np.asarray(reference_xy, dtype=np.float64) - centre
+        return FacingDecision(d / max(np.linalg.norm(d), 1e-9), 0.0)
+    cands = facing_candidates(cloud, tuple(config.torso_band))
+    if heading is not None:
+        k = choose_by_heading(cands, heading)
+        nearest = cands[k]
+        walking = walking_vote(nearest, velocity, config.walking_speed) if hits > 2 else 0
+        upright = float(cloud[:, 2].max()) >= UPRIGHT_FRACTION * standing_height
+        feet = None
+        if not walking and n_cameras > 1 and upright:
+            side = choose_by_feet(cloud, cands)
+            feet = None if side is None else (1 if side == k else -1)
+        vote = front_evidence(walking, feet)
+        forest_choice = None
+        if not vote and recheck and forest_scores is not None:
+            scores = np.asarray(forest_scores(cands), dtype=np.float64)
+            if abs(scores[0] - scores[1]) >= config.forest_margin:
+                forest_choice = choose_by_confidence(scores)
+                # one recheck stands for the interval since the last one
+                vote = 1 if forest_choice == k else -1
+                against_s = max(0.0, against_s - vote * config.recheck_s)
+                vote = 0
+        against_s = max(0.0, against_s - vote * dt)
+        if config.flip_s > 0 and against_s >= config.flip_s:
+            return FacingDecision(-nearest, 0.0)
+        return FacingDecision(turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt), against_s)
+    birth = config.birth_facing
+    if birth == "auto":
+        birth = "forest" if n_cameras == 1 and forest_scores is not None else "feet"
+    if birth == "feet":
+        k = choose_by_feet(cloud, cands)
+        return FacingDecision(cands[k if k is not None else choose_by_camera(cands, centre, reference_xy)], 0.0)
+    if birth == "camera" or forest_scores is None:
+        return FacingDecision(cands[choose_by_camera(cands, centre, reference_xy)], 0.0)
+    k = choose_by_confidence(np.asarray(forest_scores(cands), dtype=np.float64))
+    return FacingDecision(cands[k], 0.0, forest_choice=k)

@@ -10,6 +10,8 @@ after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
 
 from __future__ import annotations
 
+import dataclasses
+
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -21,27 +23,18 @@ from scipy.optimize import linear_sum_assignment
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
-from depthskel.joints import JOINT_IDS, N_JOINTS
+from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.alphabeta import AlphaBetaFilter
-from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
+from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
 from runtime.cloud import camera_cloud, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import detect_people
-from runtime.frontalize import (
-    choose_by_camera,
-    choose_by_confidence,
-    choose_by_feet,
-    choose_by_heading,
-    facing_candidates,
-    frontalize,
-    front_evidence,
-    turn_toward,
-    walking_vote,
-)
+from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
+from runtime.votes import joints_from_votes
 from runtime.timing import StageTimes
 from runtime.virtual import SurfacePatch, VirtualView, grid_triangles, render_surfaces, render_virtual
 
@@ -82,6 +75,8 @@ class Track:
     confirmed: bool = False
     heading: np.ndarray | None = None
     against_s: float = 0.0
+    since_recheck_s: float = 0.0
+    standing_height: float = 0.0
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @property
@@ -282,20 +277,21 @@ class Tracker:
         self.times.add("detect", wall * (1.0 - share))
         return {n: r[1] for n, r in zip(names, results)}
 
-    def _render_and_classify(self, person: FusedPerson, facing: np.ndarray):
+    def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True):
         with self.times("frontalize"):
             frontal = frontalize(person.cloud, facing, self.training_view)
         with self.times("virtual"):
-            view = self._virtual_view(person, facing, frontal.world_from_virtual)
+            view = self._virtual_view(person, facing, frontal.world_from_virtual, cull)
         with self.times("classify"):
             pixels = foreground_pixels(view.depth, self.config.classify.stride)
-            labels, probs = classify_pixels(self.classifier, view.depth, pixels, frontal.world_from_virtual,
-                                            self.virtual_intrinsics)
-        return frontal, view, pixels, labels, probs
+            labels, probs, votes = classify_with_votes(self.classifier, view.depth, pixels,
+                                                       frontal.world_from_virtual, self.virtual_intrinsics)
+        return frontal, view, pixels, labels, probs, votes
 
-    def _virtual_view(self, person: FusedPerson, facing: np.ndarray, world_from_virtual: np.ndarray) -> VirtualView:
+    def _virtual_view(self, person: FusedPerson, facing: np.ndarray, world_from_virtual: np.ndarray,
+                      cull: bool = True) -> VirtualView:
         """Stage 5 with the configured renderer, on the cameras :meth:`_front_detections` keeps."""
-        vcfg = self.config.virtual
+        vcfg = self.config.virtual if cull else dataclasses.replace(self.config.virtual, cull_back_faces=False)
         dets = self._front_detections(person, facing)
         if vcfg.renderer == "points":
             return render_virtual(self._front_cloud(person, facing), world_from_virtual, self.virtual_intrinsics, vcfg)
@@ -348,50 +344,53 @@ class Tracker:
     def _facing(self, person: FusedPerson, track, dt: float) -> tuple[np.ndarray, tuple | None]:
         """The facing direction, and the classification already made for it (or None).
 
-        See :mod:`runtime.frontalize` for the rules: a carried heading follows
-        the shoulder line at a bounded turn rate and flips only on evidence
-        gathered over ``flip_s`` seconds; a new track uses ``birth_facing``.
+        The policy is :func:`runtime.frontalize.decide_facing`; the tracker
+        only supplies the track's state and, for the forest's rules, renders
+        and classifies the candidate views (without back-face culling: from
+        the side no camera sees, a culled view would be empty and lose).
         """
         fcfg = self.config.frontalize
-        centre = person.floor_xy
-        ref_xy = self.rig.reference_camera.world_from_camera[:2, 3]
-        if not fcfg.enabled:
-            d = ref_xy - centre
-            return d / max(np.linalg.norm(d), 1e-9), None
-        with self.times("frontalize"):
-            cands = facing_candidates(person.cloud, tuple(fcfg.torso_band))
-        if track is not None and track.heading is not None:
-            k = choose_by_heading(cands, track.heading)
-            nearest = cands[k]
-            walking = walking_vote(nearest, track.velocity, fcfg.walking_speed) if track.hits > 2 else 0
-            # Fused views: the feet rule picked the right side in 86 % of suite
-            # frames, the forest in 59 %, so the feet vote. Single views: the
-            # forest (the birth rule there) was right in 53 of 53, the feet in
-            # 87 %, so only walking may overturn the heading.
-            # (walking, when it votes, outranks the feet: they are not looked at)
-            feet = choose_by_feet(person.cloud, cands) if not walking and len(person.detections) > 1 else None
-            vote = front_evidence(walking, None if feet is None else (1 if feet == k else -1))
-            track.against_s = max(0.0, track.against_s - vote * dt)
-            if fcfg.flip_s > 0 and track.against_s >= fcfg.flip_s:
-                track.against_s = 0.0
-                return -nearest, None
-            return turn_toward(track.heading, nearest, np.radians(fcfg.max_turn_rate_deg) * dt), None
-        birth = fcfg.birth_facing
-        if birth == "auto":
-            birth = "forest" if len(person.detections) == 1 else "feet"
-        if birth == "feet":
-            k = choose_by_feet(person.cloud, cands)
-            return cands[k if k is not None else choose_by_camera(cands, centre, ref_xy)], None
-        if birth == "camera":
-            return cands[choose_by_camera(cands, centre, ref_xy)], None
-        results = [self._render_and_classify(person, c) for c in cands]
-        scores = [float(r[4].max(axis=1).mean()) if len(r[4]) else 0.0 for r in results]
-        k = choose_by_confidence(np.array(scores))
-        return cands[k], results[k]
+        results = {}
 
-    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale):
+        def forest_scores(cands):
+            for i, c in enumerate(cands):
+                results[i] = self._render_and_classify(person, c, cull=False)
+            return [float(r[4].max(axis=1).mean()) if len(r[4]) else 0.0 for r in results.values()]
+
+        recheck = False
+        if track is not None and track.heading is not None and fcfg.recheck_s > 0 and len(person.detections) == 1:
+            track.since_recheck_s += dt
+            if track.since_recheck_s >= fcfg.recheck_s:
+                track.since_recheck_s, recheck = 0.0, True
+        if track is not None:
+            track.standing_height = max(track.standing_height, person.height)
+        heading = None if track is None else track.heading
+        with self.times("frontalize"):
+            decision = decide_facing(
+                person.cloud, len(person.detections), person.floor_xy, self.rig.reference_camera.world_from_camera[:2, 3],
+                heading, 0.0 if track is None else track.against_s,
+                np.zeros(2) if track is None else track.velocity, 0 if track is None else track.hits,
+                person.height if track is None else track.standing_height, dt, fcfg, forest_scores, recheck)
+        if track is not None:
+            track.against_s = decision.against_s
+        done = results.get(decision.forest_choice) if decision.forest_choice is not None else None
+        if done is not None and self.config.virtual.cull_back_faces and self.config.virtual.renderer == "surfaces":
+            done = None  # classified without culling: render the chosen side again as the pipeline does
+        return decision.facing, done
+
+    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None):
         world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
-        return extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
+        joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
+        jcfg = self.config.joints
+        if votes is not None and jcfg.vote_joints:
+            voted, vconf = joints_from_votes(world, votes.offsets, votes.weights, votes.joints,
+                                             view.world_from_virtual, jcfg.vote_bandwidth)
+            names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
+            for name in names:
+                k = JOINT_IDS[name]
+                if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:
+                    joints[k], conf[k] = voted[k], max(conf[k], vconf[k])
+        return joints, conf
 
     # -- the frame ------------------------------------------------------------------------------
     def process(self, depth_by_camera: dict[str, np.ndarray], frame_index: int, time: float) -> list[Person]:
@@ -424,9 +423,10 @@ class Tracker:
         for person, track in zip(people, tracks):
             facing, done = self._facing(person, track, dt)
             track.heading = facing
-            frontal, view, pixels, labels, probs = done or self._render_and_classify(person, facing)
+            frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)
             with self.times("joints"):
-                joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT)
+                joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
+                                                      votes)
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing))
         self.times.end_frame()
         return persons
@@ -455,9 +455,9 @@ class Tracker:
         view = VirtualView(depth, intr, cam.world_from_camera, (0, intr.height, 0, intr.width))
         with self.times("classify"):
             pixels = foreground_pixels(depth, self.config.classify.stride)
-            labels, probs = classify_pixels(self.classifier, depth, pixels, cam.world_from_camera, intr)
+            labels, probs, votes = classify_with_votes(self.classifier, depth, pixels, cam.world_from_camera, intr)
         with self.times("joints"):
-            joints, conf = self._joints_from_view(view, pixels, labels, probs, 1.0)
+            joints, conf = self._joints_from_view(view, pixels, labels, probs, 1.0, votes)
         if not np.isfinite(joints).all(axis=1).any():
             with self.times("track"):
                 self.tracks.step(np.zeros((0, 2)), dt)

@@ -1,0 +1,261 @@
+"""Offset joint votes stored in the forest's leaves (Girshick et al. ICCV 2011; Shotton et al. PAMI 2013).
+
+Every leaf of every tree also stores, for up to :data:`VOTES_PER_LEAF` joints,
+the 3D offset from a training pixel's surface point to that joint (camera
+frame, metres) and a weight: the training pixels are pushed through the
+trained trees (the ONNX graph itself, with its leaf indices as an extra
+output), and for each (leaf, joint) the offsets shorter than the joint's
+radius (:data:`VOTE_RADIUS`) are reduced to their mode: their mean, then
+the mean of those within :data:`MODE_RADIUS` of it (one flat-kernel mean-shift
+step from the mean, enough for the mostly unimodal offsets of one leaf). The
+weight is the share of the leaf's pixels in that mode. The joints with the
+largest weights are kept.
+
+At run time each classified pixel of the virtual view casts, per tree, those
+votes (its surface point plus the offset rotated into the world); each joint
+is then the strongest mode of its weighted votes (:mod:`runtime.votes`).
+Joints hidden from the view (a knee behind a skirt, the far leg) are voted
+for by what is visible.
+
+The vote tables live in the same ONNX file (:func:`add_votes`): three
+initializers gathered by the leaf indices into three more graph outputs, so
+the model stays one self-contained file and the runtime one session call.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
+from depthskel.dataset import Dataset
+from depthskel.errors import DataError
+from depthskel.io import atomic_write_bytes
+from depthskel.joints import JOINT_NAMES, N_JOINTS
+from depthskel.progress import bar, summary
+from forest.classifier import VOTE_OUTPUTS
+from forest.sampling import depth_metres, sample_pixels
+
+VOTES_PER_LEAF = 3
+"""Joints each leaf votes for (the strongest by weight): a leaf on a thigh votes for its hip, its knee and
+maybe its ankle; 3 x 9 bytes a leaf keeps the shipped model (about 256,000 leaves) under 7 MB more."""
+
+VOTE_RADIUS: dict[str, float] = {
+    "head": 0.35, "neck": 0.35, "shoulder": 0.4, "elbow": 0.4, "wrist": 0.45,
+    "hip": 0.5, "knee": 0.5, "ankle": 0.55, "torso": 0.45,
+}
+"""metres: offsets longer than this are not stored (Shotton et al. learnt 0.2-0.6 m per joint; a pixel
+farther than a limb's length from a joint knows little about it)."""
+
+MODE_RADIUS = 0.10
+"""metres: offsets within this of their mean form the leaf's mode for that joint."""
+
+OUTPUTS = VOTE_OUTPUTS
+"""Names of the graph outputs :func:`add_votes` adds: (n, T, K, 3) float32 metres, (n, T, K) float32,
+(n, T, K) int32 joint index (-1: no vote)."""
+
+
+def radius_of(joint: str) -> float:
+    """The vote radius of a joint name of :data:`depthskel.joints.JOINT_NAMES`."""
+    return VOTE_RADIUS[joint.split("_")[0]]
+
+
+def _leaf_tensor(model: onnx.ModelProto) -> str:
+    """Name of the (n, T) leaf-index tensor of a forest graph (the indices gathered from ``leaf_values``)."""
+    for node in model.graph.node:
+        if node.op_type == "Gather" and node.input[0] == "leaf_values":
+            return node.input[1]
+    raise DataError("model: no Gather of 'leaf_values' in the graph; expected a depthskel forest graph")
+
+
+def with_leaf_output(model: onnx.ModelProto) -> onnx.ModelProto:
+    """A copy of a forest model that also outputs ``leaves`` (n, T) int32, the leaf of each tree."""
+    out = onnx.ModelProto()
+    out.CopyFrom(model)
+    leaf = _leaf_tensor(out)
+    out.graph.node.append(helper.make_node("Identity", [leaf], ["leaves"], name="out_leaves"))
+    out.graph.output.append(helper.make_tensor_value_info("leaves", TensorProto.INT32, ["n", "t"]))
+    return out
+
+
+def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tuple[np.ndarray, np.ndarray,
+                                                                                   np.ndarray]:
+    """Reduce per-sample joint offsets to per-leaf vote tables.
+
+    Parameters
+    ----------
+    leaves : (s, T) int64, leaf index (global over trees) of each sample in each tree
+    offsets : (s, 15, 3) float32, metres, camera frame: joint minus surface point
+    n_leaves : int, leaves of the whole forest
+
+    Returns
+    -------
+    vote_offsets : (n_leaves, K, 3) float16, metres
+    vote_weights : (n_leaves, K) float16, share of the leaf's samples in the mode
+    vote_joints : (n_leaves, K) int8, joint index, -1 where the leaf has no vote
+    """
+    s, n_trees = leaves.shape
+    if offsets.shape != (s, N_JOINTS, 3):
+        raise ValueError(f"offsets: expected shape ({s}, {N_JOINTS}, 3), got {offsets.shape}")
+    radius = np.array([radius_of(j) for j in JOINT_NAMES])
+    flat_leaf = leaves.reshape(-1)  # sample-major, then tree
+    sample = np.repeat(np.arange(s), n_trees)
+    count = np.bincount(flat_leaf, minlength=n_leaves).astype(np.float64)
+    mode = np.zeros((n_leaves, N_JOINTS, 3))
+    weight = np.zeros((n_leaves, N_JOINTS))
+    for j in range(N_JOINTS):
+        off = offsets[sample, j].astype(np.float64)  # (s T, 3)
+        near = np.linalg.norm(off, axis=1) <= radius[j]
+        lf, o = flat_leaf[near], off[near]
+        n = np.bincount(lf, minlength=n_leaves).astype(np.float64)
+        mean = np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(n, 1)[:, None]
+        close = np.linalg.norm(o - mean[lf], axis=1) <= MODE_RADIUS
+        lf, o = lf[close], o[close]
+        m = np.bincount(lf, minlength=n_leaves).astype(np.float64)
+        mode[:, j] = np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(m, 1)[:, None]
+        weight[:, j] = m / np.maximum(count, 1)
+    k = VOTES_PER_LEAF
+    top = np.argsort(-weight, axis=1)[:, :k]  # (L, K)
+    rows = np.arange(n_leaves)[:, None]
+    w = weight[rows, top]
+    joints = np.where(w > 0, top, -1).astype(np.int8)
+    return mode[rows, top].astype(np.float16), w.astype(np.float16), joints
+
+
+def add_votes(model: onnx.ModelProto, vote_offsets: np.ndarray, vote_weights: np.ndarray,
+              vote_joints: np.ndarray, info: dict) -> onnx.ModelProto:
+    """A copy of a forest model with the vote tables and the :data:`OUTPUTS` that gather them.
+
+    Parameters
+    ----------
+    model : onnx.ModelProto, a depthskel forest (without votes)
+    vote_offsets : (L, K, 3) float16, vote_weights : (L, K) float16, vote_joints : (L, K) int8
+    info : dict, stored as the JSON metadata ``votes`` (how they were made)
+    """
+    out = onnx.ModelProto()
+    out.CopyFrom(model)
+    names = {o.name for o in out.graph.output}
+    if any(n in names for n in OUTPUTS):
+        raise DataError("model: already has vote outputs")
+    leaf = _leaf_tensor(out)
+    g = out.graph
+    g.initializer.extend([
+        numpy_helper.from_array(np.ascontiguousarray(vote_offsets, dtype=np.float16), "vote_offset_table"),
+        numpy_helper.from_array(np.ascontiguousarray(vote_weights, dtype=np.float16), "vote_weight_table"),
+        numpy_helper.from_array(np.ascontiguousarray(vote_joints, dtype=np.int8), "vote_joint_table"),
+    ])
+    g.node.extend([
+        helper.make_node("Gather", ["vote_offset_table", leaf], ["vote_offsets_f16"], name="votes_gather_offsets"),
+        helper.make_node("Cast", ["vote_offsets_f16"], ["vote_offsets"], to=TensorProto.FLOAT, name="votes_offsets"),
+        helper.make_node("Gather", ["vote_weight_table", leaf], ["vote_weights_f16"], name="votes_gather_weights"),
+        helper.make_node("Cast", ["vote_weights_f16"], ["vote_weights"], to=TensorProto.FLOAT, name="votes_weights"),
+        helper.make_node("Gather", ["vote_joint_table", leaf], ["vote_joints_i8"], name="votes_gather_joints"),
+        helper.make_node("Cast", ["vote_joints_i8"], ["vote_joints"], to=TensorProto.INT32, name="votes_joints"),
+    ])
+    k = vote_offsets.shape[1]
+    g.output.extend([
+        helper.make_tensor_value_info("vote_offsets", TensorProto.FLOAT, ["n", "t", k, 3]),
+        helper.make_tensor_value_info("vote_weights", TensorProto.FLOAT, ["n", "t", k]),
+        helper.make_tensor_value_info("vote_joints", TensorProto.INT32, ["n", "t", k]),
+    ])
+    props = {p.key: p.value for p in out.metadata_props}
+    props["votes"] = json.dumps(info)
+    del out.metadata_props[:]
+    helper.set_model_props(out, props)
+    onnx.checker.check_model(out)
+    return out
+
+
+def strip_votes(model: onnx.ModelProto) -> onnx.ModelProto:
+    """A copy of a forest model without vote tables and outputs (to recompute them)."""
+    out = onnx.ModelProto()
+    out.CopyFrom(model)
+    g = out.graph
+    keep_nodes = [n for n in g.node if not n.name.startswith("votes_")]
+    del g.node[:]
+    g.node.extend(keep_nodes)
+    keep_out = [o for o in g.output if o.name not in OUTPUTS]
+    del g.output[:]
+    g.output.extend(keep_out)
+    keep_init = [i for i in g.initializer if not i.name.startswith("vote_")]
+    del g.initializer[:]
+    g.initializer.extend(keep_init)
+    props = {p.key: p.value for p in out.metadata_props if p.key != "votes"}
+    del out.metadata_props[:]
+    helper.set_model_props(out, props)
+    return out
+
+
+def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_image: int, seed: int,
+                    progress: bool = True) -> tuple[np.ndarray, np.ndarray, int]:
+    """Push sampled training pixels through the forest: their leaves and their joint offsets.
+
+    Returns
+    -------
+    leaves : (s, T) int64, offsets : (s, 15, 3) float32 metres camera frame, images : int
+    """
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    session = ort.InferenceSession(with_leaf_output(model).SerializeToString(), opts,
+                                   providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(seed)
+    leaves, offsets, images = [], [], 0
+    total = sum(d.n_images for d in datasets)
+    with bar(total, "votes: training pixels", unit="img", disable=not progress) as pbar:
+        for ds in datasets:
+            for _, arrays in ds.iter_shards():
+                for i in range(len(arrays["depth"])):
+                    pbar.update(1)
+                    units, labels = arrays["depth"][i], arrays["labels"][i]
+                    # every part alike (balance 1): leaves of small parts need samples too
+                    px = sample_pixels(labels, units, pixels_per_image, 1.0, rng)
+                    if len(px) == 0:
+                        continue
+                    depth = depth_metres(units, ds.depth_scale)
+                    fx, fy, cx, cy = arrays["intrinsics"][i]
+                    intr = Intrinsics(width=depth.shape[1], height=depth.shape[0], fx=fx, fy=fy, cx=cx, cy=cy)
+                    surface = points_from_pixels(depth, px, intr)
+                    camera_from_world = np.linalg.inv(arrays["world_from_camera"][i])
+                    joints = transform_points(camera_from_world, arrays["joints_world"][i].astype(np.float64))
+                    out = session.run(["leaves"], {"depth": depth, "pixels": px})[0]
+                    leaves.append(out.astype(np.int64))
+                    offsets.append((joints[None, :, :] - surface[:, None, :]).astype(np.float32))
+                    images += 1
+    if not leaves:
+        raise DataError("votes: no training pixels (datasets without foreground)")
+    return np.concatenate(leaves), np.concatenate(offsets), images
+
+
+def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels_per_image: int = 1000,
+         seed: int = 0, progress: bool = True) -> dict:
+    """Compute the vote tables of a forest model from training datasets and write the model with them."""
+    start = time.perf_counter()
+    model_path, out = Path(model_path), Path(out)
+    if not model_path.is_file():
+        raise DataError(f"{model_path}: model file not found")
+    model = strip_votes(onnx.load(str(model_path)))
+    props = {p.key: p.value for p in model.metadata_props}
+    n_leaves = int(props.get("n_leaves", 0)) or int(numpy_helper.to_array(
+        next(i for i in model.graph.initializer if i.name == "leaf_values")).shape[0])
+    datasets = [Dataset(Path(d)) for d in data]
+    leaves, offsets, images = collect_offsets(model, datasets, pixels_per_image, seed, progress)
+    vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
+    info = {
+        "per_leaf": VOTES_PER_LEAF, "radius_m": VOTE_RADIUS, "mode_radius_m": MODE_RADIUS,
+        "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image,
+        "datasets": [str(d) for d in data], "leaves_with_votes": float((vj[:, 0] >= 0).mean()),
+    }
+    voted = add_votes(model, vo, vw, vj, info)
+    atomic_write_bytes(out, voted.SerializeToString())
+    info["seconds"] = round(time.perf_counter() - start, 1)
+    summary(f"votes: {len(leaves):,} pixels of {images} images through {n_leaves:,} leaves, "
+            f"{info['leaves_with_votes']:.1%} of leaves vote; {out} ({out.stat().st_size / 1e6:.1f} MB) "
+            f"in {info['seconds']} s")
+    return info

@@ -1,0 +1,132 @@
+"""Offset joint votes: per-leaf modes (forest.votes), the vote outputs of the ONNX graph, and the joints
+they give at run time (runtime.votes)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+from support.mannequin import Mannequin, Scene, render, ring_rig
+
+from depthskel.camera import points_from_pixels, transform_points
+from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
+from forest import classifier, features, model, onnx_export, testdata, votes
+from runtime.votes import joints_from_votes, strongest_mode
+
+
+def test_leaf_mode_ignores_outliers_and_far_offsets():
+    rng = np.random.default_rng(0)
+    s = 100
+    leaves = np.zeros((s, 1), np.int64)
+    offsets = np.full((s, N_JOINTS, 3), 5.0, np.float32)  # 5 m: beyond every joint's radius
+    head = JOINT_IDS["head"]
+    offsets[:80, head] = np.array([0.10, 0.0, 0.0]) + 0.01 * rng.standard_normal((80, 3))
+    offsets[80:, head] = np.array([0.25, 0.20, 0.0])  # within the 0.35 m radius, outside the mode
+    vo, vw, vj = votes.leaf_offsets(leaves, offsets, n_leaves=2)
+    assert vj[0, 0] == head and (vj[0, 1:] == -1).all()
+    np.testing.assert_allclose(vo[0, 0].astype(float), [0.10, 0.0, 0.0], atol=0.005)
+    assert float(vw[0, 0]) == pytest.approx(0.8, abs=0.01)
+    assert (vj[1] == -1).all()  # a leaf no sample reached votes for nothing
+
+
+def test_strongest_mode_takes_the_heavier_of_two_clusters():
+    rng = np.random.default_rng(1)
+    a = np.array([0.5, 0.2, 0.9]) + 0.02 * rng.standard_normal((60, 3))
+    b = np.array([0.5, -0.2, 0.9]) + 0.02 * rng.standard_normal((40, 3))  # the other leg
+    mode, share = strongest_mode(np.concatenate([a, b]), np.ones(100), 0.06)
+    np.testing.assert_allclose(mode, [0.5, 0.2, 0.9], atol=0.01)
+    assert 0.45 < share < 0.7
+
+
+def test_exact_votes_of_a_seen_body_put_every_joint_within_4_cm():
+    # the mannequin ray-cast into a Kinect v1 camera 3.5 m away and 2.5 m high: every body pixel votes, with
+    # 1 cm of noise, for its three nearest joints (camera frame offsets, as the leaves store them)
+    rig = ring_rig(1)
+    cam = rig.cameras[0]
+    person = Mannequin(0.0, 0.0, -90.0)  # faces cam0
+    depth, labels = render(Scene(people=[person], floor=False), cam)
+    px = np.argwhere(labels > 0)[::3]
+    cam_pts = points_from_pixels(depth, px, cam.intrinsics)
+    truth_world = person.joints()
+    truth_cam = transform_points(np.linalg.inv(cam.world_from_camera), truth_world)
+    d = np.linalg.norm(truth_cam[None] - cam_pts[:, None], axis=2)
+    nearest = np.argsort(d, axis=1)[:, :3]
+    rng = np.random.default_rng(2)
+    offs = truth_cam[nearest] - cam_pts[:, None, :] + 0.01 * rng.standard_normal((len(px), 3, 3))
+    world_pts = transform_points(cam.world_from_camera, cam_pts)
+    joints, conf = joints_from_votes(world_pts, offs[:, None].astype(np.float32), np.ones((len(px), 1, 3), np.float32),
+                                     nearest[:, None].astype(np.int32), cam.world_from_camera, 0.06)
+    voted = np.isfinite(joints).all(axis=1)
+    assert voted.sum() >= 13  # every joint some pixel is nearest to
+    err = np.linalg.norm(joints[voted] - truth_world[voted], axis=1)
+    assert err.max() < 0.04, dict(zip(np.array(JOINT_NAMES)[voted], np.round(err, 3), strict=True))
+    assert (conf[voted] > 0).all()
+
+
+@pytest.fixture(scope="module")
+def toy_forest(tmp_path_factory):
+    """A tiny forest on toy images, exported, and a toy dataset whose joints are known in the camera frame."""
+    rng = np.random.default_rng(4)
+    intr = testdata.TINY
+    off = features.draw_offsets(40, 129.0, 0.25, rng)
+    X, y = [], []
+    for _ in range(10):
+        d, lab = testdata.toy_image(intr, rng.uniform(1.5, 4.0), rng.uniform(10, 150), rng)
+        pix = np.argwhere(lab > 0)
+        X.append(features.depth_features(d, pix, off))
+        y.append(lab[pix[:, 0], pix[:, 1]])
+    f = model.PartForest(offsets=off, n_trees=2, max_depth=5, max_features=10, min_samples_leaf=2,
+                         random_state=0).fit(np.concatenate(X), np.concatenate(y))
+    view = {"distance_m": 2.5, "camera_height_m": 1.2, "pitch_deg": 10.0,
+            "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": 160, "height": 120}}
+    folder = tmp_path_factory.mktemp("votes")
+    path = folder / "toy.onnx"
+    path.write_bytes(onnx_export.build_model(f.tables_, off, {"training_view": json.dumps(view)}).SerializeToString())
+    arrays = testdata.toy_arrays(intr, 12, seed=5)
+    # a "head joint" 10 cm behind the head's surface, on the body axis (world = camera frame here)
+    for i in range(12):
+        lab = arrays["labels"][i]
+        rows, cols = np.nonzero(lab == 1)
+        z = arrays["distance_m"][i]
+        x = (cols.mean() - intr.cx) * z / intr.fx
+        yy = (rows.mean() - intr.cy) * z / intr.fy
+        arrays["joints_world"][i, :] = np.array([x, yy, z + 0.1], np.float32)
+    testdata.write_dataset(folder / "data", [arrays])
+    return path, folder
+
+
+def test_votes_ride_in_the_model_and_leave_the_classification_unchanged(toy_forest, tmp_path):
+    path, folder = toy_forest
+    out = tmp_path / "voted.onnx"
+    info = votes.main(path, [folder / "data"], out, pixels_per_image=300, seed=0, progress=False)
+    assert info["samples"] > 1000 and info["leaves_with_votes"] > 0.2  # leaves of leg pixels are beyond the radius
+    plain, voted = classifier.PartClassifier(path), classifier.PartClassifier(out)
+    assert voted.has_votes and not plain.has_votes
+    d, lab = testdata.toy_image(testdata.TINY, 2.5, 80.0, np.random.default_rng(9))
+    px = np.argwhere(lab > 0)
+    labels, probs, v = voted.predict_votes(d, px)
+    l0, p0 = plain.predict(d, px)
+    np.testing.assert_array_equal(labels, l0)
+    np.testing.assert_allclose(probs, p0)
+    assert v.offsets.shape == (len(px), 2, votes.VOTES_PER_LEAF, 3)
+    # the gathered votes are the tables' rows of each pixel's leaves
+    m = onnx.load(str(out))
+    table = {i.name: onnx.numpy_helper.to_array(i) for i in m.graph.initializer if i.name.startswith("vote_")}
+    import onnxruntime as ort
+
+    leaves = ort.InferenceSession(votes.with_leaf_output(votes.strip_votes(m)).SerializeToString()).run(
+        ["leaves"], {"depth": d, "pixels": px})[0]
+    np.testing.assert_allclose(v.offsets, table["vote_offset_table"][leaves].astype(np.float32))
+    np.testing.assert_array_equal(v.joints, table["vote_joint_table"][leaves])
+    # the toy joints sit 10 cm behind the torso axis, on the head's axis: the head pixels' votes reach that
+    # depth behind their surface, as the true offsets of this image's head pixels do
+    head = lab[px[:, 0], px[:, 1]] == 1
+    true_dz = 2.5 + 0.1 - d[px[head, 0], px[head, 1]]
+    assert np.median(v.offsets[head][..., 2][v.joints[head] >= 0]) == pytest.approx(np.median(true_dz), abs=0.03)
+    # recomputing replaces the tables instead of stacking a second set
+    again = votes.main(out, [folder / "data"], tmp_path / "again.onnx", pixels_per_image=300, seed=0,
+                       progress=False)
+    assert again["samples"] == info["samples"]
+    assert len([o for o in onnx.load(str(tmp_path / "again.onnx")).graph.output if o.name.startswith("vote_")]) == 3
