@@ -5,3 +5,8 @@ model, configuration loading, rig/recording, dataset and skeleton I/O.
 """
 
 __version__ = "0.1.0"
+
+
+def version_text(prog: str) -> str:
+    """What ``PROG --version`` prints: the command and the package version."""
+    return f"{prog} (depthskel) {__version__}"

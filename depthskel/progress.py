@@ -8,22 +8,50 @@ from contextlib import contextmanager
 
 from tqdm import tqdm
 
+LOG_INTERVAL_S = 5.0
+"""seconds between progress lines when stderr is not a terminal (a CI log
+gets a dozen lines per minute, not one per frame)."""
 
-def bar(total: int | None, desc: str, unit: str = "it", disable: bool | None = None) -> tqdm:
+
+class _LineStream:
+    """A file that turns tqdm's carriage-return redraws into whole lines.
+
+    On a terminal tqdm redraws one line in place with ``\\r``; in a log file
+    those redraws pile up on a single line that only shows when the job ends.
+    Here each redraw becomes its own newline-terminated line.
+    """
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        line = text.replace("\r", "").rstrip("\n")
+        if line.strip():
+            self._stream.write(line + "\n")
+        return len(text)
+
+    def flush(self) -> None:
+        self._stream.flush()
+
+
+def bar(total: int | None, desc: str, unit: str = "it", disable: bool = False) -> tqdm:
     """A progress bar on stderr showing count, rate and ETA.
 
-    When stderr is not a terminal (CI logs) the bar stays on but redraws at
-    most every 5 s so logs stay short.
+    On a terminal it redraws in place; when stderr is not a terminal (CI
+    logs, ``2> file``) it writes one line every :data:`LOG_INTERVAL_S`
+    seconds, and a last one when it closes.
     """
     interactive = sys.stderr.isatty()
     return tqdm(
         total=total,
         desc=desc,
         unit=unit,
-        dynamic_ncols=True,
-        mininterval=0.2 if interactive else 5.0,
+        dynamic_ncols=interactive,
+        ncols=None if interactive else 100,
+        mininterval=0.2 if interactive else LOG_INTERVAL_S,
+        maxinterval=LOG_INTERVAL_S if not interactive else 10.0,
         disable=disable,
-        file=sys.stderr,
+        file=sys.stderr if interactive else _LineStream(sys.stderr),
     )
 
 

@@ -3,7 +3,9 @@
 - ``runtime track RECORDING --out DIR [...]``: skeletons of a recording;
 - ``runtime eval RECORDING --out DIR [--methods ...] [--model M]``: every method scored against ``gt.jsonl``;
 - ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
-- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite.
+- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite;
+- ``runtime import rosbag|realsense|tum SOURCE... --out REC``, ``runtime calibrate-floor REC``,
+  ``runtime export SKELETONS --format bvh|csv --out FILE``: see runtime/formats/.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import argparse
 import logging
 import sys
 
+from depthskel import version_text
 from depthskel.config import load
 from depthskel.errors import ProjectError
 from runtime.config import RuntimeConfig
@@ -36,7 +39,7 @@ def _track(args) -> int:
     if args.method:
         overrides["method"] = args.method
     config = load(RuntimeConfig, args.config, overrides)
-    track.main(config)
+    track.main(config, rerun=args.rerun)
     return 0
 
 
@@ -83,6 +86,7 @@ def _eval_suite(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="runtime", description=__doc__)
+    parser.add_argument("--version", action="version", version=version_text("runtime"))
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track skeletons in a depth-rig/1 recording")
     t.add_argument("recording", help="recording folder (with rig.json)")
@@ -96,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--icp", action="store_true", help="refine each camera's cloud with ICP before fusing")
     t.add_argument("--video", action="store_true", help="also write video.mp4")
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
+    t.add_argument("--rerun", metavar="FILE.rrd", help="also log clouds, views and skeletons to a rerun file")
     t.set_defaults(handler=_track)
 
     from runtime.evaluation.evaluate import METHOD_NAMES
@@ -120,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, help="frames of every recording (default: the config's)")
     s.add_argument("--work", help="folder of the rendered recordings (default: the config's, data/eval)")
     s.set_defaults(handler=_eval_suite)
+    from runtime.formats import cli as formats_cli
+
+    formats_cli.add_parsers(sub)
     return parser
 
 

@@ -14,7 +14,7 @@ from depthskel.skeletons import Frame, SkeletonWriter
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
 from runtime.tracker import Tracker, check_method
-from runtime.video import PANEL_WIDTH, VideoWriter, compose
+from runtime.video import VideoWriter, compose, frame_size
 
 log = logging.getLogger(__name__)
 
@@ -23,7 +23,7 @@ CONFIG = "config.toml"
 VIDEO = "video.mp4"
 
 
-def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) -> dict:
+def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None, rerun: str | None = None) -> dict:
     """Track every person of a recording.
 
     Everything is checked (recording, cameras, first frames, model) before
@@ -36,6 +36,8 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
     config : RuntimeConfig
     classifier : PartClassifierLike, optional
         Use this instead of loading ``config.model``.
+    rerun : path, optional
+        Also log every frame to this rerun ``.rrd`` file (:mod:`runtime.formats.rerun_log`).
 
     Returns
     -------
@@ -56,11 +58,14 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
         classifier = load_classifier(config.model or None, config.classify.threads)
     out = check_writable_dir(config.out)
     tracker = Tracker(rec.rig, classifier, config)
-    ref = tracker.rig.reference_camera
     n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
     video = None
     if config.video:
-        video = VideoWriter(out / VIDEO, rec.rig.fps, (ref.intrinsics.width + PANEL_WIDTH, ref.intrinsics.height))
+        video = VideoWriter(out / VIDEO, rec.rig.fps, frame_size(tracker.rig))
+    if rerun:
+        from runtime.formats.rerun_log import RerunLogger
+
+        rerun = RerunLogger(rerun, rec, tracker)
     written = 0
     try:
         with SkeletonWriter(out / SKELETONS) as writer, bar(n, "track", unit="frame") as progress:
@@ -70,17 +75,23 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
                 persons = tracker.process(depth, i, i / rec.rig.fps)
                 if video is not None:
                     with tracker.times("video"):
-                        video.write(compose(depth.get(ref.name), ref, persons, tracker.last_views))
+                        video.write(compose(depth, tracker.rig, persons, tracker.last_views, i))
                     tracker.times.fold_into_last()
                 writer.write(Frame(frame=i, time=i / rec.rig.fps, persons=persons))
+                if rerun:
+                    rerun.log_frame(i, depth, persons)
                 written += len(persons)
                 progress.update(1)
     except BaseException:
         if video is not None:
             video.abort()
+        if rerun:
+            rerun.abort()
         raise
     if video is not None:
         video.close()
+    if rerun:
+        rerun.close()
     cfg_path = save(config, out / CONFIG)
     summary(f"runtime track: {n} frames, {written} person-frames -> {out / SKELETONS}; {tracker.times.summary()}")
     return {
