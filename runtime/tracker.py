@@ -226,6 +226,7 @@ class Tracker:
         self._floor_age: dict[str, int] = {}
         self._last_time: float | None = None
         self.last_views: list[ViewResult] = []
+        self.last_fused: list[FusedPerson] = []  # the last frame's fused people (rerun logging)
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
@@ -388,7 +389,7 @@ class Tracker:
             return persons
         detections = self._detections(depth_by_camera)
         with self.times("fuse"):
-            people = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
+            people = self.last_fused = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
         with self.times("track"):
             tracks = self.tracks.step(np.array([p.floor_xy for p in people]).reshape(-1, 2), dt)
         persons = []
