@@ -23,11 +23,13 @@ class _LineStream:
 
     def __init__(self, stream):
         self._stream = stream
+        self._last = ""
 
     def write(self, text: str) -> int:
         line = text.replace("\r", "").rstrip("\n")
-        if line.strip():
+        if line.strip() and line != self._last:  # closing redraws the last state once more
             self._stream.write(line + "\n")
+            self._last = line
         return len(text)
 
     def flush(self) -> None:

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from depthskel import version_text
 from depthskel import config as dsconfig
 from depthskel.errors import ProjectError
 from forest.config import ForestConfig
@@ -45,6 +46,7 @@ def _info(args) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="forest", description="Per-pixel 24-part random forest on depth images.")
+    parser.add_argument("--version", action="version", version=version_text("forest"))
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p, backend=True):

@@ -14,10 +14,11 @@ import numpy as np
 
 from depthskel.camera import Intrinsics
 from depthskel.errors import DataError, check_shape
+from depthskel.resources import shipped
 from depthskel.parts import N_PARTS
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "forest.onnx"
-"""The repository's forest, used when no model is named."""
+DEFAULT_MODEL = shipped("models/forest.onnx")
+"""The shipped forest (the checkout's, or the installed package's), used when no model is named."""
 
 
 @runtime_checkable

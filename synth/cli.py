@@ -12,6 +12,7 @@ import argparse
 import os
 import sys
 
+from depthskel import version_text
 from depthskel.errors import ProjectError
 
 # Headless rendering: EGL unless the user chose another PyOpenGL platform.
@@ -108,6 +109,7 @@ SUBCOMMANDS = [_add_generate, _add_preview, _add_demo, _add_record]
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="synth", description="Synthetic labelled depth images of procedural people.")
+    parser.add_argument("--version", action="version", version=version_text("synth"))
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in SUBCOMMANDS:
         add(sub)

@@ -12,6 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    ring_rig,
+    write_recording,
+)
 
 from depthskel.camera import Intrinsics, invert_rigid
 from depthskel.config import load
@@ -19,8 +26,8 @@ from depthskel.errors import DataError
 from depthskel.io import read_depth_png, write_depth_png
 from depthskel.rig import Recording, frame_path
 from depthskel.skeletons import read_skeletons
-from runtime.formats.importing import ImportConfig, main as import_main, pair_frames
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording
+from runtime.formats.importing import ImportConfig, pair_frames
+from runtime.formats.importing import main as import_main
 
 INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
 """Kinect v1 size, fx != fy and an off-centre principal point, so that swapped K entries show."""
@@ -145,7 +152,7 @@ def write_bag(path: Path, rec: Recording, *, ros1: bool, encoding: str = "16UC1"
             for cam in rec.rig.cameras:
                 if (cam.name, i) in skip:
                     continue
-                received = T0 + int(round(i * 1e9 / FPS)) + 1000  # bag time: when it was recorded, increasing
+                received = T0 + round(i * 1e9 / FPS) + 1000  # bag time: when it was recorded, increasing
                 stamp = stamps[cam.name][i] if stamps else received - 1000  # header stamp: when it was measured
                 units = read_depth_png(frame_path(rec.folder, cam.name, i))
                 frame_id = f"{cam.name}_depth_optical_frame"

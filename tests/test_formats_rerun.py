@@ -4,6 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    ring_rig,
+    write_recording,
+)
 
 from depthskel.camera import Intrinsics
 from depthskel.config import load
@@ -11,7 +18,6 @@ from depthskel.skeletons import read_skeletons
 from runtime.config import RuntimeConfig
 from runtime.track import main as track_main
 from runtime.video import PANEL_WIDTH, frame_size
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording
 
 INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
 N_FRAMES = 4
@@ -57,7 +63,7 @@ def test_rrd_opens_with_rerun_and_holds_every_stage(tracked):
         if c.entity_path == f"/world/skeletons/{last.id}/joints":
             batch = c.to_record_batch()
             frame_col = batch.column("frame").to_pylist()
-            pos_col = [n for n in batch.schema.names if n.endswith("Points3D:positions")][0]
+            pos_col = next(n for n in batch.schema.names if n.endswith("Points3D:positions"))
             for k, fr in enumerate(frame_col):
                 if fr == frames[-1].frame:
                     logged = np.array(batch.column(pos_col)[k].as_py())
@@ -68,7 +74,7 @@ def test_rrd_opens_with_rerun_and_holds_every_stage(tracked):
 def test_video_is_h264_with_every_camera(tracked):
     import av
 
-    rig, out, result = tracked
+    rig, out, _ = tracked
     with av.open(str(out / "video.mp4")) as container:
         stream = container.streams.video[0]
         assert stream.codec_context.name == "h264"

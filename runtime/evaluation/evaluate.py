@@ -44,6 +44,7 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import check_writable_dir
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
+from depthskel.resources import shipped
 from depthskel.rig import Recording
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime.evaluation import methods
@@ -63,7 +64,7 @@ SKELETONS_DIR = "skeletons"
 
 CONFIG_FILE = "config.toml"
 DEFAULT_PRED_NAME = "prediction"
-DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "configs" / "eval" / "suite.toml"
+DEFAULT_SUITE = shipped("configs/eval/suite.toml")
 """The suite ``runtime eval-suite`` (and ``make eval``) runs when no config is named."""
 
 WORK_HASH_DIGITS = 8

@@ -56,7 +56,7 @@ REST_DIRECTION = {J["elbow_left"]: (1, 0, 0), J["wrist_left"]: (1, 0, 0), J["elb
                   J["wrist_right"]: (-1, 0, 0), J["knee_left"]: (0, -1, 0), J["ankle_left"]: (0, -1, 0),
                   J["knee_right"]: (0, -1, 0), J["ankle_right"]: (0, -1, 0)}
 """T-pose direction of each limb bone (BVH axes), by child joint."""
-DEFAULT_TRIANGLES = {  # used when a track never shows a whole triangle: the mannequin's proportions
+DEFAULT_TRIANGLES = {  # used for a child a track never shows: the mannequin's proportions
     J["neck"]: (0, 1, 0), J["hip_left"]: (0.32, -0.95, 0), J["hip_right"]: (-0.32, -0.95, 0),
     J["head"]: (0, 1, 0), J["shoulder_left"]: (0.99, -0.15, 0), J["shoulder_right"]: (-0.99, -0.15, 0),
 }
@@ -135,24 +135,39 @@ def track_rest_offsets(joints: np.ndarray) -> np.ndarray:
         d = np.linalg.norm(joints[:, c] - joints[:, p], axis=1)
         d = d[np.isfinite(d)]
         lengths[c] = float(np.median(d)) if d.size else 0.0
-    for parent, (a, b, up_child) in {ROOT: (J["hip_left"], J["hip_right"], J["neck"]),
-                                     J["neck"]: (J["shoulder_left"], J["shoulder_right"], J["head"])}.items():
-        local = []
+    for parent in (ROOT, J["neck"]):
+        local: dict[int, list] = {k: [] for k in CHILDREN[parent]}
         for f in joints:
-            if parent == ROOT:
-                frame = body_frame(f[up_child] - 0.5 * (f[a] + f[b]), f[a] - f[b])
-            else:
-                frame = body_frame(f[up_child] - f[parent], f[a] - f[b])
-            kids = [up_child, a, b]
-            if frame is None or not np.isfinite(f[[parent] + kids]).all():
+            frame = _triangle_frame(f, parent)
+            if frame is None:
                 continue
-            local.append(np.array([frame.T @ (f[k] - f[parent]) for k in kids]))
-        for i, k in enumerate((up_child, a, b)):
-            v = np.median(np.array(local)[:, i], axis=0) if local else np.asarray(DEFAULT_TRIANGLES[k], float)
+            for k in CHILDREN[parent]:
+                if np.isfinite(f[k]).all():
+                    local[k].append(frame.T @ (f[k] - f[parent]))
+        for k, vs in local.items():
+            v = np.median(np.array(vs), axis=0) if vs else np.asarray(DEFAULT_TRIANGLES[k], float)
             offsets[k] = v / max(np.linalg.norm(v), 1e-12) * lengths[k]
     for child, direction in REST_DIRECTION.items():
         offsets[child] = np.asarray(direction, float) * lengths[child]
     return offsets
+
+
+def _triangle_frame(f: np.ndarray, parent: int) -> np.ndarray | None:
+    """Body frame (columns left, up, forward; BVH axes) at the torso or the neck of one frame, or None.
+
+    Up: neck minus the hips' centre (torso), head minus neck (neck; neck minus
+    torso when the head is missing); left: the left minus the right hip or shoulder.
+    """
+    if parent == ROOT:
+        up = f[J["neck"]] - 0.5 * (f[J["hip_left"]] + f[J["hip_right"]])
+        left = f[J["hip_left"]] - f[J["hip_right"]]
+    else:
+        top = f[J["head"]] - f[J["neck"]]
+        up = top if np.isfinite(top).all() else f[J["neck"]] - f[ROOT]
+        left = f[J["shoulder_left"]] - f[J["shoulder_right"]]
+    if not (np.isfinite(up).all() and np.isfinite(left).all() and np.isfinite(f[parent]).all()):
+        return None
+    return body_frame(up, left)
 
 
 def frame_rotations(f: np.ndarray, offsets: np.ndarray, previous_local: np.ndarray) -> tuple[np.ndarray, int]:
@@ -376,9 +391,8 @@ def main(config: ExportConfig, progress: bool = True) -> dict:
             motions[tid] = motion
             pbar.update(1)
     save(config, out.with_name(out.name + ".toml"))
-    worst = max(m.max_error_m for m in motions.values())
     held = sum(m.held for m in motions.values())
-    summary(f"runtime export: {len(files)} BVH file(s) ({', '.join(f'id {t}: {len(m.root)} frames' for t, m in motions.items())}) "
-            f"at {fps:.3g} fps; largest joint difference from the input {worst * 1000:.1f} mm (fixed bone lengths); "
-            f"{held} joint-frames held -> {files[0].parent}")
+    each = ", ".join(f"id {t}: {len(m.root)} frames, {m.max_error_m * 1000:.0f} mm" for t, m in motions.items())
+    summary(f"runtime export: {len(files)} BVH file(s) at {fps:.3g} fps ({each}: largest joint difference from the "
+            f"input, from fixed bone lengths); {held} joint-frames held -> {files[0].parent}")
     return {"files": files, "tracks": motions}

@@ -289,7 +289,7 @@ def main(config: FloorCalibrationConfig, progress: bool = True) -> dict:
         tilt = float(np.degrees(np.arccos(np.clip(corr[2, 2], -1.0, 1.0))))
         per_camera[cam.name] = {"residual_m": float(np.sqrt(np.mean(z ** 2))), "height_m": float(pose[2, 3]),
                                 "correction_tilt_deg": tilt, "correction_shift_m": float(np.linalg.norm(corr[:3, 3])),
-                                "inliers": int(len(inl))}
+                                "inliers": len(inl)}
     rig = Rig(cameras=tuple(new_cams), fps=rec.rig.fps, reference=rec.rig.reference)
     folder = Path(rec.folder)
     write_rig_to = folder / BACKUP

@@ -26,9 +26,10 @@ import logging
 import os
 import shutil
 from collections import Counter
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -329,13 +330,13 @@ def main(config: ImportConfig, progress: bool = True) -> dict:
         atomic_write_json(staging.path / "import.json", {
             "format": config.format,
             "sources": [str(s) for s in config.sources],
-            "frames": int(len(times)),
+            "frames": len(times),
             "fps": rig.fps,
             "sync_tolerance_s": tolerance * 1e-9,
             "frame_stamps_ns": [int(t) for t in times],
             "cameras": {
                 c.name: {"source": c.source, "frame_id": c.frame_id, "encoding": c.detail,
-                         "images": int(len(arrays[c.name])), "dropped_frames": dropped[c.name],
+                         "images": len(arrays[c.name]), "dropped_frames": dropped[c.name],
                          "stamps_ns": [int(t) for t in arrays[c.name]]}
                 for c in cameras
             },
@@ -350,5 +351,5 @@ def main(config: ImportConfig, progress: bool = True) -> dict:
                      f"{len(arrays[c.name])} images, {dropped[c.name]} dropped)" for c in cameras)
     summary(f"runtime import: {config.format}, {len(cameras)} camera(s): {cams}; {len(times)} frames at "
             f"{rig.fps:.3g} fps, sync tolerance {tolerance * 1e-6:.1f} ms; warnings: {warnings.text()} -> {out}")
-    return {"out": out, "rig": rig, "frames": int(len(times)), "images": {n: len(a) for n, a in arrays.items()},
+    return {"out": out, "rig": rig, "frames": len(times), "images": {n: len(a) for n, a in arrays.items()},
             "dropped": dropped, "warnings": warnings.counts}

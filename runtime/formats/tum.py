@@ -13,9 +13,9 @@ cx = 319.5, cy = 239.5) are used, with a warning.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
