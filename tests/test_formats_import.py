@@ -394,3 +394,62 @@ def test_failure_midway_leaves_nothing(tmp_path, source):
     with pytest.raises(DataError, match="not an empty folder"):
         run_import("rosbag", [bag], tmp_path / "full")
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
+
+
+def test_realsense_bag_layout_and_depth_units(tmp_path, source):
+    """A RealSense-style ROS 1 bag: its topic names, 0.1 mm depth units; the pose from an OpenPTrack file."""
+    from rosbags.rosbag1 import Writer
+    from scipy.spatial.transform import Rotation
+
+    rec = Recording(source)
+    cam = rec.rig.camera("cam0")
+    ts = _typestore(True)
+    base = "/device_0/sensor_0"
+    with Writer(tmp_path / "rs.bag") as w:
+        conns = {}
+
+        def put(topic, msgtype, msg, stamp):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
+            w.write(conns[topic], stamp, ts.serialize_ros1(msg, msgtype))
+
+        put(f"{base}/option/Depth Units/value", "std_msgs/msg/Float32", ts.types["std_msgs/msg/Float32"](data=0.0001),
+            T0)
+        for i in range(rec.n_frames):
+            stamp = T0 + round(i * 1e9 / FPS)
+            units = read_depth_png(frame_path(source, "cam0", i)) * np.uint16(10)  # mm -> 0.1 mm
+            put(f"{base}/Depth_0/image/data", "sensor_msgs/msg/Image",
+                _image(ts, True, stamp, "0", units, "16UC1"), stamp)
+            put(f"{base}/Depth_0/info/camera_info", "sensor_msgs/msg/CameraInfo",
+                _camera_info(ts, True, stamp, "0", cam.intrinsics), stamp)
+    pose = cam.world_from_camera
+    q = Rotation.from_matrix(pose[:3, :3]).as_quat().tolist()
+    t = pose[:3, 3].tolist()
+    calib = tmp_path / "camera_poses.yaml"
+    calib.write_text("# OpenPTrack opt_calibration\ncalibration_id: 0\nposes:\n  device_0:\n"
+                     f"    translation: {{x: {t[0]!r}, y: {t[1]!r}, z: {t[2]!r}}}\n"
+                     f"    rotation: {{x: {q[0]!r}, y: {q[1]!r}, z: {q[2]!r}, w: {q[3]!r}}}\n")
+    result = run_import("realsense", [tmp_path / "rs.bag"], tmp_path / "rec", calibration=str(calib))
+    assert result["frames"] == 3 and not result["warnings"]
+    got = Recording(tmp_path / "rec").rig.camera("device_0")
+    assert got.intrinsics.depth_scale == 0.0001
+    np.testing.assert_allclose(got.world_from_camera, pose, atol=1e-9)
+    for i in range(3):
+        np.testing.assert_array_equal(read_depth_png(frame_path(tmp_path / "rec", "device_0", i)),
+                                      read_depth_png(frame_path(source, "cam0", i)) * np.uint16(10))
+    # without the calibration: no pose, a counted warning, the identity written
+    result = run_import("realsense", [tmp_path / "rs.bag"], tmp_path / "rec2")
+    assert result["warnings"] == {"no pose": 1}
+
+
+def test_opencv_yaml_bad_entries(tmp_path, source):
+    bag = write_bag(tmp_path / "b.bag", Recording(source), ros1=True)
+    calib = tmp_path / "c.yaml"
+    calib.write_text("%YAML:1.0\n---\ncameras:\n  cam7:\n    world_from_camera: !!opencv-matrix\n      rows: 4\n"
+                     "      cols: 4\n      dt: d\n      data: [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.]\n")
+    with pytest.raises(DataError, match=r"camera 'cam7' matches no camera; cameras are cam0 \(cam0_depth_optical_frame\)"):
+        run_import("rosbag", [bag], tmp_path / "out", calibration=str(calib))
+    calib.write_text(calib.read_text().replace("cam7", "cam0").replace("[1., 0.", "[2., 0."))
+    with pytest.raises(DataError, match=r"cameras.cam0.world_from_camera: not a rigid transform"):
+        run_import("rosbag", [bag], tmp_path / "out", calibration=str(calib))
+    _nothing_written(tmp_path, tmp_path / "out")

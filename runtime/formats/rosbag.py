@@ -326,7 +326,8 @@ class BagSource:
         if msg is None:
             self.warnings.warn("no depth units", f"{self.where}: no '{unit_topic}'; depth taken as millimetres")
             return MM
-        value = float(msg.data)
+        # a float32 in the bag: 0.0001 arrives as 9.99999974e-05; its shortest decimal is the unit meant
+        value = float(str(np.float32(msg.data)))
         if not np.isfinite(value) or value <= 0:
             raise DataError(f"{self.where}: '{unit_topic}' is {value}; expected metres per unit > 0")
         return value
