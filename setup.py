@@ -6,6 +6,7 @@ wheel gets copies in ``depthskel/_shipped/`` where
 :func:`depthskel.resources.shipped` finds them.
 """
 
+import runpy
 import shutil
 from pathlib import Path
 
@@ -13,7 +14,8 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 ROOT = Path(__file__).resolve().parent
-SHIPPED = ("models/forest.onnx", "models/forest.report.md", "models/forest.config.toml", "configs")
+# one list, read from the module that finds them again (no package import at build time)
+SHIPPED = runpy.run_path(str(ROOT / "depthskel" / "resources.py"))["SHIPPED_FILES"]
 
 
 class BuildPyWithShipped(build_py):
