@@ -12,7 +12,7 @@ export PYOPENGL_PLATFORM ?= egl
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: all setup system-deps demo test model eval bench clean-venv
+.PHONY: all setup system-deps demo test test-py310 model eval bench clean-venv
 
 all: demo
 
@@ -40,6 +40,15 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest tests
+
+# The suite on Python 3.10 (the oldest requires-python allows), in its own venv.
+PYTHON310 ?= $(firstword $(wildcard /root/.pyenv/versions/3.10*/bin/python) $(shell command -v python3.10))
+VENV310   := .venv310
+test-py310: system-deps
+	@test -n "$(PYTHON310)" || { echo "test-py310: no Python 3.10 found; set PYTHON310=/path/to/python3.10"; exit 1; }
+	@test -x $(VENV310)/bin/python || $(PYTHON310) -m venv $(VENV310)
+	$(VENV310)/bin/python -m pip install -q -e '.[dev]'
+	$(VENV310)/bin/python -m pytest tests
 
 model: setup
 	$(BIN)/forest make-model --config configs/forest/default.toml --work data/model --out models/forest.onnx
