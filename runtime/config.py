@@ -223,7 +223,9 @@ class RuntimeConfig:
     )
     cameras: list[str] = option([], "cameras to use (empty: all of the rig)")
     single_view: str = option("", "single-detect: the one camera to use (empty: the reference camera)")
-    video: bool = option(False, "write video.mp4 with the skeletons over the reference camera's depth")
+    video: bool = option(
+        False, "write video.mp4 (H.264): every camera's depth with the skeletons, tiled, and the virtual views"
+    )
     max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
     camera_threads: int = option(
         2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",

@@ -57,7 +57,8 @@ def test_two_cameras_disagreement_reported_then_fixed(tmp_path):
     truth = ring_rig(2, intrinsics=INTR)
     rec = write_recording(tmp_path / "rec", truth, _scenes(), noise=False)
     tilt = np.eye(4)
-    tilt[:3, :3] = rotation_between(np.array([0.0, 0.0, 1.0]), np.array([0.0, -np.sin(np.radians(3)), np.cos(np.radians(3))]))
+    a = np.radians(3.0)
+    tilt[:3, :3] = rotation_between(np.array([0.0, 0.0, 1.0]), np.array([0.0, -np.sin(a), np.cos(a)]))
     tilt[2, 3] = 0.05
     cams = (truth.cameras[0], CameraSpec("cam1", INTR, tilt @ truth.cameras[1].world_from_camera))
     write_rig(rec, Rig(cameras=cams, fps=30.0))

@@ -446,8 +446,10 @@ def test_opencv_yaml_bad_entries(tmp_path, source):
     bag = write_bag(tmp_path / "b.bag", Recording(source), ros1=True)
     calib = tmp_path / "c.yaml"
     calib.write_text("%YAML:1.0\n---\ncameras:\n  cam7:\n    world_from_camera: !!opencv-matrix\n      rows: 4\n"
-                     "      cols: 4\n      dt: d\n      data: [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.]\n")
-    with pytest.raises(DataError, match=r"camera 'cam7' matches no camera; cameras are cam0 \(cam0_depth_optical_frame\)"):
+                     "      cols: 4\n      dt: d\n"
+                     "      data: [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.]\n")
+    match = r"camera 'cam7' matches no camera; cameras are cam0 \(cam0_depth_optical_frame\)"
+    with pytest.raises(DataError, match=match):
         run_import("rosbag", [bag], tmp_path / "out", calibration=str(calib))
     calib.write_text(calib.read_text().replace("cam7", "cam0").replace("[1., 0.", "[2., 0."))
     with pytest.raises(DataError, match=r"cameras.cam0.world_from_camera: not a rigid transform"):
