@@ -455,3 +455,24 @@ def test_opencv_yaml_bad_entries(tmp_path, source):
     with pytest.raises(DataError, match=r"cameras.cam0.world_from_camera: not a rigid transform"):
         run_import("rosbag", [bag], tmp_path / "out", calibration=str(calib))
     _nothing_written(tmp_path, tmp_path / "out")
+
+
+def test_float_depth_scale_and_rounding_by_hand():
+    from runtime.formats.rosbag import choose_float_scale, metres_to_units
+
+    whole_mm = np.array([[1.234, 2.5], [np.nan, 0.0]], np.float32)
+    assert choose_float_scale(whole_mm) == 0.001
+    fine = np.array([[1.23456, 2.5], [6.0, 0.0]], np.float32)
+    assert choose_float_scale(fine) == 0.0001
+    units, err, over = metres_to_units(np.array([[1.23456, np.nan], [7.0, -1.0]], np.float32), 0.0001)
+    # 1.23456 m -> 12346 units (0.04 mm off); NaN and negative -> 0; 7 m is beyond 65535 x 0.1 mm -> 0, counted
+    assert units.tolist() == [[12346, 0], [0, 0]] and over == 1
+    assert abs(err - 0.00004) < 1e-6
+
+
+def test_poses_from_dynamic_tf(tmp_path, source):
+    """Transforms on /tf (not /tf_static) give the same poses."""
+    bag = write_bag(tmp_path / "in_bag", Recording(source), ros1=False, tf_topic="/tf")
+    run_import("rosbag", [bag], tmp_path / "rec")
+    for a, b in zip(Recording(source).rig.cameras, Recording(tmp_path / "rec").rig.cameras, strict=True):
+        np.testing.assert_allclose(b.world_from_camera, a.world_from_camera, atol=1e-9)

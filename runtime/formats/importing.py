@@ -333,6 +333,7 @@ def main(config: ImportConfig, progress: bool = True) -> dict:
             "frames": len(times),
             "fps": rig.fps,
             "sync_tolerance_s": tolerance * 1e-9,
+            "depth_rounding_max_m": float(getattr(source, "max_rounding_m", 0.0)),
             "frame_stamps_ns": [int(t) for t in times],
             "cameras": {
                 c.name: {"source": c.source, "frame_id": c.frame_id, "encoding": c.detail,
