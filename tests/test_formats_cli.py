@@ -37,10 +37,11 @@ def test_progress_lines_when_stderr_is_not_a_terminal(monkeypatch):
 
 def test_cli_import_and_export_end_to_end(tmp_path, capsys):
     """runtime import tum ... then runtime export --format csv of a recording's ground truth."""
+    import numpy as np
+
     from depthskel.io import write_depth_png
     from depthskel.rig import Recording
     from runtime.cli import main
-    import numpy as np
 
     folder = tmp_path / "kinect"
     depth = np.full((480, 640), 2.5 * 5000, np.uint16)
