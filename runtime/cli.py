@@ -5,6 +5,8 @@
 - ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
 - ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite;
 - ``runtime fidelity RECORDING --out DIR``: the virtual view against the ideal one (true body, same camera).
+- ``runtime import rosbag|realsense|tum SOURCE... --out REC``, ``runtime calibrate-floor REC``,
+  ``runtime export SKELETONS --format bvh|csv --out FILE``: see runtime/formats/.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import argparse
 import logging
 import sys
 
+from depthskel import version_text
 from depthskel.config import load
 from depthskel.errors import Interrupted, ProjectError, exit_code
 from runtime.config import RuntimeConfig
@@ -38,7 +41,7 @@ def _track(args) -> int:
     if args.method:
         overrides["method"] = args.method
     config = load(RuntimeConfig, args.config, overrides)
-    track.main(config)
+    track.main(config, rerun=args.rerun)
     return 0
 
 
@@ -100,6 +103,7 @@ def _fidelity(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="runtime", description=__doc__)
+    parser.add_argument("--version", action="version", version=version_text("runtime"))
     sub = parser.add_subparsers(dest="command", required=True)
     t = sub.add_parser("track", help="track skeletons in a depth-rig/1 recording")
     t.add_argument("recording", help="recording folder (with rig.json)")
@@ -114,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--video", action="store_true", help="also write video.mp4")
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
     t.add_argument("--max-gap", type=int, help="longest run of frames missing from every camera accepted (default 30)")
+    t.add_argument("--rerun", metavar="FILE.rrd", help="also log clouds, views and skeletons to a rerun file")
     t.set_defaults(handler=_track)
 
     from runtime.evaluation.evaluate import METHOD_NAMES
@@ -148,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--max-frames", type=int, help="only the first this many frames")
     f.add_argument("--config", help="TOML config of runtime.evaluation.fidelity.FidelityConfig")
     f.set_defaults(handler=_fidelity)
+    from runtime.formats import cli as formats_cli
+
+    formats_cli.add_parsers(sub)
     return parser
 
 

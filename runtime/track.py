@@ -25,7 +25,7 @@ from depthskel.skeletons import Frame, SkeletonWriter
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
 from runtime.tracker import Tracker, check_method
-from runtime.video import PANEL_WIDTH, VideoWriter, compose
+from runtime.video import VideoWriter, compose, frame_size
 
 log = logging.getLogger(__name__)
 
@@ -75,10 +75,9 @@ def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = 
 
 
 def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWriter | None,
-                  stop: StopRequest) -> tuple[int, int]:
+                  stop: StopRequest, rerun=None) -> tuple[int, int]:
     """Track frames until the last one or a stop request; returns (frames done, person-frames written)."""
     rec, tracker = inputs.recording, inputs.tracker
-    ref = tracker.rig.reference_camera
     done = written = 0
     with bar(inputs.frames, "track", unit="frame") as progress:
         for i in range(inputs.frames):
@@ -89,37 +88,45 @@ def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWrite
             persons = tracker.process(depth, i, i / rec.rig.fps)
             if video is not None:
                 with tracker.times("video"):
-                    video.write(compose(depth.get(ref.name), ref, persons, tracker.last_views))
+                    video.write(compose(depth, tracker.rig, persons, tracker.last_views, i))
                 tracker.times.fold_into_last()
             writer.write(Frame(frame=i, time=i / rec.rig.fps, persons=persons))
+            if rerun is not None:
+                rerun.log_frame(i, depth, persons)
             written += len(persons)
             done += 1
             progress.update(1)
     return done, written
 
 
-def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest) -> dict:
+def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: str | None = None) -> dict:
     """Track the checked inputs into ``config.out``; see :func:`main` for what is returned."""
     rec, tracker = inputs.recording, inputs.tracker
-    ref = tracker.rig.reference_camera
     out = OutputFolder(config.out, COMMAND, OUTPUTS)
-    video = None
+    video = logger = None
     try:
         if config.video:
-            video = VideoWriter(out.path(VIDEO), rec.rig.fps,
-                                (ref.intrinsics.width + PANEL_WIDTH, ref.intrinsics.height))
+            video = VideoWriter(out.path(VIDEO), rec.rig.fps, frame_size(tracker.rig))
+        if rerun:
+            from runtime.formats.rerun_log import RerunLogger
+
+            logger = RerunLogger(rerun, rec, tracker)
         with SkeletonWriter(out.path(SKELETONS)) as writer:
-            done, written = _track_frames(inputs, writer, video, stop)
+            done, written = _track_frames(inputs, writer, video, stop, logger)
             if done == 0:
                 raise stop.interrupted("stopped before the first frame; nothing written (earlier outputs kept)")
         if video is not None:
             video.close()
+        if logger is not None:
+            logger.close()
         # an interrupted run's config says how many frames its outputs hold
         save(config if done == inputs.frames else dataclasses.replace(config, max_frames=done), out.path(CONFIG))
         out.commit()
     except BaseException:
         if video is not None:
             video.abort()
+        if logger is not None:
+            logger.abort()
         out.abort()
         raise
     folder = Path(config.out)
@@ -142,7 +149,7 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest) -> dict:
     return result
 
 
-def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) -> dict:
+def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None, rerun: str | None = None) -> dict:
     """Track every person of a recording.
 
     Everything is checked (recording, cameras, every frame's PNG header,
@@ -156,6 +163,8 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
     config : RuntimeConfig
     classifier : PartClassifierLike, optional
         Use this instead of loading ``config.model``.
+    rerun : path, optional
+        Also log every frame to this rerun ``.rrd`` file (:mod:`runtime.formats.rerun_log`).
 
     Returns
     -------
@@ -170,4 +179,4 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
     """
     with StopRequest() as stop:
         inputs = check_inputs(config, classifier)
-        return run(config, inputs, stop)
+        return run(config, inputs, stop, rerun)

@@ -45,6 +45,7 @@ from depthskel.interrupt import StopRequest
 from depthskel.outputs import OutputFolder, check_out_folder
 from depthskel.progress import bar, stopwatch, summary
 from depthskel.provenance import git_commit
+from depthskel.resources import shipped
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime.evaluation import methods
@@ -64,7 +65,7 @@ SKELETONS_DIR = "skeletons"
 
 CONFIG_FILE = "config.toml"
 DEFAULT_PRED_NAME = "prediction"
-DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "configs" / "eval" / "suite.toml"
+DEFAULT_SUITE = shipped("configs/eval/suite.toml")
 """The suite ``runtime eval-suite`` (and ``make eval``) runs when no config is named."""
 
 WORK_HASH_DIGITS = 8
