@@ -237,9 +237,25 @@ def depth_to_units(depth: np.ndarray, intr: Intrinsics) -> np.ndarray:
     return units.astype(np.uint16)
 
 
+def metres_from_units(units: np.ndarray, depth_scale: float) -> np.ndarray:
+    """Disk units to metres, float32, correctly rounded; 0 stays 0.
+
+    The product is taken in float64 and rounded once, so the same depth
+    stored in other units (a TUM file's 5000 per metre against millimetres)
+    gives the same float32 metres.
+
+    Examples
+    --------
+    >>> mm = np.array([1234], np.uint16)
+    >>> bool(metres_from_units(mm, 0.001)[0] == metres_from_units(mm * 5, 0.0002)[0])
+    True
+    """
+    return (np.asarray(units, dtype=np.float64) * float(depth_scale)).astype(np.float32)
+
+
 def depth_from_units(units: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    """Disk units to metres, (h, w) float32; 0 stays 0."""
-    return units.astype(np.float32) * np.float32(intr.depth_scale)
+    """Disk units to metres, (h, w) float32; 0 stays 0 (:func:`metres_from_units` with the camera's scale)."""
+    return metres_from_units(units, intr.depth_scale)
 
 
 class Recording:

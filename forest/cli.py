@@ -36,6 +36,13 @@ def _make_model(args) -> None:
                     progress=not args.quiet)
 
 
+def _votes(args) -> None:
+    from forest import votes
+
+    votes.main(args.model, args.data, args.out, pixels_per_image=args.pixels_per_image, seed=args.seed,
+               progress=not args.quiet)
+
+
 def _info(args) -> None:
     from forest.classifier import read_metadata
 
@@ -75,6 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="model path, e.g. models/forest.onnx")
     common(p)
     p.set_defaults(func=_make_model)
+
+    p = sub.add_parser("votes", help="store offset joint votes in a model's leaves, learnt from training datasets")
+    p.add_argument("--model", required=True, help="a forest model (its votes, if any, are replaced)")
+    p.add_argument("--data", action="append", required=True, help="training dataset folder (repeatable)")
+    p.add_argument("--out", required=True, help="model path to write (may be --model)")
+    p.add_argument("--pixels-per-image", type=int, default=1000, help="training pixels drawn per image")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pixel draw")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_votes)
 
     p = sub.add_parser("info", help="print a model's metadata")
     p.add_argument("--model", required=True)

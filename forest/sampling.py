@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from depthskel.rig import metres_from_units
+
 from depthskel.dataset import Dataset
 from depthskel.errors import DataError, check_shape
 from depthskel.parts import N_PARTS
@@ -43,7 +45,7 @@ VIEW_KEYS = ("distance_m", "camera_height_m", "pitch_deg")
 
 def depth_metres(units: np.ndarray, depth_scale: float) -> np.ndarray:
     """Disk units to metres exactly as the runtime sees them: (h, w) float32."""
-    return units.astype(np.float32) * np.float32(depth_scale)
+    return metres_from_units(units, depth_scale)
 
 
 def foreground(labels: np.ndarray, depth_units: np.ndarray) -> np.ndarray:

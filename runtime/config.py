@@ -241,6 +241,10 @@ class TrackConfig:
     hand_beta: float = option(0.3, "velocity gain of the wrists", lo=0.0, hi=2.0)
     joint_gate: float = option(0.5, "metres: a joint measurement this far from its prediction is an outlier",
                                lo=0.01, hi=5.0)
+    skeleton: bool = option(True, "a skeleton per track (runtime.skeleton): bone lengths held, left/right of "
+                            "limbs kept, implausible frames refused")
+    hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
+                                   "seconds, then held", lo=0.0, hi=60.0)
     max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
     coast_confidence: float = option(0.5, "confidence factor per frame of prediction without measurement",
                                      lo=0.0, hi=1.0)

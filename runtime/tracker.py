@@ -34,6 +34,7 @@ from runtime.detect import detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
+from runtime.skeleton import TrackSkeleton
 from runtime.votes import joints_from_votes
 from runtime.timing import StageTimes
 from runtime.virtual import SurfacePatch, VirtualView, grid_triangles, render_surfaces, render_virtual
@@ -77,6 +78,7 @@ class Track:
     against_s: float = 0.0
     since_recheck_s: float = 0.0
     standing_height: float = 0.0
+    skeleton: TrackSkeleton | None = None
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     @property
@@ -434,6 +436,17 @@ class Tracker:
 
     def _emit(self, track, joints, conf, dt, view, pixels, labels, facing) -> list[Person]:
         with self.times("track"):
+            if self.config.track.skeleton:
+                if track.skeleton is None:
+                    track.skeleton = TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s)
+                predicted = track.joints.predict(dt)
+                if predicted.shape != joints.shape:
+                    predicted = np.full(joints.shape, np.nan)
+                fitted = track.skeleton.step(joints, conf, predicted, dt)
+                if fitted is None:  # implausible: the filters coast on their prediction
+                    joints, conf = np.full(joints.shape, np.nan), np.zeros(len(conf))
+                else:
+                    joints, conf = fitted
             smooth, sconf = track.joints.update(joints, conf, dt)
         img = np.zeros(view.depth.shape, np.uint8)
         if len(pixels):

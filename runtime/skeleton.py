@@ -1,0 +1,235 @@
+"""A skeleton per track: bone lengths held, left and right kept, implausible frames refused.
+
+The joints of one frame come from one virtual view and carry its errors: a
+forearm 10 cm too long, the legs' labels swapped for a frame, a torso
+folded in two by a wrong blob. A person's bones do not change length, so
+each track keeps a :class:`TrackSkeleton`:
+
+1. **Bone lengths** (:data:`depthskel.joints.BONES`) are the median of the
+   lengths measured over the track's first ``hold_after_s`` seconds (only
+   bones whose two joints were both estimated with confidence), then held.
+2. **Left and right** of each limb (arm: shoulder, elbow, wrist; leg: hip,
+   knee, ankle) are swapped when the swapped assignment lies clearly nearer
+   the track's prediction (:func:`swap_limbs`): the forest's left/right
+   confusions last a frame or two, the track's memory longer.
+3. **The fit** (:func:`fit_lengths`): a few rounds of moving both ends of
+   every bone along it until it has its held length, each end in inverse
+   proportion to its confidence (a confident joint stays, a doubtful one
+   moves); a small weighted least squares solved by projection, warm-started
+   at the frame's joints.
+4. **Plausibility** (:func:`plausible`): a skeleton upside down (head below
+   the hips) or with its torso folded (neck to hips far shorter than held)
+   is not emitted; the track's filters coast on their prediction instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from depthskel.errors import check_shape
+from depthskel.joints import BONES, JOINT_IDS, N_JOINTS
+
+LIMBS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (("shoulder_left", "elbow_left", "wrist_left"), ("shoulder_right", "elbow_right", "wrist_right")),
+    (("hip_left", "knee_left", "ankle_left"), ("hip_right", "knee_right", "ankle_right")),
+)
+"""The left and right chains whose assignment :func:`swap_limbs` may exchange."""
+
+SWAP_RATIO = 0.5
+"""A limb pair is swapped when the swapped assignment's squared distance to the prediction is below this
+fraction of the unswapped one's (clearly better, not a coin toss between two near-symmetric legs)."""
+
+MIN_SWAP_GAIN_M = 0.05
+"""metres: and only when the swap brings the limbs at least this much nearer the prediction on average
+(two legs side by side are near-symmetric: noise alone must not swap them)."""
+
+FIT_ROUNDS = 10
+"""Rounds of length projection (each bone is visited once per round): on a noisy skeleton the worst bone is
+within 2 cm of its length after 6 rounds, 7 mm after 10, 0.5 mm after 20."""
+
+MIN_CONFIDENCE = 0.05
+"""Joints below this confidence count as unknown for the bone statistics and move freely in the fit."""
+
+FOLDED_FRACTION = 0.6
+"""A torso (neck to mid-hip) shorter than this fraction of its held length is folded: not a person's."""
+
+
+def bone_lengths(joints: np.ndarray) -> np.ndarray:
+    """(n_bones,) float64, metres: the length of every bone of :data:`depthskel.joints.BONES` (NaN if unknown).
+
+    Examples
+    --------
+    >>> j = np.zeros((15, 3)); j[:, 2] = np.arange(15) * 0.1
+    >>> bone_lengths(j).round(2)[:3].tolist()
+    [0.1, 0.1, 0.2]
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    a, b = np.array(BONES).T
+    return np.linalg.norm(joints[a] - joints[b], axis=1)
+
+
+def swap_limbs(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Exchange left and right of each limb whose swapped assignment is clearly nearer the prediction.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, NaN where unknown
+    conf : (15,) float
+    predicted : (15, 3) float, metres, NaN where the track has no prediction
+
+    Returns
+    -------
+    joints, conf : the (possibly swapped) copies
+    swaps : int, how many limb pairs were swapped
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    check_shape("predicted", predicted, (N_JOINTS, 3))
+    out, c = joints.copy(), np.asarray(conf, dtype=np.float64).copy()
+    swaps = 0
+    for left, right in LIMBS:
+        li = [JOINT_IDS[n] for n in left]
+        ri = [JOINT_IDS[n] for n in right]
+        both = np.isfinite(out[li + ri]).all(axis=1) & np.isfinite(predicted[li + ri]).all(axis=1)
+        usable = both[: len(li)] & both[len(li):]
+        if not usable.any():
+            continue
+        lk, rk = np.array(li)[usable], np.array(ri)[usable]
+        keep = ((out[lk] - predicted[lk]) ** 2).sum() + ((out[rk] - predicted[rk]) ** 2).sum()
+        swap = ((out[rk] - predicted[lk]) ** 2).sum() + ((out[lk] - predicted[rk]) ** 2).sum()
+        gain = (np.sqrt(keep / (2 * len(lk))) - np.sqrt(swap / (2 * len(lk))))
+        if swap < SWAP_RATIO * keep and gain >= MIN_SWAP_GAIN_M:
+            out[li + ri] = out[ri + li]
+            c[li + ri] = c[ri + li]
+            swaps += 1
+    return out, c, swaps
+
+
+def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
+    """Move joints so that every bone has its length, confident joints the least.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, NaN where unknown (left NaN)
+    conf : (15,) float, in [0, 1]
+    lengths : (n_bones,) float, metres, NaN where not known (that bone is left as it is)
+    rounds : int
+
+    Returns
+    -------
+    (15, 3) float64, metres
+
+    Examples
+    --------
+    >>> j = np.random.default_rng(0).normal(0.0, 0.3, (15, 3))
+    >>> fitted = fit_lengths(j, np.ones(15), np.full(14, 0.3), rounds=20)
+    >>> bool(np.allclose(bone_lengths(fitted), 0.3, atol=2e-3))
+    True
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    x = np.asarray(joints, dtype=np.float64).copy()
+    # inverse weight of each joint: how much of a correction it takes (unknown-ish joints take it all)
+    give = 1.0 / np.maximum(np.asarray(conf, dtype=np.float64), MIN_CONFIDENCE)
+    for _ in range(rounds):
+        for (a, b), length in zip(BONES, lengths, strict=True):
+            if not np.isfinite(length):
+                continue
+            d = x[b] - x[a]
+            cur = float(np.linalg.norm(d))
+            if not np.isfinite(cur) or cur < 1e-9:
+                continue
+            corr = (cur - length) / cur * d
+            wa, wb = give[a], give[b]
+            x[a] += corr * wa / (wa + wb)
+            x[b] -= corr * wb / (wa + wb)
+    return x
+
+
+def plausible(joints: np.ndarray, torso_length: float) -> bool:
+    """Whether a skeleton can be a person's: head above the hips and a torso not folded.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world frame (z up)
+    torso_length : float, metres: held neck to mid-hip length (NaN: not known yet)
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    head, neck = joints[JOINT_IDS["head"]], joints[JOINT_IDS["neck"]]
+    hips = joints[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]]
+    hips = hips[np.isfinite(hips).all(axis=1)]
+    if not len(hips):
+        return True
+    mid = hips.mean(axis=0)
+    top = head if np.isfinite(head).all() else neck
+    if np.isfinite(top).all() and top[2] < mid[2]:
+        return False
+    if np.isfinite(neck).all() and np.isfinite(torso_length):
+        if np.linalg.norm(neck - mid) < FOLDED_FRACTION * torso_length:
+            return False
+    return True
+
+
+@dataclass
+class TrackSkeleton:
+    """Bone lengths of one track, and the per-frame fit (see the module docstring).
+
+    Parameters
+    ----------
+    hold_after_s : float, seconds: lengths are measured until then, then held
+    min_samples : int, measurements of a bone before its length is used
+    """
+
+    hold_after_s: float = 2.0
+    min_samples: int = 5
+    age_s: float = 0.0
+    samples: list = field(default_factory=list)
+    lengths: np.ndarray = field(default_factory=lambda: np.full(len(BONES), np.nan))
+    torso_length: float = float("nan")
+    swaps: int = 0
+    refused: int = 0
+
+    def _learn(self, joints: np.ndarray, conf: np.ndarray) -> None:
+        a, b = np.array(BONES).T
+        sure = (conf[a] >= MIN_CONFIDENCE) & (conf[b] >= MIN_CONFIDENCE)
+        lengths = np.where(sure, bone_lengths(joints), np.nan)
+        self.samples.append(lengths)
+        stack = np.array(self.samples)
+        n = np.isfinite(stack).sum(axis=0)
+        med = np.full(stack.shape[1], np.nan)
+        some = n > 0
+        med[some] = np.nanmedian(stack[:, some], axis=0)
+        self.lengths = np.where(n >= self.min_samples, med, np.nan)
+        neck = JOINT_IDS["neck"]
+        hips = [JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]
+        if (conf[hips] >= MIN_CONFIDENCE).all() and conf[neck] >= MIN_CONFIDENCE:
+            torso = float(np.linalg.norm(joints[neck] - joints[hips].mean(axis=0)))
+            self._torsos = getattr(self, "_torsos", []) + [torso]
+            if len(self._torsos) >= self.min_samples:
+                self.torso_length = float(np.median(self._torsos))
+
+    def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float):
+        """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
+
+        Parameters
+        ----------
+        joints : (15, 3) float, metres, world; conf : (15,) float
+        predicted : (15, 3) float, metres, the track's prediction for this frame (NaN where none)
+        dt : float, seconds
+
+        Returns
+        -------
+        (joints, conf) fitted, or None (emit the prediction instead)
+        """
+        check_shape("joints", joints, (N_JOINTS, 3))
+        joints, conf, swaps = swap_limbs(joints, conf, predicted)
+        self.swaps += swaps
+        if not plausible(joints, self.torso_length):
+            self.refused += 1
+            return None
+        self.age_s += dt
+        if self.age_s <= self.hold_after_s:
+            self._learn(joints, conf)
+        known = np.isfinite(joints).all(axis=1)
+        fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, self.lengths)
+        return np.where(known[:, None], fitted, np.nan), conf

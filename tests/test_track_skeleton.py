@@ -1,0 +1,72 @@
+"""A skeleton per track (runtime.skeleton): held bone lengths, left/right kept, implausible frames refused."""
+
+from __future__ import annotations
+
+import numpy as np
+from support.mannequin import Mannequin
+
+from depthskel.joints import JOINT_IDS, MIRROR
+from runtime.skeleton import TrackSkeleton, bone_lengths, plausible, swap_limbs
+
+FPS = 30.0
+
+
+def _walk(frames: int, rng, noise: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """True joints of a mannequin walking along +x at 1.2 m/s, and noisy measurements of them."""
+    truth = np.array([Mannequin(x=1.2 * f / FPS, y=0.0, yaw_deg=0.0).joints() for f in range(frames)])
+    return truth, truth + noise * rng.standard_normal(truth.shape)
+
+
+def test_bone_lengths_are_held_within_1_cm_over_a_60_frame_walk():
+    rng = np.random.default_rng(0)
+    truth, measured = _walk(60, rng)
+    skel = TrackSkeleton(hold_after_s=1.0)
+    true_lengths = bone_lengths(truth[0])
+    fitted = []
+    for f in range(60):
+        out = skel.step(measured[f], np.full(15, 0.8), np.full((15, 3), np.nan), 1.0 / FPS)
+        assert out is not None
+        fitted.append(bone_lengths(out[0]))
+    held = np.array(fitted[31:])  # after the first second the lengths are held
+    assert np.ptp(held, axis=0).max() < 0.01
+    # medians of 30 frames of 2 cm noise per joint: within 2.5 cm of the truth (about 3 standard errors)
+    assert np.abs(held - true_lengths).max() < 0.025
+    # the measured (noisy) lengths vary far more than that
+    assert np.ptp(np.array([bone_lengths(m) for m in measured]), axis=0).max() > 0.05
+
+
+def test_legs_swapped_for_one_frame_come_out_unswapped():
+    rng = np.random.default_rng(1)
+    truth, measured = _walk(20, rng, noise=0.01)
+    skel = TrackSkeleton(hold_after_s=0.3)
+    swapped = measured[10][MIRROR]  # the forest called every left part right for one frame
+    legs = [JOINT_IDS[n] for n in ("hip_left", "knee_left", "ankle_left", "hip_right", "knee_right", "ankle_right")]
+    for f in range(20):
+        frame = swapped if f == 10 else measured[f]
+        # the track's prediction: last frame's truth moved on (what the alpha-beta filters give)
+        predicted = truth[f] + 0.02 * rng.standard_normal((15, 3))
+        joints, _ = skel.step(frame, np.full(15, 0.8), predicted, 1.0 / FPS)
+        err = np.linalg.norm(joints[legs] - truth[f][legs], axis=1)
+        assert err.max() < 0.05, (f, err)
+    assert skel.swaps >= 2  # arms and legs of frame 10
+
+
+def test_near_symmetric_limbs_are_not_swapped_on_noise():
+    j = Mannequin().joints()
+    out, _, swaps = swap_limbs(j + 0.01, np.ones(15), j)
+    assert swaps == 0
+    np.testing.assert_allclose(out, j + 0.01)
+
+
+def test_an_upside_down_or_folded_skeleton_is_refused():
+    j = Mannequin().joints()
+    assert plausible(j, 0.55)
+    flipped = j.copy()
+    flipped[:, 2] = 2.0 - flipped[:, 2]
+    assert not plausible(flipped, 0.55)
+    folded = j.copy()
+    folded[JOINT_IDS["neck"]] = folded[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]].mean(axis=0) + [0.1, 0, 0.1]
+    assert not plausible(folded, 0.55)
+    skel = TrackSkeleton()
+    assert skel.step(flipped, np.ones(15), np.full((15, 3), np.nan), 1.0 / FPS) is None
+    assert skel.refused == 1
