@@ -168,9 +168,10 @@ class VirtualConfig:
     cull_back_faces: bool = option(True, "surfaces seen from behind (the camera saw the back) are not drawn")
     merge_m: float = option(0.03, "metres: cameras' surfaces within this of the nearest are averaged into one "
                             "(calibration error), farther ones are hidden (surfaces)", lo=0.0, hi=0.3)
-    surface_hole_radius_px: float = option(4.0, "pixels (of the full-size virtual image): hole filling radius of "
-                                           "the surfaces renderer", lo=0.0, hi=20.0)
-    surface_see_through: bool = option(False, "also run the see-through test on the surfaces rendering")
+    surface_hole_radius_px: float = option(2.0, "pixels (of the full-size virtual image): hole filling radius of "
+                                           "the surfaces renderer (4 joins the legs: see RUNTIME.md)", lo=0.0, hi=20.0)
+    surface_see_through: bool = option(True, "also run the see-through test on the surfaces rendering (what is "
+                                       "left of the far side at the outlines)")
     surface_scale: float = option(0.5, "the surfaces are rasterized at this fraction of the virtual image's "
                                   "resolution (0.5: the forest's stride-2 grid exactly), then enlarged by nearest "
                                   "neighbour", choices=(0.5, 1.0))

@@ -347,6 +347,146 @@ def _conf(blob: Blob, full: int) -> float:
     return float(np.clip(blob.mean_prob * min(1.0, blob.size / full), 0.0, 1.0))
 
 
+@dataclass
+class _Frame:
+    """What the per-joint rules read: the labelled points, the chosen blobs, and the joints set so far."""
+
+    points: np.ndarray
+    chosen: dict[int, Blob]
+    config: JointsConfig
+    scale: float
+    view_origin: np.ndarray
+    joints: np.ndarray
+    conf: np.ndarray
+
+    def blob(self, part: str) -> Blob | None:
+        return self.chosen.get(PART_IDS[part])
+
+    def pts(self, blob: Blob) -> np.ndarray:
+        return self.points[blob.index]
+
+    def joint(self, name: str) -> np.ndarray:
+        return self.joints[JOINT_IDS[name]]
+
+    def confidence(self, blob: Blob, fallback: bool = False) -> float:
+        c = _conf(blob, self.config.full_confidence_points)
+        return FALLBACK_CONFIDENCE * c if fallback else c
+
+    def end(self, blob: Blob, target: np.ndarray, far: bool = False) -> np.ndarray:
+        """Mean of the ``end_fraction`` of the blob's points nearest (or farthest from) ``target``."""
+        p = self.pts(blob)
+        d = np.linalg.norm(p - target, axis=1)
+        k = max(1, int(np.ceil(self.config.end_fraction * len(p))))
+        return p[np.argsort(-d if far else d)[:k]].mean(axis=0)
+
+
+Estimate = tuple[np.ndarray, float] | None
+"""A rule's answer: (position (3,) metres world, confidence), or None."""
+
+
+def head_rule(f: _Frame, side: str = "") -> Estimate:
+    """Centre of a sphere of the head's radius fitted to the head blob."""
+    b = f.blob("head")
+    return None if b is None else (fit_sphere_centre(f.pts(b), HEAD_RADIUS * f.scale, f.view_origin), f.confidence(b))
+
+
+def neck_rule(f: _Frame, side: str = "") -> Estimate:
+    """Mean of the lower half of the neck blob (the joint is at the neck's base)."""
+    b = f.blob("neck")
+    if b is None:
+        return None
+    p = f.pts(b)
+    return p[p[:, 2] <= np.median(p[:, 2])].mean(axis=0), f.confidence(b)
+
+
+def shoulder_rule(f: _Frame, side: str) -> Estimate:
+    """The shoulder blob's centroid; else the top ``shoulder_band`` of the chest blob (the paper's rule)."""
+    if (b := f.blob(f"shoulder_{side}")) is not None:
+        return b.centroid, f.confidence(b)
+    if (b := f.blob(f"chest_{side}")) is not None:
+        p = f.pts(b)
+        return p[p[:, 2] >= p[:, 2].max() - f.config.shoulder_band * f.scale].mean(axis=0), f.confidence(b, True)
+    return None
+
+
+def hip_rule(f: _Frame, side: str) -> Estimate:
+    """The slice of the hip blob within ``hip_band`` of its median height.
+
+    The femoral heads lie level with the middle of our hip part (the torso
+    from the navel down), not its bottom as in the paper's part set:
+    measured with runtime.evaluation.oracle, the lowest-8-cm rule put them
+    10 cm low. A slice about the median height keeps a skirt or a hand
+    labelled hip from pulling the joint up or down.
+    """
+    b = f.blob(f"hip_{side}")
+    if b is None:
+        return None
+    p = f.pts(b)
+    band = np.abs(p[:, 2] - np.median(p[:, 2])) <= f.config.hip_band * f.scale
+    return p[band].mean(axis=0), f.confidence(b)
+
+
+def _middle_rule(f: _Frame, side: str, middle: str, upper: str, anchor: str) -> Estimate:
+    """Elbow / knee: the blob's centroid; else the point of the upper limb (upper arm / thigh) farthest from
+    the joint above it (shoulder / hip)."""
+    if (b := f.blob(f"{middle}_{side}")) is not None:
+        return b.centroid, f.confidence(b)
+    above = f.joint(f"{anchor}_{side}")
+    if (b := f.blob(f"{upper}_{side}")) is not None and np.all(np.isfinite(above)):
+        if middle == "elbow":
+            p = f.pts(b)
+            return p[np.argmax(np.linalg.norm(p - above, axis=1))], f.confidence(b, True)
+        return f.end(b, above, far=True), f.confidence(b, True)
+    return None
+
+
+def elbow_rule(f: _Frame, side: str) -> Estimate:
+    """The elbow blob's centroid; else the upper-arm point farthest from the shoulder."""
+    return _middle_rule(f, side, "elbow", "upperarm", "shoulder")
+
+
+def knee_rule(f: _Frame, side: str) -> Estimate:
+    """The knee blob's centroid; else the far end of the thigh blob from the hip."""
+    return _middle_rule(f, side, "knee", "thigh", "hip")
+
+
+def _end_rule(f: _Frame, side: str, middle: str, end: str, anchor: str) -> Estimate:
+    """Wrist / ankle: the end of the hand / foot blob nearest the forearm / shin (or the elbow / knee);
+    without it, the far end of the forearm / shin from the elbow / knee."""
+    mid_b, end_b = f.blob(f"{middle}_{side}"), f.blob(f"{end}_{side}")
+    above = f.joint(f"{anchor}_{side}")
+    if end_b is not None and (mid_b is not None or np.all(np.isfinite(above))):
+        return f.end(end_b, mid_b.centroid if mid_b is not None else above), f.confidence(end_b)
+    if mid_b is not None and np.all(np.isfinite(above)):
+        return f.end(mid_b, above, far=True), f.confidence(mid_b, True)
+    return None
+
+
+def wrist_rule(f: _Frame, side: str) -> Estimate:
+    """The end of the hand blob nearest the forearm; else the forearm's far end from the elbow."""
+    return _end_rule(f, side, "forearm", "hand", "elbow")
+
+
+def ankle_rule(f: _Frame, side: str) -> Estimate:
+    """The end of the foot blob nearest the shin; else the shin's far end from the knee."""
+    return _end_rule(f, side, "shin", "foot", "knee")
+
+
+JOINT_RULES: tuple[tuple[str, object], ...] = (
+    ("head", head_rule),
+    ("neck", neck_rule),
+    ("shoulder", shoulder_rule),
+    ("hip", hip_rule),
+    ("elbow", elbow_rule),
+    ("wrist", wrist_rule),
+    ("knee", knee_rule),
+    ("ankle", ankle_rule),
+)
+"""The paper's rules, one function per joint, in the order they run (a rule may read the joints of the rules
+before it: the elbow's fallback the shoulder, the ankle's the knee). ``torso`` is the midpoint of the neck and
+the hips (the spec), set after them."""
+
+
 def extract_joints(
     points: np.ndarray,
     labels: np.ndarray,
@@ -392,71 +532,13 @@ def extract_joints(
     conf = np.zeros(N_JOINTS)
     blobs = part_blobs(points, labels, prob, config.blob_cell, config.min_blob_points)
     chosen = choose_blobs(blobs, scale, config.limb_tolerance, scale * REFERENCE_HEIGHT if config.height_prior else 0.0)
-    full = config.full_confidence_points
-
-    def get(name: str) -> Blob | None:
-        return chosen.get(PART_IDS[name])
-
-    def pts(blob: Blob) -> np.ndarray:
-        return points[blob.index]
-
-    def set_joint(name: str, value, c: float) -> None:
-        if value is not None and np.all(np.isfinite(value)):
-            joints[JOINT_IDS[name]] = value
-            conf[JOINT_IDS[name]] = c
-
-    def blob_end(blob: Blob, target: np.ndarray, far: bool = False) -> np.ndarray:
-        # mean of the end_fraction of the blob's points nearest (or farthest from) target
-        p = pts(blob)
-        d = np.linalg.norm(p - target, axis=1)
-        k = max(1, int(np.ceil(config.end_fraction * len(p))))
-        return p[np.argsort(-d if far else d)[:k]].mean(axis=0)
-
-    def limb_end(joint: str, middle: str, end: str, anchor: np.ndarray) -> None:
-        # wrist / ankle: the end of the hand / foot blob nearest the forearm /
-        # shin (or the elbow / knee); without it, the far end of the forearm / shin
-        mid_b, end_b = get(middle), get(end)
-        if end_b is not None and (mid_b is not None or np.all(np.isfinite(anchor))):
-            set_joint(joint, blob_end(end_b, mid_b.centroid if mid_b is not None else anchor), _conf(end_b, full))
-        elif mid_b is not None and np.all(np.isfinite(anchor)):
-            set_joint(joint, blob_end(mid_b, anchor, far=True), FALLBACK_CONFIDENCE * _conf(mid_b, full))
-
-    if (b := get("head")) is not None:
-        set_joint("head", fit_sphere_centre(pts(b), HEAD_RADIUS * scale, view_origin), _conf(b, full))
-    if (b := get("neck")) is not None:
-        p = pts(b)
-        set_joint("neck", p[p[:, 2] <= np.median(p[:, 2])].mean(axis=0), _conf(b, full))
-    for side in ("left", "right"):
-        if (b := get(f"shoulder_{side}")) is not None:
-            set_joint(f"shoulder_{side}", b.centroid, _conf(b, full))
-        elif (b := get(f"chest_{side}")) is not None:
-            p = pts(b)
-            set_joint(f"shoulder_{side}", p[p[:, 2] >= p[:, 2].max() - config.shoulder_band * scale].mean(axis=0),
-                      FALLBACK_CONFIDENCE * _conf(b, full))
-        if (b := get(f"hip_{side}")) is not None:
-            p = pts(b)
-            # The femoral heads lie level with the middle of our hip part (the
-            # torso from the navel down), not its bottom as in the paper's part
-            # set: measured with runtime.evaluation.oracle, the lowest-8-cm rule put them
-            # 10 cm low. A slice about the median height keeps a skirt or a
-            # hand labelled hip from pulling the joint up or down.
-            mid = np.median(p[:, 2])
-            band = np.abs(p[:, 2] - mid) <= config.hip_band * scale
-            set_joint(f"hip_{side}", p[band].mean(axis=0), _conf(b, full))
-        shoulder = joints[JOINT_IDS[f"shoulder_{side}"]]
-        if (b := get(f"elbow_{side}")) is not None:
-            set_joint(f"elbow_{side}", b.centroid, _conf(b, full))
-        elif (b := get(f"upperarm_{side}")) is not None and np.all(np.isfinite(shoulder)):
-            p = pts(b)
-            set_joint(f"elbow_{side}", p[np.argmax(np.linalg.norm(p - shoulder, axis=1))],
-                      FALLBACK_CONFIDENCE * _conf(b, full))
-        limb_end(f"wrist_{side}", f"forearm_{side}", f"hand_{side}", joints[JOINT_IDS[f"elbow_{side}"]])
-        hip = joints[JOINT_IDS[f"hip_{side}"]]
-        if (b := get(f"knee_{side}")) is not None:
-            set_joint(f"knee_{side}", b.centroid, _conf(b, full))
-        elif (b := get(f"thigh_{side}")) is not None and np.all(np.isfinite(hip)):
-            set_joint(f"knee_{side}", blob_end(b, hip, far=True), FALLBACK_CONFIDENCE * _conf(b, full))
-        limb_end(f"ankle_{side}", f"shin_{side}", f"foot_{side}", joints[JOINT_IDS[f"knee_{side}"]])
+    frame = _Frame(points, chosen, config, scale, np.asarray(view_origin, dtype=np.float64), joints, conf)
+    for name, rule in JOINT_RULES:
+        for side in ("",) if name in ("head", "neck") else ("left", "right"):
+            joint = f"{name}_{side}" if side else name
+            estimate = rule(frame, side)
+            if estimate is not None and np.all(np.isfinite(estimate[0])):
+                joints[JOINT_IDS[joint]], conf[JOINT_IDS[joint]] = estimate
 
     if config.push_inside:
         origin = np.asarray(view_origin, dtype=np.float64)
@@ -471,7 +553,8 @@ def extract_joints(
     have = np.isfinite(hips).all(axis=1)
     if np.all(np.isfinite(neck)) and have.any():
         c = min(conf[JOINT_IDS["neck"]], *conf[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]][have])
-        set_joint("torso", 0.5 * (neck + hips[have].mean(axis=0)), c * (1.0 if have.all() else FALLBACK_CONFIDENCE))
+        joints[JOINT_IDS["torso"]] = 0.5 * (neck + hips[have].mean(axis=0))
+        conf[JOINT_IDS["torso"]] = c * (1.0 if have.all() else FALLBACK_CONFIDENCE)
     conf[~np.isfinite(joints).all(axis=1)] = 0.0
     return joints, conf
 
