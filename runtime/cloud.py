@@ -48,9 +48,15 @@ class CameraCloud:
     pixels: np.ndarray
     origin: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
+    def subset(self, keep: np.ndarray) -> "CameraCloud":
+        """The cloud of the points selected by ``keep`` ((n,) bool or indices)."""
+        return CameraCloud(self.camera, self.points_world[keep], self.points_cam[keep], self.pixels[keep],
+                           self.origin)
+
 
 def points_from_depth_strided(
-    depth: np.ndarray, intr: Intrinsics, stride: int = 1, min_depth: float = 0.0, max_depth: float = np.inf
+    depth: np.ndarray, intr: Intrinsics, stride: int = 1, min_depth: float = 0.0, max_depth: float = np.inf,
+    mask: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Back-project every ``stride``-th pixel of a depth image (equation 1).
 
@@ -62,6 +68,8 @@ def points_from_depth_strided(
         Row and column step.
     min_depth, max_depth : float, metres
         Measurements outside (min_depth, max_depth] are dropped.
+    mask : (ceil(h / stride), ceil(w / stride)) bool, optional
+        Only these pixels of the strided grid (e.g. a background model's foreground).
 
     Returns
     -------
@@ -71,13 +79,17 @@ def points_from_depth_strided(
     check_shape("depth", depth, (intr.height, intr.width))
     sub = depth[::stride, ::stride]
     valid = np.isfinite(sub) & (sub > min_depth) & (sub <= max_depth)
+    if mask is not None:
+        check_shape("mask", mask, sub.shape)
+        valid &= mask
     r, c = np.nonzero(valid)
     pixels = np.stack([r * stride, c * stride], axis=1).astype(np.int64)
     return points_from_pixels(depth, pixels, intr), pixels
 
 
 def camera_cloud(
-    depth: np.ndarray, camera_name: str, intr: Intrinsics, world_from_camera: np.ndarray, config: CloudConfig
+    depth: np.ndarray, camera_name: str, intr: Intrinsics, world_from_camera: np.ndarray, config: CloudConfig,
+    mask: np.ndarray | None = None,
 ) -> CameraCloud:
     """Depth image of one camera to its world-frame cloud.
 
@@ -89,8 +101,11 @@ def camera_cloud(
     world_from_camera : (4, 4) float64
         The camera's (floor-corrected) pose.
     config : CloudConfig
+    mask : (ceil(h / stride), ceil(w / stride)) bool, optional
+        Only these pixels of the strided grid.
     """
-    cam, pixels = points_from_depth_strided(depth, intr, config.pixel_stride, config.min_depth, config.max_depth)
+    cam, pixels = points_from_depth_strided(depth, intr, config.pixel_stride, config.min_depth, config.max_depth,
+                                            mask)
     return CameraCloud(camera_name, transform_points(world_from_camera, cam), cam, pixels,
                        np.asarray(world_from_camera, dtype=np.float64)[:3, 3].copy())
 

@@ -36,6 +36,58 @@ class FloorConfig:
 
 
 @dataclass
+class BackgroundConfig:
+    """Stage 1b: the per-camera background model of fixed cameras (see runtime/background.py)."""
+
+    enabled: bool = option(True, "learn each camera's static room and send only what is in front of it to detection")
+    file: str = option("", "start from this saved background (background.npz of an earlier run) instead of learning")
+    learn_frames: int = option(
+        5, "frames a pixel must be seen with no person on it (net of person_penalty) before its depth is background",
+        lo=1, hi=10_000,
+    )
+    first_frame: bool = option(
+        True, "learn the first frame at once wherever no person is detected in it (the demo's coat stand passes the "
+        "person test in frames 1, 2 and 4 of one camera: learning it over learn_frames frames reports it)",
+    )
+    absorb_s: float = option(
+        5.0, "seconds a new static surface in front of the background (a chair pushed) stays foreground before it "
+        "becomes background", lo=0.0, hi=3600.0,
+    )
+    person_penalty: int = option(
+        1, "frames of evidence a pixel under a detected person gives back (a person found in more than half the "
+        "frames is never learned or absorbed)", lo=0, hi=100,
+    )
+    person_margin_px: int = option(
+        2, "cells (of the cloud's pixel stride) around a detected person's pixels that are also kept from learning",
+        lo=0, hi=20,
+    )
+    track_radius: float = option(
+        0.4, "metres: pixels within this floor distance of a tracked person are not learned, and a background "
+        "learned there (a camera that missed the person in its first frame) is forgotten", lo=0.0, hi=2.0,
+    )
+    track_bottom: float = option(0.1, "metres: the tracked person's cylinder starts this high (the floor below is "
+                                 "background)", lo=0.0, hi=1.0)
+    track_top: float = option(2.3, "metres: the tracked person's cylinder ends this high", lo=0.5, hi=4.0)
+    far_confirm_frames: int = option(
+        2, "consecutive frames a pixel must read farther than its background before the farther depth replaces it "
+        "(what was in front has gone; one frame could be noise)", lo=1, hi=100,
+    )
+    noise_sigmas: float = option(
+        3.0, "a pixel nearer than its background by more than this many noise sigmas (plus min_tolerance) is "
+        "foreground", lo=0.5, hi=20.0,
+    )
+    min_tolerance: float = option(0.015, "metres: added to the noise tolerance (depth units, small calibration drift)",
+                                  lo=0.0, hi=0.5)
+    sigma_a: float = option(0.0012, "metres: constant term a of the sensor's depth noise sigma = a + b (z - z0)^2 "
+                            "(Kinect v1, Nguyen et al. 2012)", lo=0.0, hi=0.1)
+    sigma_b: float = option(0.0019, "metres per metre^2: quadratic term b of the depth noise", lo=0.0, hi=0.1)
+    sigma_z0: float = option(0.4, "metres: reference depth z0 of the depth noise", lo=0.0, hi=5.0)
+    min_neighbours: int = option(
+        2, "foreground pixels with fewer foreground neighbours (of 8, on the cloud's pixel grid) are noise", lo=0, hi=8
+    )
+
+
+@dataclass
 class DetectConfig:
     """Stage 2b: depth-only people detection on each camera's cloud."""
 
@@ -231,6 +283,7 @@ class RuntimeConfig:
     )
     cloud: CloudConfig = option(CloudConfig(), "depth to point cloud")
     floor: FloorConfig = option(FloorConfig(), "floor plane")
+    background: BackgroundConfig = option(BackgroundConfig(), "per-camera background model")
     detect: DetectConfig = option(DetectConfig(), "people detection")
     fuse: FuseConfig = option(FuseConfig(), "multi-camera fusion")
     frontalize: FrontalizeConfig = option(FrontalizeConfig(), "frontalization")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 from time import perf_counter
 
 import numpy as np
@@ -25,6 +26,7 @@ from depthskel.joints import JOINT_IDS, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.alphabeta import AlphaBetaFilter
+from runtime.background import BackgroundModel, load_models, save_models
 from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
 from runtime.cloud import camera_cloud, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
@@ -226,12 +228,32 @@ class Tracker:
         self._floor_age: dict[str, int] = {}
         self._last_time: float | None = None
         self.last_views: list[ViewResult] = []
+        self.background = self._background_models()
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
     # -- stages ---------------------------------------------------------------------------------
-    def _camera_cloud(self, name: str, depth: np.ndarray):
-        """One camera's frame as a floor-corrected cloud (refitting the floor when due)."""
+    def _background_models(self) -> dict[str, BackgroundModel]:
+        """One background model per camera (none when ``background.enabled`` is off or for single-raw)."""
+        cfg = self.config
+        if not cfg.background.enabled or cfg.method == "single-raw":
+            return {}
+        shapes = {n: (self.rig.camera(n).intrinsics.height, self.rig.camera(n).intrinsics.width) for n in self.cameras}
+        if cfg.background.file:
+            return load_models(cfg.background.file, shapes, cfg.cloud.pixel_stride, cfg.background, self.rig.fps)
+        return {n: BackgroundModel(shape, cfg.cloud.pixel_stride, cfg.background, self.rig.fps)
+                for n, shape in shapes.items()}
+
+    def save_background(self, path) -> Path | None:
+        """Write every camera's background model to ``path`` (``.npz``); None when there is none."""
+        return save_models(path, self.background) if self.background else None
+
+    def _camera_cloud(self, name: str, depth: np.ndarray, mask: np.ndarray | None = None):
+        """One camera's frame as a floor-corrected cloud (refitting the floor when due).
+
+        ``mask`` (the background model's foreground, on the pixel grid) keeps
+        only those pixels; the floor refit, when due, still sees them all.
+        """
         cam = self.rig.camera(name)
         if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
             raise DataError(
@@ -239,26 +261,53 @@ class Tracker:
                 f"{cam.intrinsics.width}x{cam.intrinsics.height} as the rig says"
             )
         pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
-        cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud)
-        if self.config.floor.refine and self._floor_age.get(name, 0) <= 0:
+        refit = self.config.floor.refine and self._floor_age.get(name, 0) <= 0
+        cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud, None if refit else mask)
+        if refit:
             corr = fit_floor(cloud.points_world, self.config.floor)
             self._floor_age[name] = self.config.floor.refit_every
             if corr is not None:
                 self.floor_correction[name] = corr @ self.floor_correction.get(name, np.eye(4))
                 cloud.points_world = transform_points(corr, cloud.points_world)
                 cloud.origin = transform_points(corr, cloud.origin[None])[0]
+            if mask is not None:
+                s = self.config.cloud.pixel_stride
+                cloud = cloud.subset(mask[cloud.pixels[:, 0] // s, cloud.pixels[:, 1] // s])
         self._floor_age[name] = self._floor_age.get(name, 0) - 1
         return cloud
 
-    def _camera_stages(self, name: str, depth: np.ndarray):
-        """Stages 1-2 of one camera: (cloud, detections, cloud ms, detect ms)."""
+    def tracked_people(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted floor positions (k, 2) of the live tracks, and whether each was seen last frame (k,) bool."""
+        tracks = self.tracks.tracks
+        xy = [t.position.predict(dt)[0] if t.position.live[0] else t.xy for t in tracks]
+        return np.array(xy, dtype=np.float64).reshape(-1, 2), np.array([t.misses == 0 for t in tracks], bool)
+
+    def _camera_stages(self, name: str, depth: np.ndarray, people: tuple | None = None):
+        """Stages 1-2 of one camera: (cloud, detections, cloud ms, detect ms).
+
+        Self-contained per camera (its state: floor correction and background
+        model). ``people`` is :meth:`tracked_people` (None: no tracks known,
+        e.g. on a node that gets none): the background is not learned on them.
+        The background's foreground mask is counted in the cloud's time, its
+        update with this frame's detections in detection's.
+        """
         t0 = perf_counter()
-        cloud = self._camera_cloud(name, depth)
+        model = self.background.get(name)
+        mask = None
+        if model is not None:
+            if people is not None:
+                cam = self.rig.camera(name)
+                pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
+                model.track_people(depth, people[0], people[1], cam.intrinsics, pose)
+            mask = model.foreground(depth)
+        cloud = self._camera_cloud(name, depth, mask)
         t1 = perf_counter()
         dets = detect_people(cloud, self.config.detect)
+        if model is not None:
+            model.update(depth, [d.pixels for d in dets])
         return cloud, dets, (t1 - t0) * 1e3, (perf_counter() - t1) * 1e3
 
-    def _detections(self, depth_by_camera: dict[str, np.ndarray]) -> dict:
+    def _detections(self, depth_by_camera: dict[str, np.ndarray], dt: float | None = None) -> dict:
         """Detections of every camera that delivered a frame (dropped frames sit out).
 
         With ``camera_threads > 1`` the cameras run side by side (numpy and
@@ -270,10 +319,11 @@ class Tracker:
         """
         names = [n for n in self.cameras if depth_by_camera.get(n) is not None]
         start = perf_counter()
+        people = self.tracked_people(1.0 / self.rig.fps if dt is None else dt) if self.background else None
         if self._pool is not None and len(names) > 1:
-            results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n]), names))
+            results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n], people), names))
         else:
-            results = [self._camera_stages(n, depth_by_camera[n]) for n in names]
+            results = [self._camera_stages(n, depth_by_camera[n], people) for n in names]
         wall = (perf_counter() - start) * 1e3
         cloud_ms = sum(r[2] for r in results)
         busy = cloud_ms + sum(r[3] for r in results)
@@ -386,7 +436,7 @@ class Tracker:
             persons = self._process_raw(depth_by_camera, dt)
             self.times.end_frame()
             return persons
-        detections = self._detections(depth_by_camera)
+        detections = self._detections(depth_by_camera, dt)
         with self.times("fuse"):
             people = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
         with self.times("track"):

@@ -1,0 +1,491 @@
+"""Stage 1b: the background model of a fixed depth camera.
+
+A camera bolted to a wall sees the same room in every frame: walls, floor,
+furniture, a coat stand. This module learns, per pixel of the cloud's pixel
+grid (every ``cloud.pixel_stride``-th pixel), the depth of that static room,
+so that only what is in front of it (the foreground) is clustered and tested
+for people. The rules, per pixel, on each frame:
+
+- A pixel is learned (*known*) once it has been seen with no detected person
+  on it in ``learn_frames`` frames (with ``first_frame``, at once in the
+  model's first frame), its background being the depth it read then. Pixels under a person found by the geometric test (plus
+  ``person_margin_px``) are not learned, and each such frame takes
+  ``person_penalty`` frames of evidence back, so a person standing still
+  from the first frame is never learned: their pixels stay unknown, unknown
+  pixels are foreground, and the person test keeps finding them until the
+  place has been seen free.
+- The background is the farthest reliable depth: a pixel reading farther
+  than its background by more than the tolerance for ``far_confirm_frames``
+  frames in a row takes the farther depth (what was in front has gone); a
+  reading within the tolerance refines it (running mean).
+- A reading nearer than the background is foreground; when it stays at one
+  depth (within the tolerance) with no person on it for ``absorb_s``
+  seconds of evidence, it becomes the background (a chair pushed into a new
+  place).
+- The tolerance is the sensor's depth noise, ``noise_sigmas`` x
+  sigma(z) = a + b (z - z0)^2 (Kinect v1 figures by default) plus
+  ``min_tolerance``; a pixel is foreground only when it is nearer than the
+  background of every known pixel of its 3x3 neighbourhood (depth edges of
+  furniture jitter by a pixel), and only with ``min_neighbours`` foreground
+  neighbours (isolated noise).
+
+The heart is two pure functions, :func:`foreground_mask` and
+:func:`update_state`, over the arrays of a :class:`BackgroundState`;
+:class:`BackgroundModel` holds one camera's state, and :func:`save_models` /
+:func:`load_models` write and read the models of a rig (``background.npz``).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from depthskel.camera import Intrinsics, transform_points
+from depthskel.errors import DataError, bad_value, check_shape
+from depthskel.io import atomic_write_bytes
+from runtime.config import BackgroundConfig
+
+FORMAT = "depthskel-background/1"
+"""Format tag of a saved background file."""
+
+MEAN_WINDOW = 16
+"""Frames of the running mean that refines a background depth (noise averages out as 1/sqrt(16) = a quarter
+sigma; a slow drift of the room is still followed within a second at 15 fps)."""
+
+
+def depth_tolerance(depth: np.ndarray, config: BackgroundConfig) -> np.ndarray:
+    """Largest difference from the background that is still noise.
+
+    Parameters
+    ----------
+    depth : (...) float, metres
+    config : BackgroundConfig
+
+    Returns
+    -------
+    (...) float32, metres: ``noise_sigmas * (a + b (z - z0)^2) + min_tolerance``
+    """
+    z = np.asarray(depth, dtype=np.float32)
+    sigma = config.sigma_a + config.sigma_b * (z - np.float32(config.sigma_z0)) ** 2
+    return (np.float32(config.noise_sigmas) * sigma + np.float32(config.min_tolerance)).astype(np.float32)
+
+
+@dataclass
+class BackgroundState:
+    """Per-pixel state of one camera's background model (all arrays (h, w) of the pixel grid).
+
+    Attributes
+    ----------
+    depth : float32, metres
+        The background depth (NaN where nothing was seen free yet).
+    known : bool
+        Learned: readings within the tolerance of ``depth`` are background.
+    evidence : int32
+        Frames seen free at ``depth`` (less the person penalty).
+    far_streak : int32
+        Consecutive frames read farther than ``depth``.
+    candidate : float32, metres
+        Depth of a static surface seen in front of the background (NaN: none).
+    candidate_evidence : int32
+        Frames ``candidate`` was seen with no person on it (less the penalty).
+    """
+
+    depth: np.ndarray
+    known: np.ndarray
+    evidence: np.ndarray
+    far_streak: np.ndarray
+    candidate: np.ndarray
+    candidate_evidence: np.ndarray
+
+    @classmethod
+    def empty(cls, shape: tuple[int, int]) -> "BackgroundState":
+        return cls(
+            depth=np.full(shape, np.nan, np.float32),
+            known=np.zeros(shape, bool),
+            evidence=np.zeros(shape, np.int32),
+            far_streak=np.zeros(shape, np.int32),
+            candidate=np.full(shape, np.nan, np.float32),
+            candidate_evidence=np.zeros(shape, np.int32),
+        )
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.depth.shape
+
+
+def foreground_mask(depth: np.ndarray, state: BackgroundState, config: BackgroundConfig) -> np.ndarray:
+    """Pixels that are in front of the background (or not learned yet).
+
+    Parameters
+    ----------
+    depth : (h, w) float, metres, 0 = no measurement
+        The frame on the model's pixel grid.
+    state : BackgroundState
+    config : BackgroundConfig
+
+    Returns
+    -------
+    (h, w) bool
+        Valid pixels that are unknown, or nearer than the background of
+        every known pixel of their 3x3 neighbourhood by more than the
+        tolerance, and have at least ``min_neighbours`` such neighbours.
+    """
+    check_shape("depth", depth, state.shape)
+    valid = np.isfinite(depth) & (depth > 0)
+    near = np.where(state.known, state.depth, np.inf).astype(np.float32)
+    near = ndimage.minimum_filter(near, size=3, mode="nearest")
+    fg = valid & (~state.known | (depth < near - depth_tolerance(depth, config)))
+    if config.min_neighbours > 0:
+        count = ndimage.correlate(fg.astype(np.uint8), np.ones((3, 3), np.uint8), mode="constant")
+        fg &= count > config.min_neighbours  # the count includes the pixel itself
+    return fg
+
+
+def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, config: BackgroundConfig,
+                 absorb_frames: int, first: bool = False) -> None:
+    """Learn one frame into the model, in place (the rules are in the module docstring).
+
+    Parameters
+    ----------
+    state : BackgroundState
+    depth : (h, w) float, metres, 0 = no measurement
+        The frame on the model's pixel grid.
+    person : (h, w) bool
+        Pixels on (or next to) a detected person: not learned, and they take
+        evidence back.
+    config : BackgroundConfig
+    absorb_frames : int
+        Frames of evidence after which a static surface in front of the
+        background becomes background.
+    first : bool
+        The model's first frame with ``config.first_frame``: every free pixel is learned at once.
+    """
+    check_shape("depth", depth, state.shape)
+    check_shape("person", person, state.shape)
+    s = state
+    valid = np.isfinite(depth) & (depth > 0)
+    free = valid & ~person
+    d = np.where(valid, depth, 0).astype(np.float32)
+    tol = depth_tolerance(d, config)
+    unset = free & np.isnan(s.depth)
+    seen = free & ~np.isnan(s.depth)
+    with np.errstate(invalid="ignore"):
+        far = seen & (d > s.depth + tol)
+        near = seen & (d < s.depth - tol)
+    same = seen & ~far & ~near
+
+    # under a person: nothing is learned, evidence is given back
+    pen = np.int32(config.person_penalty)
+    s.evidence[person] = np.maximum(s.evidence[person] - pen, 0)
+    s.candidate_evidence[person] = np.maximum(s.candidate_evidence[person] - pen, 0)
+    s.far_streak[person | ~valid] = 0
+
+    # first free sight of a pixel
+    s.depth[unset] = d[unset]
+    s.evidence[unset] = 1
+
+    # the same surface again: refine it
+    w = 1.0 / np.minimum(s.evidence[same] + 1, MEAN_WINDOW).astype(np.float32)
+    s.depth[same] += (d[same] - s.depth[same]) * w
+    s.evidence[same] += 1
+    s.far_streak[same] = 0
+    s.candidate_evidence[same] = 0
+
+    # farther than the background: what was in front has gone, once confirmed
+    s.far_streak[far] += 1
+    s.candidate_evidence[far] = 0
+    moved = far & (s.far_streak >= config.far_confirm_frames)
+    s.depth[moved] = d[moved]
+    s.evidence[moved] = np.where(s.known[moved], np.maximum(s.evidence[moved], 1), 1)
+    s.far_streak[moved] = 0
+
+    # nearer than the background: a candidate static surface, absorbed after enough evidence
+    s.far_streak[near] = 0
+    with np.errstate(invalid="ignore"):
+        same_cand = near & (np.abs(d - s.candidate) <= tol)
+    fresh = near & ~same_cand
+    s.candidate[fresh] = d[fresh]
+    s.candidate_evidence[fresh] = 1
+    wc = 1.0 / np.minimum(s.candidate_evidence[same_cand] + 1, MEAN_WINDOW).astype(np.float32)
+    s.candidate[same_cand] += (d[same_cand] - s.candidate[same_cand]) * wc
+    s.candidate_evidence[same_cand] += 1
+    absorbed = near & (s.candidate_evidence >= absorb_frames)
+    s.depth[absorbed] = s.candidate[absorbed]
+    s.evidence[absorbed] = np.maximum(s.evidence[absorbed], config.learn_frames)
+    s.candidate[absorbed] = np.nan
+    s.candidate_evidence[absorbed] = 0
+
+    s.known |= s.evidence >= config.learn_frames
+    if first:
+        s.known |= free
+
+
+def person_grid(pixels: list[np.ndarray], stride: int, shape: tuple[int, int], margin: int) -> np.ndarray:
+    """Cells of the pixel grid covered by detected people.
+
+    Parameters
+    ----------
+    pixels : list of (k, 2) int, (row, col) in the full-resolution image
+        The pixels of each detection (multiples of ``stride``).
+    stride : int
+    shape : (h, w) of the pixel grid
+    margin : int
+        Cells of dilation around them.
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    out = np.zeros(shape, bool)
+    for px in pixels:
+        px = np.asarray(px)
+        check_shape("pixels", px, (None, 2))
+        if len(px):
+            out[px[:, 0] // stride, px[:, 1] // stride] = True
+    if margin > 0 and out.any():
+        out = ndimage.binary_dilation(out, np.ones((3, 3), bool), iterations=margin)
+    return out
+
+
+def tracked_masks(depth: np.ndarray, background: np.ndarray, positions: np.ndarray, intr: Intrinsics,
+                  world_from_camera: np.ndarray, stride: int, radius: float, z_range: tuple[float, float]):
+    """Pixels on tracked people: where the reading, and where the background, lies in a person's cylinder.
+
+    Parameters
+    ----------
+    depth, background : (h, w) float, metres (0 or NaN: none), on the pixel grid
+        This frame and the model's background depth.
+    positions : (k, 2) float, metres, world floor positions of the tracked people
+    intr : Intrinsics of the full-resolution image
+    world_from_camera : (4, 4) float64
+    stride : int, the grid's pixel stride
+    radius : float, metres, radius of each person's upright cylinder
+    z_range : (low, high) float, metres above the floor, the cylinder's extent
+
+    Returns
+    -------
+    reading_inside : (h, w) bool
+        The pixel's reading is a point inside a cylinder (keep it from learning).
+    background_inside : (h, w) bool
+        The pixel's background is a point inside a cylinder: it was learned
+        from a person (a camera that missed them in its first frame) and must
+        be forgotten.
+    """
+    check_shape("depth", depth, background.shape)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    check_shape("positions", positions, (None, 2))
+    shape = depth.shape
+    inside = np.zeros(shape, bool), np.zeros(shape, bool)
+    if not len(positions):
+        return inside
+    camera_from_world = np.linalg.inv(world_from_camera)
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (0, 1)], dtype=np.float64)
+    for xy in positions:
+        corners = np.column_stack([xy[0] + signs[:, 0] * radius, xy[1] + signs[:, 1] * radius,
+                                   np.where(signs[:, 2] > 0, z_range[1], z_range[0])])
+        cam = transform_points(camera_from_world, corners)
+        if np.all(cam[:, 2] <= 0.05):
+            continue
+        if np.any(cam[:, 2] <= 0.05):  # the camera is inside the box: search the whole image
+            r0, r1, c0, c1 = 0, shape[0], 0, shape[1]
+        else:
+            u = intr.fx * cam[:, 0] / cam[:, 2] + intr.cx
+            v = intr.fy * cam[:, 1] / cam[:, 2] + intr.cy
+            c0, c1 = max(0, int(np.floor(u.min() / stride))), min(shape[1], int(np.ceil(u.max() / stride)) + 1)
+            r0, r1 = max(0, int(np.floor(v.min() / stride))), min(shape[0], int(np.ceil(v.max() / stride)) + 1)
+        if r0 >= r1 or c0 >= c1:
+            continue
+        rr, cc = np.mgrid[r0:r1, c0:c1]
+        rr, cc = rr.ravel(), cc.ravel()
+        rays = np.stack([(cc * stride - intr.cx) / intr.fx, (rr * stride - intr.cy) / intr.fy, np.ones(len(rr))], 1)
+        for img, out in zip((depth, background), inside, strict=True):
+            z = img[rr, cc].astype(np.float64)
+            ok = np.isfinite(z) & (z > 0)
+            pts = transform_points(world_from_camera, rays[ok] * z[ok, None])
+            hit = (np.linalg.norm(pts[:, :2] - xy, axis=1) < radius) & (pts[:, 2] > z_range[0]) \
+                & (pts[:, 2] < z_range[1])
+            out[rr[ok][hit], cc[ok][hit]] = True
+    return inside
+
+
+def forget(state: BackgroundState, mask: np.ndarray) -> None:
+    """Make pixels unknown again (their background was learned from a person), in place."""
+    check_shape("mask", mask, state.shape)
+    state.depth[mask] = np.nan
+    state.known[mask] = False
+    state.evidence[mask] = 0
+    state.far_streak[mask] = 0
+    state.candidate[mask] = np.nan
+    state.candidate_evidence[mask] = 0
+
+
+def grid_shape(image_shape: tuple[int, int], stride: int) -> tuple[int, int]:
+    """(h, w) of the pixel grid of every ``stride``-th pixel of an image of ``image_shape``."""
+    return (-(-image_shape[0] // stride), -(-image_shape[1] // stride))
+
+
+class BackgroundModel:
+    """One fixed camera's background.
+
+    Parameters
+    ----------
+    image_shape : (height, width) of the camera's depth images
+    stride : int
+        The cloud's pixel stride: the model works on every ``stride``-th pixel.
+    config : BackgroundConfig
+    fps : float, frames per second
+        Turns ``absorb_s`` into frames.
+    state : BackgroundState, optional
+        A learned state to start from.
+
+    Attributes
+    ----------
+    frames : int
+        Frames learned so far (including those of a loaded state).
+    """
+
+    def __init__(self, image_shape: tuple[int, int], stride: int, config: BackgroundConfig, fps: float,
+                 state: BackgroundState | None = None, frames: int = 0):
+        self.image_shape = tuple(int(v) for v in image_shape)
+        self.stride = int(stride)
+        self.config = config
+        self.absorb_frames = max(1, int(round(config.absorb_s * fps)))
+        shape = grid_shape(self.image_shape, self.stride)
+        if state is not None and state.shape != shape:
+            raise DataError(f"background state is {state.shape[1]}x{state.shape[0]}; expected {shape[1]}x{shape[0]} "
+                            f"for {self.image_shape[1]}x{self.image_shape[0]} images at pixel stride {self.stride}")
+        self.state = state if state is not None else BackgroundState.empty(shape)
+        self.frames = int(frames)
+        self._tracked: np.ndarray | None = None
+
+    def grid(self, depth: np.ndarray) -> np.ndarray:
+        """(h, w) view of a full-resolution depth image on the model's pixel grid."""
+        check_shape("depth", depth, self.image_shape)
+        return depth[:: self.stride, :: self.stride]
+
+    def track_people(self, depth: np.ndarray, positions: np.ndarray, seen: np.ndarray, intr: Intrinsics,
+                     world_from_camera: np.ndarray) -> None:
+        """Take this frame's tracked people into account before :meth:`foreground` and :meth:`update`.
+
+        Pixels whose reading lies in a tracked person's cylinder
+        (``track_radius``, from ``track_bottom`` up to ``track_top``) are kept
+        from learning in :meth:`update`; pixels whose background lies in the
+        cylinder of a person seen in the last frame (``seen``) are forgotten.
+
+        Parameters
+        ----------
+        depth : (H, W) float32, metres, the full-resolution frame
+        positions : (k, 2) float, metres, floor positions of the tracked people
+        seen : (k,) bool, those seen in the last frame
+        intr : Intrinsics
+        world_from_camera : (4, 4) float64, the camera's floor-corrected pose
+        """
+        c = self.config
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        seen = np.asarray(seen, dtype=bool).reshape(-1)
+        check_shape("seen", seen, (len(positions),))
+        grid = self.grid(depth)
+        args = (intr, world_from_camera, self.stride, c.track_radius, (c.track_bottom, c.track_top))
+        if seen.any():
+            _, learned_from_person = tracked_masks(grid, self.state.depth, positions[seen], *args)
+            forget(self.state, learned_from_person & self.state.known)
+        reading, _ = tracked_masks(grid, self.state.depth, positions, *args)
+        self._tracked = reading
+
+    def foreground(self, depth: np.ndarray) -> np.ndarray:
+        """(h, w) bool on the pixel grid: see :func:`foreground_mask`; ``depth`` is full resolution."""
+        return foreground_mask(self.grid(depth), self.state, self.config)
+
+    def update(self, depth: np.ndarray, person_pixels: list[np.ndarray]) -> None:
+        """Learn a full-resolution frame, with the pixels of the people detected in it."""
+        person = person_grid(person_pixels, self.stride, self.state.shape, self.config.person_margin_px)
+        if self._tracked is not None:
+            person |= self._tracked
+            self._tracked = None
+        first = self.config.first_frame and self.frames == 0
+        update_state(self.state, self.grid(depth), person, self.config, self.absorb_frames, first)
+        self.frames += 1
+
+    @property
+    def known_fraction(self) -> float:
+        """Fraction of the pixel grid learned."""
+        return float(self.state.known.mean())
+
+
+_ARRAYS = [f.name for f in fields(BackgroundState)]
+
+
+def save_models(path: str | Path, models: dict[str, BackgroundModel]) -> Path:
+    """Write the background models of a rig's cameras to one ``.npz`` file, atomically.
+
+    Parameters
+    ----------
+    path : path of the file
+    models : dict of camera name to BackgroundModel
+    """
+    meta = {"format": FORMAT, "cameras": {n: {"image_shape": list(m.image_shape), "stride": m.stride,
+                                                "frames": m.frames} for n, m in models.items()}}
+    arrays = {"meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)}
+    for name, m in models.items():
+        for key in _ARRAYS:
+            arrays[f"{name}/{key}"] = getattr(m.state, key)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: int, config: BackgroundConfig,
+                fps: float) -> dict[str, BackgroundModel]:
+    """Read the background models saved by :func:`save_models`.
+
+    Parameters
+    ----------
+    path : path of the file
+    cameras : dict of camera name to (height, width) of its images
+        Every one must be in the file, with the same image size.
+    stride : int, the cloud's pixel stride (must be the file's)
+    config : BackgroundConfig
+    fps : float
+
+    Returns
+    -------
+    dict of camera name to BackgroundModel
+
+    Raises
+    ------
+    DataError
+        The file is missing or not a background file, or does not fit the rig or the stride.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: background file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+        meta = json.loads(bytes(data["meta"]).decode())
+    except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a background file ({FORMAT}): {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise DataError(bad_value(str(path), "format", meta.get("format"), f"'{FORMAT}'"))
+    out = {}
+    for name, shape in cameras.items():
+        info = meta["cameras"].get(name)
+        if info is None:
+            raise DataError(bad_value(str(path), "cameras", sorted(meta["cameras"]), f"a background for camera '{name}'"))
+        if tuple(info["image_shape"]) != tuple(shape):
+            raise DataError(bad_value(str(path), f"cameras.{name}.image_shape", info["image_shape"],
+                                      f"{list(shape)} as the rig says"))
+        if int(info["stride"]) != int(stride):
+            raise DataError(bad_value(str(path), f"cameras.{name}.stride", info["stride"],
+                                      f"{stride} (cloud.pixel_stride of this run)"))
+        try:
+            state = BackgroundState(**{k: data[f"{name}/{k}"] for k in _ARRAYS})
+        except KeyError as exc:
+            raise DataError(f"{path}: camera '{name}' has no array {exc}") from None
+        out[name] = BackgroundModel(shape, stride, config, fps, state, info.get("frames", 0))
+    return out
