@@ -147,7 +147,7 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
 
 
 def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, config: BackgroundConfig,
-                 absorb_frames: int, first: bool = False) -> None:
+                 absorb_frames: int, first: bool = False, hold: np.ndarray | None = None) -> None:
     """Learn one frame into the model, in place (the rules are in the module docstring).
 
     Parameters
@@ -164,11 +164,18 @@ def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, 
         background becomes background.
     first : bool
         The model's first frame with ``config.first_frame``: every free pixel is learned at once.
+    hold : (h, w) bool, optional
+        Pixels on a tracked person that was not detected here: not learned,
+        but no evidence is taken back (a static object the person walks past
+        keeps what it has).
     """
     check_shape("depth", depth, state.shape)
     check_shape("person", person, state.shape)
     s = state
     valid = np.isfinite(depth) & (depth > 0)
+    if hold is not None:
+        check_shape("hold", hold, state.shape)
+        valid &= ~(hold & ~person)
     free = valid & ~person
     d = np.where(valid, depth, 0).astype(np.float32)
     tol = depth_tolerance(d, config)
@@ -375,7 +382,10 @@ class BackgroundModel:
         Pixels whose reading lies in a tracked person's cylinder
         (``track_radius``, from ``track_bottom`` up to ``track_top``) are kept
         from learning in :meth:`update`; pixels whose background lies in the
-        cylinder of a person seen in the last frame (``seen``) are forgotten.
+        cylinder of a person seen in the last frame (``seen``) and was learned
+        from at most ``forget_evidence`` frames are forgotten (a camera that
+        missed the person in its first frame learned them; furniture the
+        person walks past has more evidence and is kept).
 
         Parameters
         ----------
@@ -393,7 +403,7 @@ class BackgroundModel:
         args = (intr, world_from_camera, self.stride, c.track_radius, (c.track_bottom, c.track_top))
         if seen.any():
             _, learned_from_person = tracked_masks(grid, self.state.depth, positions[seen], *args)
-            forget(self.state, learned_from_person & self.state.known)
+            forget(self.state, learned_from_person & self.state.known & (self.state.evidence <= c.forget_evidence))
         reading, _ = tracked_masks(grid, self.state.depth, positions, *args)
         self._tracked = reading
 
@@ -404,11 +414,9 @@ class BackgroundModel:
     def update(self, depth: np.ndarray, person_pixels: list[np.ndarray]) -> None:
         """Learn a full-resolution frame, with the pixels of the people detected in it."""
         person = person_grid(person_pixels, self.stride, self.state.shape, self.config.person_margin_px)
-        if self._tracked is not None:
-            person |= self._tracked
-            self._tracked = None
+        hold, self._tracked = self._tracked, None
         first = self.config.first_frame and self.frames == 0
-        update_state(self.state, self.grid(depth), person, self.config, self.absorb_frames, first)
+        update_state(self.state, self.grid(depth), person, self.config, self.absorb_frames, first, hold)
         self.frames += 1
 
     @property

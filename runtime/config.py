@@ -62,8 +62,11 @@ class BackgroundConfig:
         lo=0, hi=20,
     )
     track_radius: float = option(
-        0.4, "metres: pixels within this floor distance of a tracked person are not learned, and a background "
-        "learned there (a camera that missed the person in its first frame) is forgotten", lo=0.0, hi=2.0,
+        0.4, "metres: pixels within this floor distance of a tracked person are not learned", lo=0.0, hi=2.0,
+    )
+    forget_evidence: int = option(
+        3, "a background learned from at most this many frames that lies in a tracked person's cylinder is "
+        "forgotten (learned from a person the camera missed)", lo=0, hi=1000,
     )
     track_bottom: float = option(0.1, "metres: the tracked person's cylinder starts this high (the floor below is "
                                  "background)", lo=0.0, hi=1.0)
