@@ -1,12 +1,25 @@
-"""Benchmark of the runtime pipeline: per-stage ms and frames per second for 1, 2 and 4 cameras.
+"""Benchmark of the runtime pipeline end to end: per-stage ms and frames per second for 1, 2 and 4 cameras.
 
-A fixed recording is made from code (one mannequin turning and walking in a
-ring of four Kinect v1 cameras, 640x480, 2.5 m high, Kinect depth noise),
-written as ``depth-rig/1`` and read back. The classifier is
+Two scenes:
+
+- **furnished room** (the first line, what users see): the room of ``make demo``
+  (``configs/record/demo.toml``: walls, table, chair, plant, boxes, the coat
+  stand; one person walking, turning, moving the arms), rendered by
+  ``synth record`` with four cameras (the 1- and 2-camera runs use the first
+  cameras of the same scene) into ``data/bench/`` (kept: a later run reuses it);
+- **open scene** (second line): a mannequin turning and walking in a ring of
+  four cameras with a floor and nothing else (``support.mannequin``).
+
+Each camera count runs over the recording as ``runtime track`` does: a fresh
+tracker (the background model learns the room from the first frame), the PNG
+frames decoded ahead by the reader pool (:mod:`runtime.reader`), ``read`` being
+the time the pipeline waited for a decoded frame. ``--warmup`` passes go first,
+then ``--repeats`` timed passes; stage figures are medians over frames, fps is
+frames over the wall time of a whole pass (median of the passes), and
+``detect/cam`` is the median per-camera detection time (``Tracker.camera_times``)
+over the frames after the first ``--learned-after``. The classifier is
 ``models/forest.onnx`` when it exists, else the stand-in
-``support.mannequin.SilhouetteClassifier`` (printed in the header: its cost is
-not the forest's). Each camera count runs ``--warmup`` frames, then
-``--repeats`` passes over the recording; the figures are medians over frames.
+``support.mannequin.SilhouetteClassifier`` (printed in the header).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_runtime.py
 """
@@ -17,6 +30,7 @@ import argparse
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +40,7 @@ from depthskel.provenance import machine_line
 from depthskel.rig import Recording
 from runtime.classify import DEFAULT_MODEL, load_classifier
 from runtime.config import RuntimeConfig
+from runtime.reader import FrameReader
 from runtime.timing import StageTimes
 from runtime.tracker import Tracker
 
@@ -33,63 +48,101 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+FURNISHED = REPO / "configs" / "record" / "demo.toml"
 
 
-def make_recording(folder: Path, frames: int) -> Path:
-    """The fixed benchmark recording: 4 cameras, one person turning while walking."""
+def furnished_recording(folder: Path, frames: int) -> Path:
+    """The demo's furnished room seen by four cameras (rendered once, then reused)."""
+    from depthskel.config import load as load_config
+    from synth import record
+
+    cfg = load_config(record.RecordConfig, FURNISHED, {"cameras.count": 4, "frames": frames})
+    return record.main(cfg, folder, progress=False)
+
+
+def open_recording(folder: Path, frames: int) -> Path:
+    """The open scene: 4 cameras, one mannequin turning while walking, a floor and nothing else."""
     rig = ring_rig(4, radius=3.2)
     scenes = [Scene(people=[Mannequin(-0.5 + 1.0 * k / frames, 0.2 * np.sin(k / 5), -90 + 9.0 * k)])
               for k in range(frames)]
     return write_recording(folder, rig, scenes, noise=True, random_state=7)
 
 
-def run(rec: Recording, all_frames: list[dict], classifier, cameras: list[str], warmup: int,
-        repeats: int) -> StageTimes:
-    """Stage times of ``cameras``, on frames read once (``all_frames``: every camera of each frame)."""
-    cfg = load(RuntimeConfig, None, {"cameras": cameras})
-    frames = [{c: f[c] for c in cameras if c in f} for f in all_frames]
+def one_pass(rec: Recording, classifier, cfg: RuntimeConfig) -> tuple[Tracker, float]:
+    """A fresh tracker over the whole recording with the reader pool; (tracker, wall seconds)."""
     tracker = Tracker(rec.rig, classifier, cfg)
-    for i in range(warmup):
-        tracker.process(frames[i % len(frames)], i, i / rec.rig.fps)
-    timed = StageTimes()
-    for r in range(repeats):
-        tracker = Tracker(rec.rig, classifier, cfg)  # fresh tracks each pass: births are timed too
-        for i, depth in enumerate(frames):
+    start = time.perf_counter()
+    with FrameReader(rec, tracker.cameras, None, cfg.reader_threads) as reader:
+        frames = iter(reader)
+        for i in range(rec.n_frames):
+            with tracker.times("read"):
+                _, depth = next(frames)
             tracker.process(depth, i, i / rec.rig.fps)
+    return tracker, time.perf_counter() - start
+
+
+def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: int, learned_after: int,
+        background: bool = True) -> dict:
+    """Stage medians, per-camera detection and end-to-end fps of ``cameras`` over ``rec``."""
+    cfg = load(RuntimeConfig, None, {"cameras": cameras, "background.enabled": background})
+    for _ in range(warmup):
+        one_pass(rec, classifier, cfg)
+    timed, walls, detect = StageTimes(), [], []
+    for _ in range(repeats):
+        tracker, wall = one_pass(rec, classifier, cfg)
         timed.frames.extend(tracker.times.frames)
-    return timed
+        walls.append(wall)
+        per_frame = len(tracker.cameras)
+        detect.extend(ms for k, (_, _, ms) in enumerate(tracker.camera_times) if k // per_frame >= learned_after)
+    return {"times": timed, "fps": rec.n_frames / float(np.median(walls)),
+            "detect_per_camera": float(np.median(detect)) if detect else float("nan")}
+
+
+def line(name: str, n: int, result: dict) -> str:
+    times = result["times"]
+    med = times.median_ms()
+    total = float(np.median(times.total_ms()))
+    stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())
+    return (f"{name}, {n} camera(s): {stages}  | frame {total:.1f} ms (median); detect/cam {result['detect_per_camera']:.1f}"
+            f" ms; end to end {result['fps']:.1f} fps")
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--warmup", type=int, default=5)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=45, help="frames of each recording (the demo has 45)")
+    ap.add_argument("--warmup", type=int, default=1, help="untimed passes first")
+    ap.add_argument("--repeats", type=int, default=3, help="timed passes")
+    ap.add_argument("--learned-after", type=int, default=5, help="frames before detect/cam is measured")
+    ap.add_argument("--cameras", default="1,2,4", help="camera counts to run")
+    ap.add_argument("--work", default=str(REPO / "data" / "bench"), help="folder of the furnished recording")
+    ap.add_argument("--no-open", action="store_true", help="skip the open scene")
+    ap.add_argument("--no-background", action="store_true", help="also run the furnished room without the background")
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
     args = ap.parse_args(argv)
+    counts = [int(c) for c in args.cameras.split(",") if c]
     if Path(args.model).is_file():
         threads = load(RuntimeConfig, None).classify.threads
         classifier, kind = load_classifier(args.model, threads), f"forest {args.model} ({threads} onnxruntime threads)"
     else:
         classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
-    print(f"classifier: {kind}")
-    with tempfile.TemporaryDirectory() as tmp:
-        rec = Recording(make_recording(Path(tmp) / "rec", args.frames))
-        import time
-
-        t = time.perf_counter()
-        all_frames = [rec.frame(i) for i in range(rec.n_frames)]
-        read_ms = (time.perf_counter() - t) / rec.n_frames / len(rec.rig.cameras) * 1e3
-        print(f"recording: {rec.n_frames} frames x {len(rec.rig.cameras)} cameras 640x480; "
-              f"PNG read {read_ms:.1f} ms per camera-frame (not in the figures below)")
-        for n in (1, 2, 4):
-            times = run(rec, all_frames, classifier, rec.rig.names[:n], args.warmup, args.repeats)
-            med = times.median_ms()
-            total = float(np.median(times.total_ms()))
-            stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())
-            print(f"{n} camera(s): {stages}  | total {total:.1f} ms/frame = {1e3 / total:.1f} fps "
-                  f"(median of {len(times.frames)} frames)")
+    print(f"classifier: {kind}; {args.warmup} warm-up + {args.repeats} timed passes; PNG decoding included "
+          f"(reader pool of {load(RuntimeConfig, None).reader_threads} threads)")
+    rec = Recording(furnished_recording(Path(args.work) / f"furnished-{args.frames}", args.frames))
+    print(f"furnished room: {FURNISHED.relative_to(REPO)} with 4 cameras, {rec.n_frames} frames, "
+          f"640x480 Kinect v1 noise, in {rec.folder}")
+    for n in counts:
+        print(line("furnished", n, run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats,
+                                        args.learned_after)), flush=True)
+        if args.no_background:
+            print(line("furnished --no-background", n, run(rec, classifier, rec.rig.names[:n], args.warmup,
+                                                           args.repeats, args.learned_after, False)), flush=True)
+    if not args.no_open:
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = Recording(open_recording(Path(tmp) / "rec", args.frames))
+            for n in counts:
+                print(line("open scene", n, run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats,
+                                                 args.learned_after)), flush=True)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ def _track(args) -> int:
         "fuse.icp": True if args.icp else None,
         "frontalize.enabled": False if args.no_frontalize else None,
         "max_frames": args.max_frames,
+        "background.enabled": False if args.no_background else None,
+        "background.file": args.background,
     }
     if args.single_view:
         overrides["method"] = "single-detect"
@@ -96,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--icp", action="store_true", help="refine each camera's cloud with ICP before fusing")
     t.add_argument("--video", action="store_true", help="also write video.mp4")
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
+    t.add_argument("--no-background", action="store_true",
+                   help="no background model: every pixel goes to detection (fixed cameras learn their room by default)")
+    t.add_argument("--background", metavar="FILE",
+                   help="start from this saved background (background.npz written by an earlier run)")
     t.set_defaults(handler=_track)
 
     from runtime.evaluation.evaluate import METHOD_NAMES

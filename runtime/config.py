@@ -284,6 +284,10 @@ class RuntimeConfig:
         2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",
         lo=1, hi=64,
     )
+    reader_threads: int = option(
+        2, "threads that decode a recording's PNG frames ahead of the pipeline (0: read in the main thread)", lo=0,
+        hi=64,
+    )
     cloud: CloudConfig = option(CloudConfig(), "depth to point cloud")
     floor: FloorConfig = option(FloorConfig(), "floor plane")
     background: BackgroundConfig = option(BackgroundConfig(), "per-camera background model")

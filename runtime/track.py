@@ -13,6 +13,7 @@ from depthskel.rig import Recording
 from depthskel.skeletons import Frame, SkeletonWriter
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
+from runtime.reader import FrameReader
 from runtime.tracker import Tracker, check_method
 from runtime.video import PANEL_WIDTH, VideoWriter, compose
 
@@ -21,6 +22,7 @@ log = logging.getLogger(__name__)
 SKELETONS = "skeletons.jsonl"
 CONFIG = "config.toml"
 VIDEO = "video.mp4"
+BACKGROUND = "background.npz"
 
 
 def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) -> dict:
@@ -39,7 +41,7 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
 
     Returns
     -------
-    dict with ``skeletons``, ``config``, ``video`` (paths or None), ``frames``,
+    dict with ``skeletons``, ``config``, ``video``, ``background`` (paths or None), ``frames``,
     ``persons`` (person-frames written) and ``times`` (StageTimes)
     """
     if not config.recording:
@@ -63,10 +65,12 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
         video = VideoWriter(out / VIDEO, rec.rig.fps, (ref.intrinsics.width + PANEL_WIDTH, ref.intrinsics.height))
     written = 0
     try:
-        with SkeletonWriter(out / SKELETONS) as writer, bar(n, "track", unit="frame") as progress:
+        with SkeletonWriter(out / SKELETONS) as writer, bar(n, "track", unit="frame") as progress, \
+                FrameReader(rec, tracker.cameras, n, config.reader_threads) as reader:
+            frames = iter(reader)
             for i in range(n):
-                with tracker.times("read"):
-                    depth = rec.frame(i, tracker.cameras)
+                with tracker.times("read"):  # waiting for the reader pool: PNGs are decoded ahead
+                    _, depth = next(frames)
                 persons = tracker.process(depth, i, i / rec.rig.fps)
                 if video is not None:
                     with tracker.times("video"):
@@ -81,12 +85,14 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None) ->
         raise
     if video is not None:
         video.close()
+    background = tracker.save_background(out / BACKGROUND)  # `--background` of a later run starts from it
     cfg_path = save(config, out / CONFIG)
     summary(f"runtime track: {n} frames, {written} person-frames -> {out / SKELETONS}; {tracker.times.summary()}")
     return {
         "skeletons": out / SKELETONS,
         "config": Path(cfg_path),
         "video": out / VIDEO if video is not None else None,
+        "background": background,
         "frames": n,
         "persons": written,
         "times": tracker.times,

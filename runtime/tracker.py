@@ -11,6 +11,7 @@ after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +49,9 @@ from runtime.timing import StageTimes
 from runtime.virtual import VirtualView, render_virtual
 
 log = logging.getLogger(__name__)
+
+CAMERA_TIMES_KEPT = 10_000
+"""Camera-frames whose per-camera stage times :attr:`Tracker.camera_times` keeps (a bounded log for benchmarks)."""
 
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
@@ -229,6 +233,8 @@ class Tracker:
         self._last_time: float | None = None
         self.last_views: list[ViewResult] = []
         self.background = self._background_models()
+        self.camera_times: deque = deque(maxlen=CAMERA_TIMES_KEPT)
+        """(camera, cloud ms, detect ms) of the latest camera-frames (the per-camera stage's own times)."""
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
@@ -325,6 +331,7 @@ class Tracker:
         else:
             results = [self._camera_stages(n, depth_by_camera[n], people) for n in names]
         wall = (perf_counter() - start) * 1e3
+        self.camera_times.extend((n, r[2], r[3]) for n, r in zip(names, results))
         cloud_ms = sum(r[2] for r in results)
         busy = cloud_ms + sum(r[3] for r in results)
         share = cloud_ms / busy if busy > 0 else 0.0

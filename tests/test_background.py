@@ -24,6 +24,7 @@ from runtime.background import (
     save_models,
     tracked_masks,
     update_state,
+    world_rays,
 )
 from runtime.config import BackgroundConfig, RuntimeConfig
 from runtime.tracker import Tracker
@@ -125,8 +126,8 @@ def test_tracked_masks_find_the_cylinder():
     depth, labels = render(people, cam)
     empty, _ = render(Scene(), cam)
     grid, bg = depth[::STRIDE, ::STRIDE], empty[::STRIDE, ::STRIDE]
-    reading, background = tracked_masks(grid, bg, np.array([[0.0, 0.0]]), cam.intrinsics, cam.world_from_camera,
-                                        STRIDE, 0.4, (0.1, 2.3))
+    rays, origin = world_rays(cam.intrinsics, cam.world_from_camera, STRIDE), cam.world_from_camera[:3, 3]
+    reading, background = tracked_masks(grid, bg, np.array([[0.0, 0.0]]), [True], rays, origin, 0.4, (0.1, 2.3))
     body = labels[::STRIDE, ::STRIDE] > 0
     rows, cols = np.nonzero(body)
     pts = transform_points(cam.world_from_camera,
@@ -136,9 +137,10 @@ def test_tracked_masks_find_the_cylinder():
     assert np.array_equal(reading[rows, cols], truth)
     assert not reading[~body].any()  # the floor around it is not
     assert not background.any()  # the empty room's floor is no person
-    _, person_bg = tracked_masks(grid, grid, np.array([[0.0, 0.0]]), cam.intrinsics, cam.world_from_camera,
-                                 STRIDE, 0.4, (0.1, 2.3))
+    _, person_bg = tracked_masks(grid, grid, np.array([[0.0, 0.0]]), [True], rays, origin, 0.4, (0.1, 2.3))
     assert np.array_equal(person_bg[rows, cols], truth)  # a background learned from the person is found
+    _, not_seen = tracked_masks(grid, grid, np.array([[0.0, 0.0]]), [False], rays, origin, 0.4, (0.1, 2.3))
+    assert not not_seen.any()  # only people seen last frame make the model forget
 
 
 def test_save_and_load_round_trip(tmp_path):

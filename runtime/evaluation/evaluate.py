@@ -48,6 +48,7 @@ from depthskel.rig import Recording
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
 from runtime.evaluation import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
+from runtime.reader import FrameReader
 from runtime.config import RuntimeConfig
 from runtime.evaluation.report import write_report, write_summary
 from runtime.evaluation.scoring import ScoreConfig, score, score_files, yaw_rig
@@ -145,16 +146,17 @@ def run_methods(rec: Recording, trackers: dict, n_frames: int, desc: str = "eval
     -------
     frames : dict of method name to list of Frame (one per recording frame)
     seconds : dict of method name to (n_frames,) float64, wall seconds of each frame's processing
-    read_s : float, wall seconds spent reading PNGs (shared, not in any method's time)
+    read_s : float, wall seconds spent waiting for decoded frames (shared, not in any method's time)
     """
     cameras = sorted({c for t in trackers.values() for c in t.cameras})
     frames = {m: [] for m in trackers}
     seconds = {m: np.zeros(n_frames) for m in trackers}
     read_s = 0.0
-    with bar(n_frames, desc, unit="frame", disable=not progress) as pbar:
+    with bar(n_frames, desc, unit="frame", disable=not progress) as pbar, FrameReader(rec, cameras, n_frames) as reader:
+        frames_in = iter(reader)
         for i in range(n_frames):
             start = time.perf_counter()
-            depth = rec.frame(i, cameras)
+            _, depth = next(frames_in)  # decoded ahead by the reader pool
             read_s += time.perf_counter() - start
             t = i / rec.rig.fps
             for m, tracker in trackers.items():
