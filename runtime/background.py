@@ -43,7 +43,6 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from depthskel.camera import Intrinsics
 from depthskel.errors import DataError, bad_value, check_shape
@@ -201,46 +200,49 @@ def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, 
         near = seen & (d < s.depth - tol)
     same = seen & ~far & ~near
 
+    # Masked full-array writes (np.copyto with where) rather than boolean indexing: most masks cover most of the
+    # grid, and gathering and scattering them cost 3-4 times more on the 160 x 214 grid.
+    put = np.copyto
     # under a person: nothing is learned, evidence is given back
     pen = np.int32(config.person_penalty)
-    s.evidence[person] = np.maximum(s.evidence[person] - pen, 0)
-    s.candidate_evidence[person] = np.maximum(s.candidate_evidence[person] - pen, 0)
-    s.far_streak[person | ~valid] = 0
+    put(s.evidence, np.maximum(s.evidence - pen, 0), where=person)
+    put(s.candidate_evidence, np.maximum(s.candidate_evidence - pen, 0), where=person)
+    put(s.far_streak, 0, where=person | ~valid)
 
     # first free sight of a pixel
-    s.depth[unset] = d[unset]
-    s.evidence[unset] = 1
+    put(s.depth, d, where=unset)
+    put(s.evidence, 1, where=unset)
 
-    # the same surface again: refine it
-    w = 1.0 / np.minimum(s.evidence[same] + 1, MEAN_WINDOW).astype(np.float32)
-    s.depth[same] += (d[same] - s.depth[same]) * w
-    s.evidence[same] += 1
-    s.far_streak[same] = 0
-    s.candidate_evidence[same] = 0
+    # the same surface again: refine it (running mean)
+    w = 1.0 / np.minimum(s.evidence + 1, MEAN_WINDOW).astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        put(s.depth, s.depth + (d - s.depth) * w, where=same)
+    s.evidence += same
+    put(s.far_streak, 0, where=same)
+    put(s.candidate_evidence, 0, where=same | far)
 
     # farther than the background: what was in front has gone, once confirmed
-    s.far_streak[far] += 1
-    s.candidate_evidence[far] = 0
+    s.far_streak += far
     moved = far & (s.far_streak >= config.far_confirm_frames)
-    s.depth[moved] = d[moved]
-    s.evidence[moved] = np.where(s.known[moved], np.maximum(s.evidence[moved], 1), 1)
-    s.far_streak[moved] = 0
+    put(s.depth, d, where=moved)
+    put(s.evidence, np.where(s.known, np.maximum(s.evidence, 1), 1), where=moved)
+    put(s.far_streak, 0, where=moved)
 
     # nearer than the background: a candidate static surface, absorbed after enough evidence
-    s.far_streak[near] = 0
+    put(s.far_streak, 0, where=near)
     with np.errstate(invalid="ignore"):
         same_cand = near & (np.abs(d - s.candidate) <= tol)
-    fresh = near & ~same_cand
-    s.candidate[fresh] = d[fresh]
-    s.candidate_evidence[fresh] = 1
-    wc = 1.0 / np.minimum(s.candidate_evidence[same_cand] + 1, MEAN_WINDOW).astype(np.float32)
-    s.candidate[same_cand] += (d[same_cand] - s.candidate[same_cand]) * wc
-    s.candidate_evidence[same_cand] += 1
+        fresh = near & ~same_cand
+        put(s.candidate, d, where=fresh)
+        put(s.candidate_evidence, 1, where=fresh)
+        wc = 1.0 / np.minimum(s.candidate_evidence + 1, MEAN_WINDOW).astype(np.float32)
+        put(s.candidate, s.candidate + (d - s.candidate) * wc, where=same_cand)
+    s.candidate_evidence += same_cand
     absorbed = near & (s.candidate_evidence >= absorb_frames)
-    s.depth[absorbed] = s.candidate[absorbed]
-    s.evidence[absorbed] = np.maximum(s.evidence[absorbed], config.learn_frames)
-    s.candidate[absorbed] = np.nan
-    s.candidate_evidence[absorbed] = 0
+    put(s.depth, s.candidate, where=absorbed)
+    put(s.evidence, np.maximum(s.evidence, config.learn_frames), where=absorbed)
+    put(s.candidate, np.nan, where=absorbed)
+    put(s.candidate_evidence, 0, where=absorbed)
 
     s.known |= s.evidence >= config.learn_frames
     if first:
@@ -269,8 +271,8 @@ def person_grid(pixels: list[np.ndarray], stride: int, shape: tuple[int, int], m
         check_shape("pixels", px, (None, 2))
         if len(px):
             out[px[:, 0] // stride, px[:, 1] // stride] = True
-    if margin > 0 and out.any():
-        out = ndimage.binary_dilation(out, np.ones((3, 3), bool), iterations=margin)
+    for _ in range(margin if out.any() else 0):
+        out = _window3(out, np.logical_or, False)
     return out
 
 
@@ -321,27 +323,63 @@ def tracked_masks(depth: np.ndarray, background: np.ndarray, positions: np.ndarr
     if not len(positions):
         return reading_inside, background_inside
     origin = np.asarray(origin, dtype=np.float32)
-    # the pixels whose ray passes within the radius of a person's axis (on the floor plane)
-    d = rays[..., :2]
-    rel = positions[:, None, None, :].astype(np.float32) - origin[:2]  # (k, 1, 1, 2)
-    dd = np.maximum(np.einsum("hwi,hwi->hw", d, d), 1e-12)
     for k in range(len(positions)):
-        t = (rel[k, 0, 0, 0] * d[..., 0] + rel[k, 0, 0, 1] * d[..., 1]) / dd  # depth of the nearest approach
-        miss2 = (rel[k, 0, 0, 0] - t * d[..., 0]) ** 2 + (rel[k, 0, 0, 1] - t * d[..., 1]) ** 2
-        rr, cc = np.nonzero(miss2 < radius * radius)
-        if not len(rr):
+        block = _cylinder_block(rays, origin, positions[k], radius, z_range)
+        if block is None:
             continue
-        ray = rays[rr, cc]
+        (r0, r1), (c0, c1) = block
+        ray = rays[r0:r1, c0:c1]
         for img, out, use in ((depth, reading_inside, True), (background, background_inside, bool(seen[k]))):
             if not use:
                 continue
-            z = img[rr, cc]
-            ok = np.isfinite(z) & (z > 0)
-            pts = origin + ray[ok] * z[ok, None]
-            hit = (np.hypot(pts[:, 0] - positions[k, 0], pts[:, 1] - positions[k, 1]) < radius) \
-                & (pts[:, 2] > z_range[0]) & (pts[:, 2] < z_range[1])
-            out[rr[ok][hit], cc[ok][hit]] = True
+            z = img[r0:r1, c0:c1]
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(z) & (z > 0)
+            pts = origin + ray * np.where(ok, z, 0)[..., None]
+            hit = ok & ((pts[..., 0] - positions[k, 0]) ** 2 + (pts[..., 1] - positions[k, 1]) ** 2 < radius * radius)
+            hit &= (pts[..., 2] > z_range[0]) & (pts[..., 2] < z_range[1])
+            out[r0:r1, c0:c1] |= hit
     return reading_inside, background_inside
+
+
+def _cylinder_block(rays, origin, xy, radius, z_range):
+    """((r0, r1), (c0, c1)) of the grid that can see an upright cylinder, or None.
+
+    Columns: those whose rays in the top, middle or bottom row pass within
+    ``radius`` of the cylinder's axis on the floor plane (for a camera with
+    little roll a column's rays lie near one vertical plane). Rows: those
+    whose ray in the block's middle column is between the cylinder's bottom
+    and top somewhere within the radius of the axis. Both get a cell of
+    margin; the block only limits where :func:`tracked_masks` tests points.
+    """
+    h, w = rays.shape[:2]
+    rel = (np.asarray(xy, dtype=np.float32) - origin[:2]).astype(np.float32)
+
+    def near_axis(r):  # (n, 3) rays: passes within the radius of the axis (floor plane), in front of the camera
+        d = r[:, :2]
+        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-12)
+        t = (d @ rel) / dd
+        miss = rel[None] - t[:, None] * d
+        return (t > 0) & (np.einsum("ij,ij->i", miss, miss) < radius * radius)
+
+    # every column whose rays (in any row) pass near the axis: test the top, middle and bottom rows
+    col_ok = near_axis(rays[0]) | near_axis(rays[h // 2]) | near_axis(rays[h - 1])
+    if not col_ok.any():
+        return None
+    c = np.nonzero(col_ok)[0]
+    c0, c1 = int(c[0]), int(c[-1]) + 1
+    # rows: those whose rays, at the distance of the axis, are between the cylinder's bottom and top
+    mid = rays[:, (c0 + c1) // 2]
+    dist = np.hypot(rel[0], rel[1])
+    horiz = np.maximum(np.hypot(mid[:, 0], mid[:, 1]), 1e-6)
+    z_near = origin[2] + mid[:, 2] * np.maximum(dist - radius, 0.05) / horiz
+    z_far = origin[2] + mid[:, 2] * (dist + radius) / horiz
+    lo, hi = np.minimum(z_near, z_far), np.maximum(z_near, z_far)
+    row_ok = (hi > z_range[0]) & (lo < z_range[1])
+    if not row_ok.any():
+        return None
+    r = np.nonzero(row_ok)[0]
+    return (max(0, int(r[0]) - 1), min(h, int(r[-1]) + 2)), (max(0, c0 - 1), min(w, c1 + 1))
 
 
 def forget(state: BackgroundState, mask: np.ndarray) -> None:

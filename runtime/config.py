@@ -115,7 +115,32 @@ class DetectConfig:
     head_cell: float = option(0.05, "metres: cell of the height map searched for heads", lo=0.01, hi=0.2)
     head_separation: float = option(0.3, "metres: least distance between two heads on the floor plane", lo=0.1, hi=1.5)
     head_drop: float = option(0.45, "metres: a head is at most this far below the cluster's top", lo=0.05, hi=2.0)
+    min_head_support: int = option(
+        12, "fewest voxels in the 12 cm x 25 cm cylinder under a height-map peak for it to be a head", lo=1
+    )
+    min_head_cap_width: float = option(
+        0.12, "metres: least horizontal extent of that cylinder's voxels for a peak to be a head (a raised forearm "
+        "and hand is 7-10 cm across, a head 16-22 cm)", lo=0.0, hi=1.0,
+    )
     reject_objects: bool = option(True, "reject person-sized objects by the shape of the cluster")
+    head_slice: list[float] = option(
+        [0.0, 0.22], "metres below the head's top: the slice measured as the head", lo=0.0, hi=1.0, length=2
+    )
+    shoulder_slice: list[float] = option(
+        [0.28, 0.45], "metres below the head's top: the slice measured as the shoulders", lo=0.0, hi=1.5, length=2
+    )
+    torso_band: list[float] = option(
+        [0.5, 0.75], "fractions of the head's height between which slices are torso slices (width, flatness)",
+        lo=0.0, hi=1.0, length=2,
+    )
+    feet_height: float = option(
+        0.3, "metres: top of the feet (ankles reach ~0.27 m): the stem search starts here, and points below it "
+        "carry no floating cluster (feet below a long coat or a skirt)", lo=0.0, hi=1.0,
+    )
+    stem_top: float = option(
+        0.45, "fraction of the head's height up to which stems and poles are searched (below the hips)",
+        lo=0.0, hi=1.0,
+    )
     head_width_range: list[float] = option(
         [0.08, 0.34], "metres: allowed horizontal extent of the top 22 cm of the head", lo=0.0, hi=2.0, length=2
     )
@@ -152,6 +177,10 @@ class DetectConfig:
             raise ConfigError(bad_value(where, "detect.min_height", self.min_height, f"< max_height ({self.max_height})"))
         if self.min_width >= self.max_width:
             raise ConfigError(bad_value(where, "detect.min_width", self.min_width, f"< max_width ({self.max_width})"))
+        for key in ("head_slice", "shoulder_slice", "torso_band"):
+            lo, hi = getattr(self, key)
+            if lo >= hi:
+                raise ConfigError(bad_value(where, f"detect.{key}", [lo, hi], "[low, high] with low < high"))
 
 
 @dataclass

@@ -12,7 +12,8 @@ The shape test measures the cluster in horizontal slices, in the frame of its
 principal horizontal axes: a person has a head clearly narrower than the
 shoulders below it, a torso no thinner than a pole, a width that varies along
 the height, and slices that are curved rather than straight (flat faces are
-boxes and walls). Every threshold is a field of :class:`DetectConfig`.
+boxes and walls). The thresholds users tune are fields of :class:`DetectConfig`; the
+module constants below are the fixed parts of the measures, each with where its value comes from.
 """
 
 from __future__ import annotations
@@ -27,29 +28,31 @@ from depthskel.errors import check_shape
 from runtime.cloud import CameraCloud, voxel_downsample
 from runtime.config import DetectConfig
 
-HEAD_SLICE = (0.0, 0.22)
-"""metres below the top: the slice measured as the head."""
-SHOULDER_SLICE = (0.28, 0.45)
-"""metres below the top: the slice measured as the shoulders."""
 PROFILE_STEP = 0.1
-"""metres: height of the slices of the width profile."""
+"""metres: height of the slices of the width profile (five 2 cm voxels: a 1.7 m person gives 11 slices, enough
+for the variation measure; thinner slices of a far person hold too few voxels)."""
 PROFILE_LIMITS = (0.3, 0.3)
-"""metres: the width profile runs from this high above the floor to this far below the top."""
-TORSO_BAND = (0.5, 0.75)
-"""Fractions of the top height between which slices are torso slices."""
+"""metres: the width profile runs from this high above the floor (above the feet and the floor spill of
+Kinect noise) to this far below the top (the head and shoulders are measured on their own slices)."""
 EXTENT_PERCENTILES = (2.0, 98.0)
-"""Extents are robust: between these percentiles of the coordinates."""
+"""Extents are robust: between these percentiles of the coordinates (one stray voxel of a 50-voxel slice,
+edge noise or a flying pixel, does not widen it)."""
 MIN_SLICE_POINTS = 8
-"""Fewest voxels of a slice that is measured at all."""
+"""Fewest voxels of a slice that is measured at all (a head 16 cm across at 4 m fills 8 voxels of 2 cm)."""
 HEAD_SUPPORT_RADIUS = 0.12
-"""metres: floor radius of the cylinder under a height-map peak counted as its head."""
+"""metres: floor radius of the cylinder under a height-map peak counted as its head (a head is 16-22 cm
+across, so a peak on its crown has it all within 12 cm)."""
 HEAD_SUPPORT_DEPTH = 0.25
-"""metres: depth of that cylinder below the peak."""
-MIN_HEAD_SUPPORT = 12
-"""Fewest voxels in that cylinder for a peak to be a head."""
-MIN_HEAD_CAP_WIDTH = 0.12
-"""metres: least horizontal extent of that cylinder's voxels for a peak to be a
-head; a raised forearm and hand (7-10 cm across) is narrower, a head (16-22 cm) wider."""
+"""metres: depth of that cylinder below the peak (a head is 22-25 cm from crown to chin)."""
+ABOVE_TALLEST = 0.3
+"""metres: points up to this far above ``max_height`` are kept for clustering (a raised hand above the
+tallest person's head still joins its body); higher ones are ceiling lamps and shelf tops."""
+MAX_FRAGMENT_FRACTION = 0.5
+"""A fragment with more voxels than this fraction of the person it touches is not a cut-off limb (an arm
+is about a tenth of a body's voxels) and is not attached."""
+MAX_HIDDEN_FRACTION = 0.5
+"""A floating cluster whose gap to what carries it is hidden (behind an occluder) on at least this fraction
+of the sampled lines of sight is a person behind something, not an object on a stand."""
 SUPPORT_RADIUS = 0.25
 """metres: floor radius of the column under a floating cluster searched for what carries it."""
 SUPPORT_RANGE_MARGIN = 0.25
@@ -58,13 +61,8 @@ cluster's median less this carry it (a pot, a stem, a pole); nearer points are a
 occluder hiding a person's legs."""
 MIN_SUPPORT_POINTS = 5
 """Fewest carrying points for a floating cluster to be an object on a stand."""
-FEET_HEIGHT = 0.3
-"""metres: carrying points must be higher than this: feet (with the ankles, up to ~0.27 m) below a
-long coat or a skirt carry nothing; a stem or a pole reaches higher."""
 STEM_SLICE = 0.06
-"""metres: height of the slices searched for a stem or a pole, from :data:`FEET_HEIGHT` up."""
-STEM_TOP = 0.45
-"""Fraction of the head's height up to which stems are searched (below the hips)."""
+"""metres: height of the slices searched for a stem or a pole, from ``DetectConfig.feet_height`` up."""
 MIN_STEM_POINTS = 3
 """Fewest voxels of a stem slice that is measured (a pole 4 cm across at 3 m gives 3-6)."""
 GAP_STEP = 0.03
@@ -142,8 +140,8 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     A cell of the height map (``config.head_cell``) is a head when it is the
     highest within ``config.head_separation``, no more than
     ``config.head_drop`` below the cluster's top, and carried by enough
-    voxels just below it (:data:`MIN_HEAD_SUPPORT`) spreading at least
-    :data:`MIN_HEAD_CAP_WIDTH` across (a raised hand is narrower).
+    voxels just below it (``config.min_head_support``) spreading at least
+    ``config.min_head_cap_width`` across (a raised hand is narrower).
 
     Parameters
     ----------
@@ -174,7 +172,7 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
         top = voxels[sel][np.argmax(voxels[sel, 2])]
         near = np.linalg.norm(voxels[:, :2] - top[:2], axis=1) < HEAD_SUPPORT_RADIUS
         near &= voxels[:, 2] > top[2] - HEAD_SUPPORT_DEPTH
-        ok = near.sum() >= MIN_HEAD_SUPPORT and _horizontal_extent(voxels[near]) >= MIN_HEAD_CAP_WIDTH
+        ok = near.sum() >= config.min_head_support and _horizontal_extent(voxels[near]) >= config.min_head_cap_width
         return top, ok
 
     for k in order:
@@ -253,7 +251,8 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     ----------
     voxels : (m, 3) float, metres, world frame, floor at z = 0
     config : DetectConfig
-        The head search settings and ``flat_tolerance``.
+        The head search settings, the slices (``head_slice``, ``shoulder_slice``,
+        ``torso_band``, ``feet_height``, ``stem_top``) and ``flat_tolerance``.
 
     Returns
     -------
@@ -263,7 +262,7 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
         ``shoulder_width`` (m, larger horizontal extent of the head and
         shoulder slices; NaN if a slice is too sparse),
         ``torso_min_width`` (m), ``leg_min_width`` (m, narrowest slice from
-        :data:`FEET_HEIGHT` to :data:`STEM_TOP` of the head's height: a
+        ``feet_height`` to ``stem_top`` of the head's height: a
         stem or a pole is narrower than a leg; NaN if none is measured),
         ``width_variation`` (std / mean of the
         extents of the slices of the width profile) and ``flat_fraction``
@@ -284,21 +283,23 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
         # the larger of the two horizontal extents (a side view shows the depth of the body)
         return np.fmax(_slice_extents(uw[:, 0], ids, n, min_points), _slice_extents(uw[:, 1], ids, n, min_points))
 
-    in_head = np.nonzero((below >= 0.0) & (below <= HEAD_SLICE[1]))[0]
+    in_head = np.nonzero((below >= config.head_slice[0]) & (below <= config.head_slice[1]))[0]
     head_ids = np.full(len(z), -1)
     head_ids[in_head[_connected_to(voxels[in_head, :2], head_pt[:2], HEAD_LINK_CELL)]] = 0
     head = both_axes(head_ids, 1)[0]
-    sh_ids = np.where((below >= SHOULDER_SLICE[0]) & (below < SHOULDER_SLICE[1]), 0, -1)
+    sh_ids = np.where((below >= config.shoulder_slice[0]) & (below < config.shoulder_slice[1]), 0, -1)
     shoulder = both_axes(sh_ids, 1)[0]
     n_prof = max(0, int(np.floor((top - PROFILE_LIMITS[1] - PROFILE_LIMITS[0]) / PROFILE_STEP)))
     profile = _slice_extents(uw[:, 0], np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64), n_prof)
     profile = profile[np.isfinite(profile)]
     variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
-    n_stem = max(0, int(np.floor((STEM_TOP * head_top - FEET_HEIGHT) / STEM_SLICE)))
-    stem = both_axes(np.floor((z - FEET_HEIGHT) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
+    feet = config.feet_height
+    n_stem = max(0, int(np.floor((config.stem_top * head_top - feet) / STEM_SLICE)))
+    stem = both_axes(np.floor((z - feet) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
     stem = stem[np.isfinite(stem)]
-    t0 = TORSO_BAND[0] * head_top
-    n_torso = max(1, int(np.floor((TORSO_BAND[1] - TORSO_BAND[0]) * head_top / PROFILE_STEP)))
+    band = config.torso_band
+    t0 = band[0] * head_top
+    n_torso = max(1, int(np.floor((band[1] - band[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
     torso = _slice_extents(uw[:, 0], tid, n_torso)
     flat = []
@@ -375,7 +376,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     list of Detection
     """
     pts = cloud.points_world
-    keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + 0.3))[0]
+    keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + ABOVE_TALLEST))[0]
     if len(keep) < config.min_cluster_points:
         return []
     above = pts[keep]
@@ -409,7 +410,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         chosen[sel_vox] = True
         inside = chosen[inverse]
         if config.reject_objects:
-            if stands_on_something(above, origin, inside, config.max_float):
+            if stands_on_something(above, origin, inside, config.max_float, config.feet_height):
                 continue  # floating on a pot, a stem or a pole: an object on a stand
         raw = keep[inside]
         out.append(
@@ -426,7 +427,8 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     return out
 
 
-def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float) -> bool:
+def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float,
+                        feet_height: float = DetectConfig.feet_height) -> bool:
     """Whether a cluster floats above the floor on something that carries it.
 
     A person's cluster reaches down to the feet unless something nearer the
@@ -434,7 +436,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     above the floor stands on something (a plant's crown on its stem and
     pot, a coat on its stand's pole) when there are points in the column
     below it (:data:`SUPPORT_RADIUS`), higher than the feet
-    (:data:`FEET_HEIGHT`), that are not part of it and not nearer to the
+    (``feet_height``), that are not part of it and not nearer to the
     camera than it (:data:`SUPPORT_RANGE_MARGIN`, on the floor
     plane), and the gap between them is seen, not hidden behind an occluder
     (fewer than half of the lines of sight to the gap, sampled every
@@ -451,6 +453,8 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     member : (n,) bool
         The cluster's points.
     max_float : float, metres
+    feet_height : float, metres
+        Carrying points must be higher (``DetectConfig.feet_height``).
 
     Returns
     -------
@@ -466,7 +470,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     ranges = np.linalg.norm(points[:, :2] - origin[:2], axis=1)
     low = member & (points[:, 2] < bottom + PROFILE_STEP)
     centre = points[low, :2].mean(axis=0)
-    carry = ~member & (points[:, 2] < bottom - HEAD_LINK_CELL) & (points[:, 2] > FEET_HEIGHT)
+    carry = ~member & (points[:, 2] < bottom - HEAD_LINK_CELL) & (points[:, 2] > feet_height)
     carry &= np.linalg.norm(points[:, :2] - centre, axis=1) < SUPPORT_RADIUS
     carry &= ranges > np.median(ranges[member]) - SUPPORT_RANGE_MARGIN
     if np.count_nonzero(carry) < MIN_SUPPORT_POINTS:
@@ -483,7 +487,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     hidden = 0
     for k, near in enumerate(tree.query_ball_point(gap_dirs / gap_dist[:, None], OCCLUDER_RADIUS / gap_dist)):
         hidden += bool(near) and bool(np.any(dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
-    return hidden < 0.5 * len(z)
+    return hidden < MAX_HIDDEN_FRACTION * len(z)
 
 
 def _attach_fragments(voxels, labels, people, distance):
@@ -506,7 +510,7 @@ def _attach_fragments(voxels, labels, people, distance):
         in_frag = labels[free] == lab
         votes = np.bincount(nearest[in_frag & close], minlength=len(people))
         k = int(np.argmax(votes))
-        if in_frag.sum() > 0.5 * len(out[k][0]):  # too big to be a cut-off limb
+        if in_frag.sum() > MAX_FRAGMENT_FRACTION * len(out[k][0]):  # too big to be a cut-off limb
             continue
         out[k][0] = np.concatenate([out[k][0], free[in_frag]])
     return [tuple(p) for p in out]

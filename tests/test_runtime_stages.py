@@ -322,7 +322,7 @@ def test_crown_on_a_seen_stem_stands_on_something_but_hidden_legs_do_not():
     occluder = _column(-0.7, 0.0, 0.03, 1.3, 0.3)
     pts = np.r_[crown, pot, stem, occluder]
     assert not stands_on_something(pts, camera, np.r_[member, np.zeros(len(occluder), bool)], 0.3)
-    # feet below a long coat (nothing above FEET_HEIGHT in the gap) carry nothing
+    # feet below a long coat (nothing above DetectConfig.feet_height in the gap) carry nothing
     feet = _column(0.0, 0.0, 0.03, 0.25, 0.15)
     assert not stands_on_something(np.r_[crown, feet], camera, np.r_[np.ones(len(crown), bool),
                                                                    np.zeros(len(feet), bool)], 0.3)
