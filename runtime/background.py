@@ -26,8 +26,9 @@ for people. The rules, per pixel, on each frame:
   sigma(z) = a + b (z - z0)^2 (Kinect v1 figures by default) plus
   ``min_tolerance``; a pixel is foreground only when it is nearer than the
   background of every known pixel of its 3x3 neighbourhood (depth edges of
-  furniture jitter by a pixel), and only with ``min_neighbours`` foreground
-  neighbours (isolated noise).
+  furniture jitter by a pixel; an unknown pixel, a hole when the room was
+  learned, is compared with its known neighbours only), and only with
+  ``min_neighbours`` foreground neighbours (isolated noise).
 
 The heart is two pure functions, :func:`foreground_mask` and
 :func:`update_state`, over the arrays of a :class:`BackgroundState`;
@@ -130,14 +131,17 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
     Returns
     -------
     (h, w) bool
-        Valid pixels that are unknown, or nearer than the background of
-        every known pixel of their 3x3 neighbourhood by more than the
-        tolerance, and have at least ``min_neighbours`` such neighbours.
+        Valid pixels nearer than the background of every known pixel of
+        their 3x3 neighbourhood by more than the tolerance (all pixels with
+        no known neighbour), with at least ``min_neighbours`` such neighbours.
     """
     check_shape("depth", depth, state.shape)
     valid = np.isfinite(depth) & (depth > 0)
     near = _window3(np.where(state.known, state.depth, np.inf).astype(np.float32), np.minimum, np.inf)
-    fg = valid & (~state.known | (depth < near - depth_tolerance(depth, config)))
+    # unknown pixels are compared with their known neighbours: a pixel that had no reading when the room was
+    # learned (a hole, a shadow) is background once it reads what is around it; one with no known neighbour
+    # (the inside of a region never seen free) is foreground
+    fg = valid & (depth < near - depth_tolerance(depth, config))
     if config.min_neighbours > 0:
         count = _window3(fg.astype(np.uint8), np.add, 0)
         fg &= count > config.min_neighbours  # the count includes the pixel itself
