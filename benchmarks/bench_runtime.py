@@ -16,8 +16,10 @@ frames decoded ahead by the reader pool (:mod:`runtime.reader`), ``read`` being
 the time the pipeline waited for a decoded frame. ``--warmup`` passes go first,
 then ``--repeats`` timed passes; stage figures are medians over frames, fps is
 frames over the wall time of a whole pass (median of the passes), and
-``detect/cam`` is the median per-camera detection time (``Tracker.camera_times``)
-over the frames after the first ``--learned-after``. The classifier is
+``detect/cam`` is the median per-camera detection time (``Tracker.camera_times``:
+wall, and CPU of the camera's thread) over the frames after the first
+``--learned-after``; "CPU of all threads" is the process's CPU time per frame
+(on a host shared with other jobs wall times grow, CPU times much less). The classifier is
 ``models/forest.onnx`` when it exists, else the stand-in
 ``support.mannequin.SilhouetteClassifier`` (printed in the header).
 
@@ -71,13 +73,14 @@ def open_recording(folder: Path, frames: int) -> Path:
 def one_pass(rec: Recording, classifier, cfg: RuntimeConfig) -> tuple[Tracker, float]:
     """A fresh tracker over the whole recording with the reader pool; (tracker, wall seconds)."""
     tracker = Tracker(rec.rig, classifier, cfg)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with FrameReader(rec, tracker.cameras, None, cfg.reader_threads) as reader:
         frames = iter(reader)
         for i in range(rec.n_frames):
             with tracker.times("read"):
                 _, depth = next(frames)
             tracker.process(depth, i, i / rec.rig.fps)
+    tracker.cpu_s = time.process_time() - cpu
     return tracker, time.perf_counter() - start
 
 
@@ -87,15 +90,20 @@ def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: in
     cfg = load(RuntimeConfig, None, {"cameras": cameras, "background.enabled": background})
     for _ in range(warmup):
         one_pass(rec, classifier, cfg)
-    timed, walls, detect = StageTimes(), [], []
+    timed, walls, cpus, detect, detect_cpu = StageTimes(), [], [], [], []
     for _ in range(repeats):
         tracker, wall = one_pass(rec, classifier, cfg)
         timed.frames.extend(tracker.times.frames)
         walls.append(wall)
+        cpus.append(tracker.cpu_s)
         per_frame = len(tracker.cameras)
-        detect.extend(ms for k, (_, _, ms) in enumerate(tracker.camera_times) if k // per_frame >= learned_after)
+        later = [t for k, t in enumerate(tracker.camera_times) if k // per_frame >= learned_after]
+        detect.extend(t[2] for t in later)
+        detect_cpu.extend(t[3] for t in later)
     return {"times": timed, "fps": rec.n_frames / float(np.median(walls)),
-            "detect_per_camera": float(np.median(detect)) if detect else float("nan")}
+            "cpu_ms": float(np.median(cpus)) / rec.n_frames * 1e3,
+            "detect_per_camera": float(np.median(detect)) if detect else float("nan"),
+            "detect_cpu_per_camera": float(np.median(detect_cpu)) if detect_cpu else float("nan")}
 
 
 def line(name: str, n: int, result: dict) -> str:
@@ -104,7 +112,8 @@ def line(name: str, n: int, result: dict) -> str:
     total = float(np.median(times.total_ms()))
     stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())
     return (f"{name}, {n} camera(s): {stages}  | frame {total:.1f} ms (median); detect/cam {result['detect_per_camera']:.1f}"
-            f" ms; end to end {result['fps']:.1f} fps")
+            f" ms (CPU {result['detect_cpu_per_camera']:.1f}); end to end {result['fps']:.1f} fps; CPU of all threads "
+            f"{result['cpu_ms']:.1f} ms/frame")
 
 
 def main(argv=None) -> None:

@@ -15,7 +15,7 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from time import perf_counter
+from time import perf_counter, thread_time
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -234,7 +234,9 @@ class Tracker:
         self.last_views: list[ViewResult] = []
         self.background = self._background_models()
         self.camera_times: deque = deque(maxlen=CAMERA_TIMES_KEPT)
-        """(camera, cloud ms, detect ms) of the latest camera-frames (the per-camera stage's own times)."""
+        """(camera, cloud ms, detect ms, detect CPU ms of its thread) of the latest camera-frames (the per-camera
+        stage's own times; the CPU time does not grow when other processes share the cores)."""
+        self._detect_cpu_ms: dict[str, float] = {}
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
@@ -307,10 +309,11 @@ class Tracker:
                 model.track_people(depth, people[0], people[1], cam.intrinsics, pose)
             mask = model.foreground(depth)
         cloud = self._camera_cloud(name, depth, mask)
-        t1 = perf_counter()
+        t1, c1 = perf_counter(), thread_time()
         dets = detect_people(cloud, self.config.detect)
         if model is not None:
             model.update(depth, [d.pixels for d in dets])
+        self._detect_cpu_ms[name] = (thread_time() - c1) * 1e3
         return cloud, dets, (t1 - t0) * 1e3, (perf_counter() - t1) * 1e3
 
     def _detections(self, depth_by_camera: dict[str, np.ndarray], dt: float | None = None) -> dict:
@@ -331,7 +334,7 @@ class Tracker:
         else:
             results = [self._camera_stages(n, depth_by_camera[n], people) for n in names]
         wall = (perf_counter() - start) * 1e3
-        self.camera_times.extend((n, r[2], r[3]) for n, r in zip(names, results))
+        self.camera_times.extend((n, r[2], r[3], self._detect_cpu_ms.get(n, np.nan)) for n, r in zip(names, results))
         cloud_ms = sum(r[2] for r in results)
         busy = cloud_ms + sum(r[3] for r in results)
         share = cloud_ms / busy if busy > 0 else 0.0
