@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import io
 import json
+import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -538,6 +539,8 @@ def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: i
     path = Path(path)
     if not path.is_file():
         raise DataError(f"{path}: background file not found")
+    if not zipfile.is_zipfile(path):
+        raise DataError(f"{path}: not a background file ({FORMAT}, an .npz archive written by runtime track)")
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
