@@ -238,7 +238,7 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
     return out
 
 
-def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
+def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray | None = None) -> dict:
     """Measures of a cluster's shape for the person/object test.
 
     Heights are measured from the head's top (the first of
@@ -253,6 +253,9 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     config : DetectConfig
         The head search settings, the slices (``head_slice``, ``shoulder_slice``,
         ``torso_band``, ``feet_height``, ``stem_top``) and ``flat_tolerance``.
+    head : (3,) float, metres, optional
+        The first of :func:`find_heads` of these voxels when the caller has it
+        (it is not searched again).
 
     Returns
     -------
@@ -271,7 +274,7 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     check_shape("voxels", voxels, (None, 3))
     z = voxels[:, 2]
     top = float(z.max())
-    head_pt = find_heads(voxels, config)[0]
+    head_pt = find_heads(voxels, config)[0] if head is None else np.asarray(head, dtype=np.float64)
     head_top = float(head_pt[2])
     xy = voxels[:, :2] - voxels[:, :2].mean(axis=0)
     _, _, vt = np.linalg.svd(xy, full_matrices=False)
@@ -390,13 +393,14 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         if vox[:, 2].max() < config.min_height:
             continue
         heads = find_heads(vox, config)
+        top_head = heads[0]
         # A head above the tallest person (a wall's or a shelf's top edge) can
         # never pass the height test, and its voxels would only make the part
         # they join too tall: drop it before the costly shape tests.
         heads = heads[heads[:, 2] <= config.max_height]
         if not len(heads):
             continue
-        groups, descs = _split_until_people(vox, heads, config)
+        groups, descs = _split_until_people(vox, heads, config, top_head)
         people.extend((members[g], d) for g, d in zip(groups, descs))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     out: list[Detection] = []
@@ -516,18 +520,21 @@ def _attach_fragments(voxels, labels, people, distance):
     return [tuple(p) for p in out]
 
 
-def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig):
+def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig, top_head: np.ndarray | None = None):
     """Split a cluster among its heads, dropping heads whose part is no person.
 
     Returns the index arrays of the parts that pass :func:`person_test` and
     their descriptors. A dropped head's voxels go to the remaining heads.
+    ``top_head`` is ``find_heads(vox)[0]``, reused when the whole cluster is measured as one part.
     """
     while True:
         owner = split_by_heads(vox, heads) if len(heads) > 1 else np.zeros(len(vox), np.int64)
         groups, descs, bad = [], [], []
         for h in range(len(heads)):
             g = np.nonzero(owner == h)[0]
-            desc = shape_descriptors(vox[g], config) if len(g) >= config.min_cluster_points else None
+            whole = len(heads) == 1 and top_head is not None  # g is every voxel: its first head is known
+            desc = shape_descriptors(vox[g], config, top_head if whole else None) \
+                if len(g) >= config.min_cluster_points else None
             if desc is not None and person_test(desc, config)[0]:
                 groups.append(g)
                 descs.append(desc)
