@@ -24,9 +24,10 @@ for people. The rules, per pixel, on each frame:
   place).
 - The tolerance is the sensor's depth noise, ``noise_sigmas`` x
   sigma(z) = a + b (z - z0)^2 (Kinect v1 figures by default) plus
-  ``min_tolerance``; a pixel is foreground only when it is nearer than the
-  background of every known pixel of its 3x3 neighbourhood (depth edges of
-  furniture jitter by a pixel; an unknown pixel, a hole when the room was
+  ``min_tolerance``; at depth edges (the known backgrounds of a pixel's 3x3
+  neighbourhood differ by more than the tolerance) a pixel is foreground
+  only when nearer than every one of them (depth edges of furniture jitter
+  by a pixel; an unknown pixel, a hole when the room was
   learned, is compared with its known neighbours only), and only with
   ``min_neighbours`` foreground neighbours (isolated noise).
 
@@ -132,13 +133,23 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
     Returns
     -------
     (h, w) bool
-        Valid pixels nearer than the background of every known pixel of
-        their 3x3 neighbourhood by more than the tolerance (all pixels with
-        no known neighbour), with at least ``min_neighbours`` such neighbours.
+        Valid pixels nearer than their background by more than the
+        tolerance (at depth edges: than the background of every known pixel
+        of their 3x3 neighbourhood; unknown pixels: than their known
+        neighbours', all of them when none is known), with at least
+        ``min_neighbours`` such neighbours.
     """
     check_shape("depth", depth, state.shape)
     valid = np.isfinite(depth) & (depth > 0)
-    near = _window3(np.where(state.known, state.depth, np.inf).astype(np.float32), np.minimum, np.inf)
+    own = np.where(state.known, state.depth, np.inf).astype(np.float32)
+    near = _window3(own, np.minimum, np.inf)
+    # the window's nearest only at depth edges (where the known backgrounds of the window differ by more than the
+    # tolerance): on a smooth slanted surface, the floor, the next grid row is 2-3 cm nearer, and taking it would
+    # drop the feet's lowest points into the floor
+    far = _window3(np.where(state.known, state.depth, -np.inf).astype(np.float32), np.maximum, -np.inf)
+    with np.errstate(invalid="ignore"):
+        smooth = state.known & (far - near <= depth_tolerance(np.where(state.known, state.depth, 0), config))
+    near = np.where(smooth, own, near)
     # unknown pixels are compared with their known neighbours: a pixel that had no reading when the room was
     # learned (a hole, a shadow) is background once it reads what is around it; one with no known neighbour
     # (the inside of a region never seen free) is foreground
