@@ -47,7 +47,13 @@ from runtime.timing import StageTimes
 from runtime.tracker import Tracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording  # noqa: E402
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    ring_rig,
+    write_recording,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 FURNISHED = REPO / "configs" / "record" / "demo.toml"

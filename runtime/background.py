@@ -105,7 +105,7 @@ class BackgroundState:
     candidate_evidence: np.ndarray
 
     @classmethod
-    def empty(cls, shape: tuple[int, int]) -> "BackgroundState":
+    def empty(cls, shape: tuple[int, int]) -> BackgroundState:
         return cls(
             depth=np.full(shape, np.nan, np.float32),
             known=np.zeros(shape, bool),
@@ -439,7 +439,7 @@ class BackgroundModel:
         self.image_shape = tuple(int(v) for v in image_shape)
         self.stride = int(stride)
         self.config = config
-        self.absorb_frames = max(1, int(round(config.absorb_s * fps)))
+        self.absorb_frames = max(1, round(config.absorb_s * fps))
         shape = grid_shape(self.image_shape, self.stride)
         if state is not None and state.shape != shape:
             raise DataError(f"background state is {state.shape[1]}x{state.shape[0]}; expected {shape[1]}x{shape[0]} "

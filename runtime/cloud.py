@@ -48,7 +48,7 @@ class CameraCloud:
     pixels: np.ndarray
     origin: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
-    def subset(self, keep: np.ndarray) -> "CameraCloud":
+    def subset(self, keep: np.ndarray) -> CameraCloud:
         """The cloud of the points selected by ``keep`` ((n,) bool or indices)."""
         return CameraCloud(self.camera, self.points_world[keep], self.points_cam[keep], self.pixels[keep],
                            self.origin)

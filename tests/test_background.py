@@ -11,6 +11,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from support.mannequin import (
+    Box,
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    render,
+    ring_rig,
+)
 
 from depthskel.camera import points_from_pixels, transform_points
 from depthskel.config import load
@@ -28,7 +36,6 @@ from runtime.background import (
 )
 from runtime.config import BackgroundConfig, RuntimeConfig
 from runtime.tracker import Tracker
-from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 CFG = BackgroundConfig()
 STRIDE = 3
