@@ -37,6 +37,61 @@ class FloorConfig:
 
 
 @dataclass
+class BackgroundConfig:
+    """Stage 1b: the per-camera background model of fixed cameras (see runtime/background.py)."""
+
+    enabled: bool = option(True, "learn each camera's static room and send only what is in front of it to detection")
+    file: str = option("", "start from this saved background (background.npz of an earlier run) instead of learning")
+    learn_frames: int = option(
+        5, "frames a pixel must be seen with no person on it (net of person_penalty) before its depth is background",
+        lo=1, hi=10_000,
+    )
+    first_frame: bool = option(
+        True, "learn the first frame at once wherever no person is detected in it (the demo's coat stand passes the "
+        "person test in frames 1, 2 and 4 of one camera: learning it over learn_frames frames reports it)",
+    )
+    absorb_s: float = option(
+        5.0, "seconds a new static surface in front of the background (a chair pushed) stays foreground before it "
+        "becomes background", lo=0.0, hi=3600.0,
+    )
+    person_penalty: int = option(
+        1, "frames of evidence a pixel under a detected person gives back (a person found in more than half the "
+        "frames is never learned or absorbed)", lo=0, hi=100,
+    )
+    person_margin_px: int = option(
+        2, "cells (of the cloud's pixel stride) around a detected person's pixels that are also kept from learning",
+        lo=0, hi=20,
+    )
+    track_radius: float = option(
+        0.4, "metres: pixels within this floor distance of a tracked person are not learned", lo=0.0, hi=2.0,
+    )
+    forget_evidence: int = option(
+        3, "a background learned from at most this many frames that lies in a tracked person's cylinder is "
+        "forgotten (learned from a person the camera missed)", lo=0, hi=1000,
+    )
+    track_bottom: float = option(0.1, "metres: the tracked person's cylinder starts this high (the floor below is "
+                                 "background)", lo=0.0, hi=1.0)
+    track_top: float = option(2.3, "metres: the tracked person's cylinder ends this high", lo=0.5, hi=4.0)
+    far_confirm_frames: int = option(
+        2, "consecutive frames a pixel must read farther than its background before the farther depth replaces it "
+        "(what was in front has gone; one frame could be noise)", lo=1, hi=100,
+    )
+    noise_sigmas: float = option(
+        3.0, "a pixel nearer than its background by more than this many noise sigmas (plus min_tolerance) is "
+        "foreground", lo=0.5, hi=20.0,
+    )
+    min_tolerance: float = option(0.015, "metres: added to the noise tolerance (depth units, small calibration drift)",
+                                  lo=0.0, hi=0.5)
+    sigma_a: float = option(0.0012, "metres: constant term a of the sensor's depth noise sigma = a + b (z - z0)^2 "
+                            "(Kinect v1, Nguyen et al. 2012)", lo=0.0, hi=0.1)
+    sigma_b: float = option(0.0019, "metres per metre^2: quadratic term b of the depth noise", lo=0.0, hi=0.1)
+    sigma_z0: float = option(0.4, "metres: reference depth z0 of the depth noise", lo=0.0, hi=5.0)
+    min_neighbours: int = option(
+        2, "foreground pixels with fewer foreground neighbours (of 8, on the cloud's pixel grid) are noise", lo=0, hi=8
+    )
+
+
+@dataclass
 class DetectConfig:
     """Stage 2b: depth-only people detection on each camera's cloud."""
 
@@ -61,7 +116,32 @@ class DetectConfig:
     head_cell: float = option(0.05, "metres: cell of the height map searched for heads", lo=0.01, hi=0.2)
     head_separation: float = option(0.3, "metres: least distance between two heads on the floor plane", lo=0.1, hi=1.5)
     head_drop: float = option(0.45, "metres: a head is at most this far below the cluster's top", lo=0.05, hi=2.0)
+    min_head_support: int = option(
+        12, "fewest voxels in the 12 cm x 25 cm cylinder under a height-map peak for it to be a head", lo=1
+    )
+    min_head_cap_width: float = option(
+        0.12, "metres: least horizontal extent of that cylinder's voxels for a peak to be a head (a raised forearm "
+        "and hand is 7-10 cm across, a head 16-22 cm)", lo=0.0, hi=1.0,
+    )
     reject_objects: bool = option(True, "reject person-sized objects by the shape of the cluster")
+    head_slice: list[float] = option(
+        [0.0, 0.22], "metres below the head's top: the slice measured as the head", lo=0.0, hi=1.0, length=2
+    )
+    shoulder_slice: list[float] = option(
+        [0.28, 0.45], "metres below the head's top: the slice measured as the shoulders", lo=0.0, hi=1.5, length=2
+    )
+    torso_band: list[float] = option(
+        [0.5, 0.75], "fractions of the head's height between which slices are torso slices (width, flatness)",
+        lo=0.0, hi=1.0, length=2,
+    )
+    feet_height: float = option(
+        0.3, "metres: top of the feet (ankles reach ~0.27 m): the stem search starts here, and points below it "
+        "carry no floating cluster (feet below a long coat or a skirt)", lo=0.0, hi=1.0,
+    )
+    stem_top: float = option(
+        0.45, "fraction of the head's height up to which stems and poles are searched (below the hips)",
+        lo=0.0, hi=1.0,
+    )
     head_width_range: list[float] = option(
         [0.08, 0.34], "metres: allowed horizontal extent of the top 22 cm of the head", lo=0.0, hi=2.0, length=2
     )
@@ -98,6 +178,10 @@ class DetectConfig:
             raise ConfigError(bad_value(where, "detect.min_height", self.min_height, f"< max_height ({self.max_height})"))
         if self.min_width >= self.max_width:
             raise ConfigError(bad_value(where, "detect.min_width", self.min_width, f"< max_width ({self.max_width})"))
+        for key in ("head_slice", "shoulder_slice", "torso_band"):
+            lo, hi = getattr(self, key)
+            if lo >= hi:
+                raise ConfigError(bad_value(where, f"detect.{key}", [lo, hi], "[low, high] with low < high"))
 
 
 @dataclass
@@ -275,8 +359,13 @@ class RuntimeConfig:
         2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",
         lo=1, hi=64,
     )
+    reader_threads: int = option(
+        2, "threads that decode a recording's PNG frames ahead of the pipeline (0: read in the main thread)", lo=0,
+        hi=64,
+    )
     cloud: CloudConfig = option(CloudConfig(), "depth to point cloud")
     floor: FloorConfig = option(FloorConfig(), "floor plane")
+    background: BackgroundConfig = option(BackgroundConfig(), "per-camera background model")
     detect: DetectConfig = option(DetectConfig(), "people detection")
     fuse: FuseConfig = option(FuseConfig(), "multi-camera fusion")
     frontalize: FrontalizeConfig = option(FrontalizeConfig(), "frontalization")

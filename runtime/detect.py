@@ -12,7 +12,8 @@ The shape test measures the cluster in horizontal slices, in the frame of its
 principal horizontal axes: a person has a head clearly narrower than the
 shoulders below it, a torso no thinner than a pole, a width that varies along
 the height, and slices that are curved rather than straight (flat faces are
-boxes and walls). Every threshold is a field of :class:`DetectConfig`.
+boxes and walls). The thresholds users tune are fields of :class:`DetectConfig`; the
+module constants below are the fixed parts of the measures, each with where its value comes from.
 """
 
 from __future__ import annotations
@@ -27,29 +28,31 @@ from depthskel.errors import check_shape
 from runtime.cloud import CameraCloud, voxel_downsample
 from runtime.config import DetectConfig
 
-HEAD_SLICE = (0.0, 0.22)
-"""metres below the top: the slice measured as the head."""
-SHOULDER_SLICE = (0.28, 0.45)
-"""metres below the top: the slice measured as the shoulders."""
 PROFILE_STEP = 0.1
-"""metres: height of the slices of the width profile."""
+"""metres: height of the slices of the width profile (five 2 cm voxels: a 1.7 m person gives 11 slices, enough
+for the variation measure; thinner slices of a far person hold too few voxels)."""
 PROFILE_LIMITS = (0.3, 0.3)
-"""metres: the width profile runs from this high above the floor to this far below the top."""
-TORSO_BAND = (0.5, 0.75)
-"""Fractions of the top height between which slices are torso slices."""
+"""metres: the width profile runs from this high above the floor (above the feet and the floor spill of
+Kinect noise) to this far below the top (the head and shoulders are measured on their own slices)."""
 EXTENT_PERCENTILES = (2.0, 98.0)
-"""Extents are robust: between these percentiles of the coordinates."""
+"""Extents are robust: between these percentiles of the coordinates (one stray voxel of a 50-voxel slice,
+edge noise or a flying pixel, does not widen it)."""
 MIN_SLICE_POINTS = 8
-"""Fewest voxels of a slice that is measured at all."""
+"""Fewest voxels of a slice that is measured at all (a head 16 cm across at 4 m fills 8 voxels of 2 cm)."""
 HEAD_SUPPORT_RADIUS = 0.12
-"""metres: floor radius of the cylinder under a height-map peak counted as its head."""
+"""metres: floor radius of the cylinder under a height-map peak counted as its head (a head is 16-22 cm
+across, so a peak on its crown has it all within 12 cm)."""
 HEAD_SUPPORT_DEPTH = 0.25
-"""metres: depth of that cylinder below the peak."""
-MIN_HEAD_SUPPORT = 12
-"""Fewest voxels in that cylinder for a peak to be a head."""
-MIN_HEAD_CAP_WIDTH = 0.12
-"""metres: least horizontal extent of that cylinder's voxels for a peak to be a
-head; a raised forearm and hand (7-10 cm across) is narrower, a head (16-22 cm) wider."""
+"""metres: depth of that cylinder below the peak (a head is 22-25 cm from crown to chin)."""
+ABOVE_TALLEST = 0.3
+"""metres: points up to this far above ``max_height`` are kept for clustering (a raised hand above the
+tallest person's head still joins its body); higher ones are ceiling lamps and shelf tops."""
+MAX_FRAGMENT_FRACTION = 0.5
+"""A fragment with more voxels than this fraction of the person it touches is not a cut-off limb (an arm
+is about a tenth of a body's voxels) and is not attached."""
+MAX_HIDDEN_FRACTION = 0.5
+"""A floating cluster whose gap to what carries it is hidden (behind an occluder) on at least this fraction
+of the sampled lines of sight is a person behind something, not an object on a stand."""
 SUPPORT_RADIUS = 0.25
 """metres: floor radius of the column under a floating cluster searched for what carries it."""
 SUPPORT_RANGE_MARGIN = 0.25
@@ -58,13 +61,8 @@ cluster's median less this carry it (a pot, a stem, a pole); nearer points are a
 occluder hiding a person's legs."""
 MIN_SUPPORT_POINTS = 5
 """Fewest carrying points for a floating cluster to be an object on a stand."""
-FEET_HEIGHT = 0.3
-"""metres: carrying points must be higher than this: feet (with the ankles, up to ~0.27 m) below a
-long coat or a skirt carry nothing; a stem or a pole reaches higher."""
 STEM_SLICE = 0.06
-"""metres: height of the slices searched for a stem or a pole, from :data:`FEET_HEIGHT` up."""
-STEM_TOP = 0.45
-"""Fraction of the head's height up to which stems are searched (below the hips)."""
+"""metres: height of the slices searched for a stem or a pole, from ``DetectConfig.feet_height`` up."""
 MIN_STEM_POINTS = 3
 """Fewest voxels of a stem slice that is measured (a pole 4 cm across at 3 m gives 3-6)."""
 GAP_STEP = 0.03
@@ -145,8 +143,8 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     A cell of the height map (``config.head_cell``) is a head when it is the
     highest within ``config.head_separation``, no more than
     ``config.head_drop`` below the cluster's top, and carried by enough
-    voxels just below it (:data:`MIN_HEAD_SUPPORT`) spreading at least
-    :data:`MIN_HEAD_CAP_WIDTH` across (a raised hand is narrower).
+    voxels just below it (``config.min_head_support``) spreading at least
+    ``config.min_head_cap_width`` across (a raised hand is narrower).
 
     Parameters
     ----------
@@ -177,7 +175,7 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
         top = voxels[sel][np.argmax(voxels[sel, 2])]
         near = np.linalg.norm(voxels[:, :2] - top[:2], axis=1) < HEAD_SUPPORT_RADIUS
         near &= voxels[:, 2] > top[2] - HEAD_SUPPORT_DEPTH
-        ok = near.sum() >= MIN_HEAD_SUPPORT and _horizontal_extent(voxels[near]) >= MIN_HEAD_CAP_WIDTH
+        ok = near.sum() >= config.min_head_support and _horizontal_extent(voxels[near]) >= config.min_head_cap_width
         return top, ok
 
     for k in order:
@@ -243,7 +241,7 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
     return out
 
 
-def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
+def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray | None = None) -> dict:
     """Measures of a cluster's shape for the person/object test.
 
     Heights are measured from the head's top (the first of
@@ -256,7 +254,11 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     ----------
     voxels : (m, 3) float, metres, world frame, floor at z = 0
     config : DetectConfig
-        The head search settings and ``flat_tolerance``.
+        The head search settings, the slices (``head_slice``, ``shoulder_slice``,
+        ``torso_band``, ``feet_height``, ``stem_top``) and ``flat_tolerance``.
+    head : (3,) float, metres, optional
+        The first of :func:`find_heads` of these voxels when the caller has it
+        (it is not searched again).
 
     Returns
     -------
@@ -266,7 +268,7 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
         ``shoulder_width`` (m, larger horizontal extent of the head and
         shoulder slices; NaN if a slice is too sparse),
         ``torso_min_width`` (m), ``leg_min_width`` (m, narrowest slice from
-        :data:`FEET_HEIGHT` to :data:`STEM_TOP` of the head's height: a
+        ``feet_height`` to ``stem_top`` of the head's height: a
         stem or a pole is narrower than a leg; NaN if none is measured),
         ``width_variation`` (std / mean of the
         extents of the slices of the width profile) and ``flat_fraction``
@@ -275,7 +277,7 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
     check_shape("voxels", voxels, (None, 3))
     z = voxels[:, 2]
     top = float(z.max())
-    head_pt = find_heads(voxels, config)[0]
+    head_pt = find_heads(voxels, config)[0] if head is None else np.asarray(head, dtype=np.float64)
     head_top = float(head_pt[2])
     xy = voxels[:, :2] - voxels[:, :2].mean(axis=0)
     _, _, vt = np.linalg.svd(xy, full_matrices=False)
@@ -287,21 +289,23 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig) -> dict:
         # the larger of the two horizontal extents (a side view shows the depth of the body)
         return np.fmax(_slice_extents(uw[:, 0], ids, n, min_points), _slice_extents(uw[:, 1], ids, n, min_points))
 
-    in_head = np.nonzero((below >= 0.0) & (below <= HEAD_SLICE[1]))[0]
+    in_head = np.nonzero((below >= config.head_slice[0]) & (below <= config.head_slice[1]))[0]
     head_ids = np.full(len(z), -1)
     head_ids[in_head[_connected_to(voxels[in_head, :2], head_pt[:2], HEAD_LINK_CELL)]] = 0
     head = both_axes(head_ids, 1)[0]
-    sh_ids = np.where((below >= SHOULDER_SLICE[0]) & (below < SHOULDER_SLICE[1]), 0, -1)
+    sh_ids = np.where((below >= config.shoulder_slice[0]) & (below < config.shoulder_slice[1]), 0, -1)
     shoulder = both_axes(sh_ids, 1)[0]
     n_prof = max(0, int(np.floor((top - PROFILE_LIMITS[1] - PROFILE_LIMITS[0]) / PROFILE_STEP)))
     profile = _slice_extents(uw[:, 0], np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64), n_prof)
     profile = profile[np.isfinite(profile)]
     variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
-    n_stem = max(0, int(np.floor((STEM_TOP * head_top - FEET_HEIGHT) / STEM_SLICE)))
-    stem = both_axes(np.floor((z - FEET_HEIGHT) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
+    feet = config.feet_height
+    n_stem = max(0, int(np.floor((config.stem_top * head_top - feet) / STEM_SLICE)))
+    stem = both_axes(np.floor((z - feet) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
     stem = stem[np.isfinite(stem)]
-    t0 = TORSO_BAND[0] * head_top
-    n_torso = max(1, int(np.floor((TORSO_BAND[1] - TORSO_BAND[0]) * head_top / PROFILE_STEP)))
+    band = config.torso_band
+    t0 = band[0] * head_top
+    n_torso = max(1, int(np.floor((band[1] - band[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
     torso = _slice_extents(uw[:, 0], tid, n_torso)
     flat = []
@@ -378,7 +382,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     list of Detection
     """
     pts = cloud.points_world
-    keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + 0.3))[0]
+    keep = np.nonzero((pts[:, 2] > config.floor_clearance) & (pts[:, 2] < config.max_height + ABOVE_TALLEST))[0]
     if len(keep) < config.min_cluster_points:
         return []
     above = pts[keep]
@@ -392,13 +396,14 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         if vox[:, 2].max() < config.min_height:
             continue
         heads = find_heads(vox, config)
+        top_head = heads[0]
         # A head above the tallest person (a wall's or a shelf's top edge) can
         # never pass the height test, and its voxels would only make the part
         # they join too tall: drop it before the costly shape tests.
         heads = heads[heads[:, 2] <= config.max_height]
         if not len(heads):
             continue
-        groups, descs = _split_until_people(vox, heads, config)
+        groups, descs = _split_until_people(vox, heads, config, top_head)
         people.extend((members[g], d) for g, d in zip(groups, descs))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     out: list[Detection] = []
@@ -412,7 +417,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         chosen[sel_vox] = True
         inside = chosen[inverse]
         if config.reject_objects:
-            if stands_on_something(above, origin, inside, config.max_float):
+            if stands_on_something(above, origin, inside, config.max_float, config.feet_height):
                 continue  # floating on a pot, a stem or a pole: an object on a stand
         raw = keep[inside]
         out.append(
@@ -430,7 +435,8 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     return out
 
 
-def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float) -> bool:
+def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float,
+                        feet_height: float = DetectConfig.feet_height) -> bool:
     """Whether a cluster floats above the floor on something that carries it.
 
     A person's cluster reaches down to the feet unless something nearer the
@@ -438,7 +444,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     above the floor stands on something (a plant's crown on its stem and
     pot, a coat on its stand's pole) when there are points in the column
     below it (:data:`SUPPORT_RADIUS`), higher than the feet
-    (:data:`FEET_HEIGHT`), that are not part of it and not nearer to the
+    (``feet_height``), that are not part of it and not nearer to the
     camera than it (:data:`SUPPORT_RANGE_MARGIN`, on the floor
     plane), and the gap between them is seen, not hidden behind an occluder
     (fewer than half of the lines of sight to the gap, sampled every
@@ -455,6 +461,8 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     member : (n,) bool
         The cluster's points.
     max_float : float, metres
+    feet_height : float, metres
+        Carrying points must be higher (``DetectConfig.feet_height``).
 
     Returns
     -------
@@ -470,7 +478,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     ranges = np.linalg.norm(points[:, :2] - origin[:2], axis=1)
     low = member & (points[:, 2] < bottom + PROFILE_STEP)
     centre = points[low, :2].mean(axis=0)
-    carry = ~member & (points[:, 2] < bottom - HEAD_LINK_CELL) & (points[:, 2] > FEET_HEIGHT)
+    carry = ~member & (points[:, 2] < bottom - HEAD_LINK_CELL) & (points[:, 2] > feet_height)
     carry &= np.linalg.norm(points[:, :2] - centre, axis=1) < SUPPORT_RADIUS
     carry &= ranges > np.median(ranges[member]) - SUPPORT_RANGE_MARGIN
     if np.count_nonzero(carry) < MIN_SUPPORT_POINTS:
@@ -487,7 +495,7 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     hidden = 0
     for k, near in enumerate(tree.query_ball_point(gap_dirs / gap_dist[:, None], OCCLUDER_RADIUS / gap_dist)):
         hidden += bool(near) and bool(np.any(dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
-    return hidden < 0.5 * len(z)
+    return hidden < MAX_HIDDEN_FRACTION * len(z)
 
 
 def _attach_fragments(voxels, labels, people, distance):
@@ -510,24 +518,27 @@ def _attach_fragments(voxels, labels, people, distance):
         in_frag = labels[free] == lab
         votes = np.bincount(nearest[in_frag & close], minlength=len(people))
         k = int(np.argmax(votes))
-        if in_frag.sum() > 0.5 * len(out[k][0]):  # too big to be a cut-off limb
+        if in_frag.sum() > MAX_FRAGMENT_FRACTION * len(out[k][0]):  # too big to be a cut-off limb
             continue
         out[k][0] = np.concatenate([out[k][0], free[in_frag]])
     return [tuple(p) for p in out]
 
 
-def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig):
+def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig, top_head: np.ndarray | None = None):
     """Split a cluster among its heads, dropping heads whose part is no person.
 
     Returns the index arrays of the parts that pass :func:`person_test` and
     their descriptors. A dropped head's voxels go to the remaining heads.
+    ``top_head`` is ``find_heads(vox)[0]``, reused when the whole cluster is measured as one part.
     """
     while True:
         owner = split_by_heads(vox, heads) if len(heads) > 1 else np.zeros(len(vox), np.int64)
         groups, descs, bad = [], [], []
         for h in range(len(heads)):
             g = np.nonzero(owner == h)[0]
-            desc = shape_descriptors(vox[g], config) if len(g) >= config.min_cluster_points else None
+            whole = len(heads) == 1 and top_head is not None  # g is every voxel: its first head is known
+            desc = shape_descriptors(vox[g], config, top_head if whole else None) \
+                if len(g) >= config.min_cluster_points else None
             if desc is not None and person_test(desc, config)[0]:
                 groups.append(g)
                 descs.append(desc)

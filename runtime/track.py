@@ -24,6 +24,7 @@ from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, SkeletonWriter
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
+from runtime.reader import FrameReader
 from runtime.tracker import Tracker, check_method
 from runtime.video import VideoWriter, compose, frame_size
 
@@ -33,7 +34,8 @@ COMMAND = "runtime track"
 SKELETONS = "skeletons.jsonl"
 CONFIG = "config.toml"
 VIDEO = "video.mp4"
-OUTPUTS = (SKELETONS, CONFIG, VIDEO)
+BACKGROUND = "background.npz"
+OUTPUTS = (SKELETONS, CONFIG, VIDEO, BACKGROUND)
 """Every file ``runtime track`` writes in its output folder (a re-run replaces them all)."""
 
 
@@ -79,12 +81,14 @@ def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWrite
     """Track frames until the last one or a stop request; returns (frames done, person-frames written)."""
     rec, tracker = inputs.recording, inputs.tracker
     done = written = 0
-    with bar(inputs.frames, "track", unit="frame") as progress:
+    with bar(inputs.frames, "track", unit="frame") as progress, \
+            FrameReader(rec, tracker.cameras, inputs.frames, tracker.config.reader_threads) as reader:
+        frames = iter(reader)
         for i in range(inputs.frames):
             if stop.requested:
                 break
-            with tracker.times("read"):
-                depth = rec.frame(i, tracker.cameras)
+            with tracker.times("read"):  # waiting for the reader pool: PNGs are decoded ahead
+                _, depth = next(frames)
             persons = tracker.process(depth, i, i / rec.rig.fps)
             if video is not None:
                 with tracker.times("video"):
@@ -119,6 +123,7 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: st
             video.close()
         if logger is not None:
             logger.close()
+        background = tracker.save_background(out.path(BACKGROUND))  # `--background` of a later run starts from it
         # an interrupted run's config says how many frames its outputs hold
         save(config if done == inputs.frames else dataclasses.replace(config, max_frames=done), out.path(CONFIG))
         out.commit()
@@ -134,6 +139,7 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: st
         "skeletons": folder / SKELETONS,
         "config": folder / CONFIG,
         "video": folder / VIDEO if video is not None else None,
+        "background": folder / BACKGROUND if background is not None else None,
         "frames": done,
         "persons": written,
         "times": tracker.times,
@@ -168,7 +174,7 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None, re
 
     Returns
     -------
-    dict with ``skeletons``, ``config``, ``video`` (paths or None), ``frames``,
+    dict with ``skeletons``, ``config``, ``video``, ``background`` (paths or None), ``frames``,
     ``persons`` (person-frames written), ``times`` (StageTimes) and
     ``frame_counts`` (camera -> dropped / unreadable frames)
 
