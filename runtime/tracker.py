@@ -28,7 +28,7 @@ from runtime.alphabeta import AlphaBetaFilter
 from runtime.classify import PartClassifierLike, check_training_view, classify_pixels, foreground_pixels
 from runtime.cloud import camera_cloud, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
-from runtime.detect import detect_people
+from runtime.detect import Detection, detect_people
 from runtime.frontalize import (
     choose_by_camera,
     choose_by_confidence,
@@ -199,9 +199,10 @@ class Tracker:
         The virtual views of the last frame.
     """
 
-    def __init__(self, rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None):
+    def __init__(self, rig: Rig, classifier: PartClassifierLike | None, config: RuntimeConfig | None = None):
         self.config = config if config is not None else load(RuntimeConfig, None)
-        check_training_view(getattr(classifier, "training_view", None), "classifier")
+        if classifier is not None:  # None: a camera node's tracker, which runs camera_stage only
+            check_training_view(getattr(classifier, "training_view", None), "classifier")
         self.classifier = classifier
         cfg = self.config
         names = list(cfg.cameras) or rig.names
@@ -215,10 +216,11 @@ class Tracker:
         self.rig = rig.subset(names)
         self.cameras = names
         self.order = [self.rig.reference] + [n for n in names if n != self.rig.reference]
-        view = classifier.training_view
+        view = classifier.training_view if classifier is not None else None
         self.training_view = view
         self.virtual_intrinsics = (
-            _intrinsics_from_view(view) if cfg.virtual.intrinsics == "training" else self.rig.reference_camera.intrinsics
+            _intrinsics_from_view(view) if cfg.virtual.intrinsics == "training" and view is not None
+            else self.rig.reference_camera.intrinsics
         )
         self.tracks = TrackSet(cfg.track)
         self.times = StageTimes()
@@ -257,6 +259,24 @@ class Tracker:
         t1 = perf_counter()
         dets = detect_people(cloud, self.config.detect)
         return cloud, dets, (t1 - t0) * 1e3, (perf_counter() - t1) * 1e3
+
+    def camera_stage(self, name: str, depth: np.ndarray) -> list[Detection]:
+        """Stages 1-2 of one camera alone: its depth frame in, its people out.
+
+        What a camera node runs (:mod:`runtime.net.node`); :meth:`process` runs
+        it for every camera. The camera's state (its floor correction) lives in
+        this tracker and is touched by this camera's calls only.
+
+        Parameters
+        ----------
+        name : str, a camera of the rig
+        depth : (h, w) float32, metres, 0 = no measurement
+
+        Returns
+        -------
+        list of Detection
+        """
+        return self._camera_stages(name, depth)[1]
 
     def _detections(self, depth_by_camera: dict[str, np.ndarray]) -> dict:
         """Detections of every camera that delivered a frame (dropped frames sit out).
@@ -379,14 +399,48 @@ class Tracker:
         -------
         list of Person (confirmed tracks seen in this frame)
         """
+        if self.config.method == "single-raw":
+            persons = self._process_raw(depth_by_camera, self._step_time(time))
+            self.times.end_frame()
+            return persons
+        return self.process_detections(self._detections(depth_by_camera), frame_index, time)
+
+    def _step_time(self, time: float) -> float:
+        """Seconds since the previous frame (one frame period for the first); starts a new frame."""
         dt = 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
         self._last_time = float(time)
         self.last_views = []
-        if self.config.method == "single-raw":
-            persons = self._process_raw(depth_by_camera, dt)
-            self.times.end_frame()
-            return persons
-        detections = self._detections(depth_by_camera)
+        return dt
+
+    def process_detections(self, detections_by_camera: dict[str, list[Detection]], frame_index: int,
+                           time: float) -> list[Person]:
+        """One frame's detections of every camera in, that frame's tracked persons out.
+
+        Stages 3-8 (fusion, frontalization, virtual view, classification,
+        joints, tracking): what the master of a camera network runs on the
+        detections its nodes send (:mod:`runtime.net.master`);
+        :meth:`process` is :meth:`camera_stage` of every camera, then this.
+
+        Parameters
+        ----------
+        detections_by_camera : dict of camera name to list of Detection
+            Cameras that dropped the frame are simply absent.
+        frame_index : int
+        time : float, seconds
+
+        Returns
+        -------
+        list of Person (confirmed tracks seen in this frame)
+        """
+        if self.config.method == "single-raw" or self.classifier is None:
+            raise ConfigError("process_detections: needs a classifier and a method other than single-raw "
+                              "(single-raw classifies depth images, not detections)")
+        unknown = sorted(set(detections_by_camera) - set(self.cameras))
+        if unknown:
+            raise DataError(f"process_detections: camera(s) {', '.join(unknown)} not among this tracker's "
+                            f"cameras {', '.join(self.cameras)}")
+        detections = {n: detections_by_camera[n] for n in self.cameras if n in detections_by_camera}
+        dt = self._step_time(time)
         with self.times("fuse"):
             people = fuse(detections, [n for n in self.order if n in detections], self.config.fuse)
         with self.times("track"):
