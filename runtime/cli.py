@@ -3,7 +3,10 @@
 - ``runtime track RECORDING --out DIR [...]``: skeletons of a recording;
 - ``runtime eval RECORDING --out DIR [--methods ...] [--model M]``: every method scored against ``gt.jsonl``;
 - ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
-- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite.
+- ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite;
+- ``runtime node --connect tcp://MASTER:PORT (--replay REC --camera NAME [--realtime] | --realsense [SERIAL]
+  --camera NAME)``: one camera of a network (docs/NETWORK.md);
+- ``runtime master --rig RIG.json --bind tcp://*:PORT --out DIR [--publish tcp://*:PORT2]``: the network's master.
 """
 
 from __future__ import annotations
@@ -81,6 +84,71 @@ def _eval_suite(args) -> int:
     return 0
 
 
+def _node(args) -> int:
+    from runtime.net import node
+    from runtime.net.config import NodeConfig
+
+    overrides = {
+        "connect": args.connect,
+        "replay": args.replay,
+        "camera": args.camera,
+        "realtime": True if args.realtime else None,
+        "realsense": True if args.realsense is not None else None,
+        "serial": args.realsense or None,
+        "max_frames": args.max_frames,
+        "wait": args.wait,
+    }
+    node.main(load(NodeConfig, args.config, overrides))
+    return 0
+
+
+def _master(args) -> int:
+    from runtime.net import master
+    from runtime.net.config import MasterConfig
+
+    overrides = {
+        "rig": args.rig,
+        "bind": args.bind,
+        "out": args.out,
+        "publish": args.publish,
+        "sync_tolerance": args.sync_tolerance,
+        "max_wait": args.max_wait,
+        "node_timeout": args.node_timeout,
+        "idle_timeout": args.idle_timeout,
+        "join_timeout": args.join_timeout,
+        "runtime.model": args.model,
+    }
+    master.main(load(MasterConfig, args.config, overrides))
+    return 0
+
+
+def _add_network(sub) -> None:
+    n = sub.add_parser("node", help="one camera of a network: detect people, send them to the master")
+    n.add_argument("--connect", required=True, metavar="tcp://MASTER:PORT", help="the master's endpoint")
+    n.add_argument("--replay", metavar="REC", help="source: replay this depth-rig/1 recording's camera")
+    n.add_argument("--realsense", nargs="?", const="", metavar="SERIAL",
+                   help="source: a RealSense device (its serial; default the first); needs pyrealsense2")
+    n.add_argument("--camera", help="the rig camera this node is (the recording's camera with --replay)")
+    n.add_argument("--realtime", action="store_true", help="replay at the recording's fps, as a live camera")
+    n.add_argument("--max-frames", type=int, help="stop after this many frames")
+    n.add_argument("--wait", type=float, help="seconds to wait for the master (default 30)")
+    n.add_argument("--config", help="TOML config of runtime.net.config.NodeConfig")
+    n.set_defaults(handler=_node)
+    m = sub.add_parser("master", help="the network's master: pair, fuse, classify, track, write and publish")
+    m.add_argument("--rig", required=True, help="rig.json of the network (or a recording folder)")
+    m.add_argument("--bind", required=True, metavar="tcp://*:PORT", help="endpoint the nodes connect to")
+    m.add_argument("--out", required=True, help="output folder (skeletons.jsonl, sync.jsonl, summary.json)")
+    m.add_argument("--publish", metavar="tcp://*:PORT2", help="publish each frame's skeletons (JSON, PUB/SUB)")
+    m.add_argument("--sync-tolerance", type=float, help="seconds: frames this close in time pair (default 0.015)")
+    m.add_argument("--max-wait", type=float, help="seconds a frame waits for a missing camera (default 0.5)")
+    m.add_argument("--node-timeout", type=float, help="seconds of silence after which a node is lost (default 2)")
+    m.add_argument("--idle-timeout", type=float, help="seconds without data after which the master stops (60)")
+    m.add_argument("--join-timeout", type=float, help="seconds to wait for every camera's node (default 10)")
+    m.add_argument("--model", help="forest ONNX model (default: models/forest.onnx)")
+    m.add_argument("--config", help="TOML config of runtime.net.config.MasterConfig (pipeline under [runtime])")
+    m.set_defaults(handler=_master)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="runtime", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -120,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, help="frames of every recording (default: the config's)")
     s.add_argument("--work", help="folder of the rendered recordings (default: the config's, data/eval)")
     s.set_defaults(handler=_eval_suite)
+    _add_network(sub)
     return parser
 
 

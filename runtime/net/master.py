@@ -1,0 +1,442 @@
+"""``runtime master``: the camera network's master (fusion, classification, tracking).
+
+It binds a ZeroMQ ROUTER that the nodes connect to, welcomes each node
+(the camera's calibration, the pipeline settings, the session's start), and
+starts the session once every rig camera has a node (or after
+``join_timeout``). Camera-frames are paired by time (:mod:`runtime.net.sync`)
+and each frame set goes through
+:meth:`runtime.tracker.Tracker.process_detections`, the code ``runtime
+track`` runs after the per-camera stage. Each frame's skeletons are written
+to ``skeletons.jsonl`` (``skeletons/1``) and published as JSON on a PUB
+socket.
+
+Faults are normal: a malformed message is counted and dropped; a node
+silent for ``node_timeout`` is lost (warned, the others go on) and rejoins
+when it sends again or a new node says hello for its camera; late frames are
+dropped and counted; a node whose clock is off by more than the sync
+tolerance is reported. The master stops when every node has sent its end of
+stream, on SIGINT/SIGTERM, or after ``idle_timeout`` seconds without data;
+on each of these the files are completed, so ``skeletons.jsonl`` is always a
+valid file.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time as _time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from depthskel.config import save, to_dict
+from depthskel.errors import ConfigError, DataError
+from depthskel.io import atomic_write_json, atomic_write_text, check_writable_dir
+from depthskel.progress import bar, summary
+from depthskel.rig import read_rig
+from depthskel.skeletons import Frame, SkeletonWriter
+from runtime.classify import PartClassifierLike, load_classifier
+from runtime.net import wire
+from runtime.net.config import MasterConfig
+from runtime.net.node import stop_on_signals
+from runtime.net.sync import FrameSync
+from runtime.tracker import Tracker, check_method
+
+log = logging.getLogger(__name__)
+
+SKELETONS = "skeletons.jsonl"
+SYNC = "sync.jsonl"
+SUMMARY = "summary.json"
+CONFIG = "config.toml"
+TOPIC = b"skeletons"
+"""First part of every published message (subscribers subscribe to it)."""
+OFFSET_WINDOW = 30
+"""Camera-frames over which a node's clock offset is estimated (the least of receive - send time)."""
+MIN_OFFSET_SAMPLES = 5
+"""Camera-frames before a node's clock offset is judged."""
+LOG_LIMIT = 5
+"""Malformed or late messages logged one by one per kind; the rest are only counted."""
+POLL_MS = 20
+"""milliseconds: longest sleep of the master's loop waiting for messages."""
+MAX_BATCH = 200
+"""Messages taken from the socket before the master looks at its frame sets again."""
+
+
+@dataclass
+class NodeState:
+    """What the master knows of one node."""
+
+    node: str
+    camera: str
+    identity: bytes
+    last_seen: float
+    frames: int = 0
+    bytes: int = 0
+    ended: bool = False
+    lost: bool = False
+    replaced: bool = False
+    offsets: deque = field(default_factory=lambda: deque(maxlen=OFFSET_WINDOW))
+    clock_warned: bool = False
+
+
+class Master:
+    """The master's state; :func:`main` runs it.
+
+    Parameters
+    ----------
+    config : MasterConfig
+    tracker : Tracker
+    writer : SkeletonWriter
+    router, publisher : zmq sockets (publisher may be None)
+    """
+
+    def __init__(self, config: MasterConfig, tracker: Tracker, writer: SkeletonWriter, router, publisher=None):
+        self.config = config
+        self.tracker = tracker
+        self.writer = writer
+        self.router = router
+        self.publisher = publisher
+        self.fps = tracker.rig.fps
+        self.sync = FrameSync(config.sync_tolerance, config.max_wait)
+        self.nodes: dict[str, NodeState] = {}
+        self.owner: dict[str, str] = {}
+        self.start: float | None = None
+        self.start_mono: float | None = None
+        self.first_hello: float | None = None
+        self.last_data = _time.monotonic()
+        self.last_index: int | None = None
+        self.counts: Counter = Counter()
+        self.sync_log: list[dict] = []
+        self.latencies: list[float] = []
+        self.warnings: list[str] = []
+        self.persons = 0
+
+    # -- messages -------------------------------------------------------------------------------
+    def warn(self, text: str) -> None:
+        log.warning("%s", text)
+        self.warnings.append(text)
+
+    def _count(self, kind: str, text: str) -> None:
+        self.counts[kind] += 1
+        if self.counts[kind] <= LOG_LIMIT:
+            log.warning("master: %s%s", text, " (further ones only counted)" if self.counts[kind] == LOG_LIMIT else "")
+
+    def handle(self, identity: bytes, parts: list[bytes], now: float) -> None:
+        """One message from a node: checked, then acted on; anything malformed is counted and dropped."""
+        self.counts["messages"] += 1
+        try:
+            header, arrays = wire.decode(parts)
+            kind = header["type"]
+            if kind == "hello":
+                self.on_hello(identity, header, now)
+            elif kind == "frame":
+                self.on_frame(header, arrays, sum(len(p) for p in parts), now)
+            elif kind == "end":
+                self.on_end(header)
+            else:
+                raise wire.MessageError(f"{kind} message: not one a node sends")
+        except wire.MessageError as exc:
+            self._count("malformed", f"malformed message dropped: {exc}")
+
+    def _send(self, identity: bytes, header: dict) -> None:
+        import zmq
+
+        try:
+            self.router.send_multipart([identity] + wire.encode(header), zmq.NOBLOCK)
+        except zmq.ZMQError as exc:  # the node went away meanwhile
+            log.warning("master: reply to a node lost (%s)", exc)
+
+    def on_hello(self, identity: bytes, header: dict, now: float) -> None:
+        camera, node = header["camera"], header["node"]
+        if camera not in self.tracker.cameras:
+            self._send(identity, {"type": "reject", "reason": f"camera '{camera}' is not one of this master's "
+                                  f"cameras ({', '.join(self.tracker.cameras)})"})
+            self.warn(f"camera '{camera}': node {node} refused (not a camera of the rig)")
+            return
+        if self.first_hello is None:
+            self.first_hello = now
+        old = self.owner.get(camera)
+        if old is not None and old != node:
+            prev = self.nodes[old]
+            prev.replaced = True
+            if not (prev.ended or prev.lost):
+                self.warn(f"camera '{camera}': node {node} replaces node {old}")
+            elif self.start is not None:
+                self.warn(f"camera '{camera}': back with node {node}")
+        if node not in self.nodes or self.nodes[node].camera != camera:
+            self.nodes[node] = NodeState(node=node, camera=camera, identity=identity, last_seen=now)
+        self.nodes[node].identity = identity
+        self.owner[camera] = node
+        spec = self.tracker.rig.camera(camera)
+        self._send(identity, {"type": "welcome", "camera": spec.to_json(), "fps": float(self.fps),
+                              "config": to_dict(self.config.runtime), "start": self.start})
+
+    def on_frame(self, header: dict, arrays, size: int, now: float) -> None:
+        camera, node_id = header["camera"], header["node"]
+        node = self.nodes.get(node_id)
+        if node is None or node.camera != camera or self.owner.get(camera) != node_id:
+            self._count("unknown", f"frame of camera '{camera}' from node {node_id}, which has not said hello "
+                                   "(or was replaced), dropped")
+            return
+        if header["clock"] not in wire.CLOCKS:
+            raise wire.MessageError(f"frame message: key 'clock' is {header['clock']!r:.30}; expected one of "
+                                    f"{', '.join(wire.CLOCKS)}")
+        detections = wire.detections_from_wire(header["detections"], arrays, camera, "frame message")
+        recv_wall = _time.time()
+        node.last_seen = self.last_data = now
+        node.frames += 1
+        node.bytes += size
+        if node.lost:
+            node.lost = False
+            self.warn(f"camera '{camera}': node {node_id} is back")
+        if self.start is None or header["time"] < self.start - self.config.sync_tolerance:
+            self.counts["before_start"] += 1
+            return
+        if header["clock"] == "wall":
+            node.offsets.append(recv_wall - header["sent"])
+            offset = min(node.offsets)
+            if len(node.offsets) >= MIN_OFFSET_SAMPLES and abs(offset) > self.config.sync_tolerance \
+                    and not node.clock_warned:
+                node.clock_warned = True
+                self.warn(f"camera '{camera}': node {node_id}'s clock is off by {offset:+.3f} s from the master's "
+                          f"(more than the sync tolerance {self.config.sync_tolerance:g} s): its frames cannot "
+                          "be paired with the others'; synchronize the clocks (NTP, PTP)")
+        payload = (detections, header["time"], header["clock"])
+        result = self.sync.add(camera, header["time"], payload, now)
+        if result != "ok":
+            self._count(result, f"{result} frame {header['frame']} of camera '{camera}' dropped")
+
+    def on_end(self, header: dict) -> None:
+        node = self.nodes.get(header["node"])
+        if node is None:
+            self._count("unknown", f"end of stream from unknown node {header['node']}")
+            return
+        node.ended = True
+        node.last_seen = _time.monotonic()
+        log.info("camera '%s': node %s ended (%s) after %d frames", node.camera, node.node, header["reason"],
+                 header["frames"])
+
+    # -- the session ----------------------------------------------------------------------------
+    def live(self) -> set[str]:
+        """Cameras whose frames are awaited: their node is neither ended nor lost."""
+        return {c for c, n in self.owner.items() if not (self.nodes[n].ended or self.nodes[n].lost)}
+
+    def check(self, now: float) -> None:
+        """Start the session when due; mark silent nodes lost."""
+        cfg = self.config
+        if self.start is None and self.first_hello is not None:
+            missing = [c for c in self.tracker.cameras if c not in self.owner]
+            if not missing or now - self.first_hello >= cfg.join_timeout:
+                if missing:
+                    self.warn(f"session starts without camera(s) {', '.join(missing)} (no node within "
+                              f"join_timeout {cfg.join_timeout:g} s)")
+                self.start = _time.time() + cfg.start_delay
+                self.start_mono = now + cfg.start_delay
+                for node in self.nodes.values():
+                    self._send(node.identity, {"type": "start", "start": self.start})
+        if self.start_mono is None or now < self.start_mono:
+            return
+        for camera, node_id in self.owner.items():
+            node = self.nodes[node_id]
+            silent = now - max(node.last_seen, self.start_mono)
+            if not (node.ended or node.lost) and silent > cfg.node_timeout:
+                node.lost = True
+                rest = sorted(self.live())
+                self.warn(f"camera '{camera}': no data from node {node_id} for {silent:.1f} s; going on with "
+                          f"{', '.join(rest) if rest else 'no camera'} until it is back")
+
+    def finished(self) -> bool:
+        """Every node has sent its end of stream (nodes replaced by a newer one for their camera aside)."""
+        current = [n for n in self.nodes.values() if not n.replaced]
+        return self.start is not None and bool(current) and all(n.ended for n in current)
+
+    def emit(self, frame_set, now_wall: float) -> None:
+        """Track one frame set; write, log and publish its frame (and empty frames for missing slots)."""
+        index = int(round((frame_set.anchor - self.start) * self.fps))
+        if self.last_index is not None:
+            if index <= self.last_index:
+                index = self.last_index + 1
+            elif index - self.last_index - 1 <= self.config.max_gap_frames:
+                for k in range(self.last_index + 1, index):  # every camera dropped these: as offline
+                    self._frame({}, k, k / self.fps, {}, now_wall)
+        self._frame(frame_set.frames, index, frame_set.anchor - self.start, frame_set.times, now_wall)
+
+    def _frame(self, payloads: dict, index: int, t: float, times: dict, now_wall: float) -> None:
+        detections = {c: p[0] for c, p in payloads.items()}
+        try:
+            persons = self.tracker.process_detections(detections, index, t)
+        except (ValueError, ArithmeticError, IndexError) as exc:  # degenerate (but well-formed) data
+            self._count("failed", f"frame {index}: the pipeline failed ({type(exc).__name__}: {exc}); written empty")
+            persons = []
+        self.last_index = index
+        frame = Frame(frame=index, time=t, persons=persons)
+        self.writer.write(frame)
+        self.persons += len(persons)
+        done = _time.time()
+        latency = {c: round((done - p[1]) * 1e3, 2) for c, p in payloads.items() if p[2] == "wall"}
+        self.latencies.extend(latency.values())
+        self.sync_log.append({"frame": index, "time": round(t, 6), "cameras": sorted(payloads),
+                              "latency_ms": latency})
+        if self.publisher is not None:
+            import zmq
+
+            body = dict(frame.to_json(), type="skeletons", cameras=sorted(payloads))
+            try:
+                self.publisher.send_multipart([TOPIC] + wire.encode(body), zmq.NOBLOCK)
+            except zmq.Again:
+                self.counts["unpublished"] += 1
+
+    def report(self, reason: str) -> dict:
+        """The session's summary (also written to ``summary.json``)."""
+        frames = len(self.sync_log)
+        cams = self.tracker.cameras
+        complete = sum(1 for s in self.sync_log if s["cameras"] == sorted(cams))
+        per_camera = {}
+        for c in cams:
+            nodes = [n for n in self.nodes.values() if n.camera == c]
+            delivered = sum(1 for s in self.sync_log if c in s["cameras"])
+            sent = sum(n.frames for n in nodes)
+            offsets = [min(n.offsets) for n in nodes if n.offsets]
+            per_camera[c] = {
+                "nodes": len(nodes),
+                "frames_received": sent,
+                "frames_used": delivered,
+                "frames_missing": frames - delivered,
+                "late": self.sync.counts[f"late:{c}"],
+                "duplicate": self.sync.counts[f"duplicate:{c}"],
+                "bytes_per_frame": round(sum(n.bytes for n in nodes) / sent, 1) if sent else None,
+                "clock_offset_s": round(offsets[-1], 4) if offsets else None,
+            }
+        lat = np.array(self.latencies)
+        return {
+            "reason": reason,
+            "frames": frames,
+            "complete_frames": complete,
+            "complete_fraction": round(complete / frames, 4) if frames else 0.0,
+            "person_frames": self.persons,
+            "cameras": per_camera,
+            "late": self.sync.counts["late"],
+            "malformed": self.counts["malformed"],
+            "unknown": self.counts["unknown"],
+            "before_start": self.counts["before_start"],
+            "failed": self.counts["failed"],
+            "latency_ms": ({"median": round(float(np.median(lat)), 2), "p95": round(float(np.percentile(lat, 95)), 2),
+                            "n": int(lat.size)} if lat.size else None),
+            "warnings": self.warnings,
+        }
+
+
+def _bind(sock, endpoint: str, what: str) -> None:
+    import zmq
+
+    try:
+        sock.bind(endpoint)
+    except zmq.ZMQError as exc:
+        raise DataError(f"{endpoint}: cannot bind the master's {what} socket ({exc})") from None
+
+
+def main(config: MasterConfig, classifier: PartClassifierLike | None = None, stop: threading.Event | None = None,
+         bound: threading.Event | None = None) -> dict:
+    """Run the master until the nodes are done, a signal, or ``idle_timeout``.
+
+    Parameters
+    ----------
+    config : MasterConfig
+    classifier : PartClassifierLike, optional
+        Use this instead of loading ``config.runtime.model``.
+    stop : threading.Event, optional
+        Set it to stop the master (as SIGINT/SIGTERM do).
+    bound : threading.Event, optional
+        Set once the sockets are bound (tests start nodes after it).
+
+    Returns
+    -------
+    dict: the summary (see :meth:`Master.report`) with the paths ``skeletons``, ``sync``, ``summary``, ``config``
+    """
+    import zmq
+
+    if not config.rig:
+        raise ConfigError("rig: no rig.json given")
+    if not config.out:
+        raise ConfigError("out: no output folder given")
+    rig = read_rig(config.rig)
+    check_method(config.runtime, rig, "runtime")
+    if classifier is None:
+        classifier = load_classifier(config.runtime.model or None, config.runtime.classify.threads)
+    out = check_writable_dir(config.out)
+    tracker = Tracker(rig, classifier, config.runtime)
+    stop = stop if stop is not None else threading.Event()
+    ctx = zmq.Context()
+    router = ctx.socket(zmq.ROUTER)
+    router.setsockopt(zmq.MAXMSGSIZE, wire.MAX_MESSAGE_BYTES)
+    router.setsockopt(zmq.LINGER, 0)
+    publisher = None
+    reason = "stopped"
+    try:
+        _bind(router, config.bind, "node")
+        if config.publish:
+            publisher = ctx.socket(zmq.PUB)
+            publisher.setsockopt(zmq.LINGER, 0)
+            _bind(publisher, config.publish, "publish")
+        if bound is not None:
+            bound.set()
+        writer = SkeletonWriter(out / SKELETONS)
+        master = Master(config, tracker, writer, router, publisher)
+        try:
+            with stop_on_signals(stop), bar(None, "master", unit="frame") as progress:
+                reason = _loop(master, router, stop, progress)
+                for frame_set in master.sync.flush():
+                    master.emit(frame_set, _time.time())
+        finally:
+            writer.close()  # on every way out: the frames so far are a valid skeletons/1 file
+            atomic_write_text(out / SYNC, "".join(_jsonl(s) for s in master.sync_log))
+            report = master.report(reason)
+            atomic_write_json(out / SUMMARY, report)
+            save(config, out / CONFIG)
+    finally:
+        router.close()
+        if publisher is not None:
+            publisher.close()
+        ctx.term()
+    lat = report["latency_ms"]
+    summary(f"runtime master: {report['frames']} frames ({100 * report['complete_fraction']:.1f} % with every "
+            f"camera), {report['person_frames']} person-frames -> {out / SKELETONS}; late {report['late']}, "
+            f"malformed {report['malformed']}"
+            + (f", latency median {lat['median']:.0f} ms p95 {lat['p95']:.0f} ms" if lat else "")
+            + f"; {reason}")
+    return dict(report, skeletons=out / SKELETONS, sync=out / SYNC, summary=out / SUMMARY, config=out / CONFIG)
+
+
+def _jsonl(obj: dict) -> str:
+    import json
+
+    return json.dumps(obj, separators=(",", ":")) + "\n"
+
+
+def _loop(master: Master, router, stop: threading.Event, progress) -> str:
+    """Receive, pair and track until done; returns why it stopped."""
+    import zmq
+
+    cfg = master.config
+    while not stop.is_set():
+        if router.poll(POLL_MS, zmq.POLLIN):
+            for _ in range(MAX_BATCH):
+                try:
+                    msg = router.recv_multipart(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                master.handle(msg[0], msg[1:], _time.monotonic())
+        now = _time.monotonic()
+        master.check(now)
+        for frame_set in master.sync.ready(master.live(), now):
+            master.emit(frame_set, _time.time())
+            progress.update(1)
+        if master.finished():
+            return "every node ended"
+        if now - master.last_data > cfg.idle_timeout:
+            master.warn(f"no data for {cfg.idle_timeout:g} s (idle_timeout): stopping")
+            return "idle timeout"
+    return "stopped (signal)"
