@@ -349,6 +349,9 @@ def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: 
                     raise MessageError(f"{w}: field '{name}' is {a.dtype} of shape {a.shape}; "
                                        f"expected {np.dtype(dtype)} of shape ({', '.join(map(str, dims))})")
                 for d, s in zip(dims, a.shape, strict=True):
+                    if isinstance(d, int) and d != s:
+                        raise MessageError(f"{w}: field '{name}' has shape {a.shape}; expected "
+                                           f"({', '.join(map(str, dims))})")
                     if sizes.setdefault(d, s) != s:
                         raise MessageError(f"{w}: field '{name}' has shape {a.shape}; size '{d}' should be "
                                            f"{sizes[d]} as in the other fields")
