@@ -270,7 +270,7 @@ def test_sync_rules_by_hand():
 class FakeRealSense:
     """A stand-in for the pyrealsense2 module at its API boundary: one device giving fixed depth frames.
 
-    Frames are given at ``fps`` (slept), stamped with the host's clock + ``shift`` in milliseconds in the
+    Frames are given at ``fps`` (on a fixed schedule from the first), stamped with the host's clock + ``shift`` in milliseconds in the
     ``domain`` timestamp domain; after the last frame ``wait_for_frames`` times out as the SDK does
     (RuntimeError) and ``exhausted`` is set.
     """
@@ -326,7 +326,8 @@ class FakeRealSense:
                     rs.exhausted.set()
                     time.sleep(timeout_ms / 1000)
                     raise RuntimeError(f"Frame didn't arrive within {timeout_ms}")
-                time.sleep(1.0 / rs.fps)
+                self.t0 = getattr(self, "t0", None) or time.time()
+                time.sleep(max(0.0, self.t0 + self.k / rs.fps - time.time()))  # a fixed frame clock
                 units, k = rs.frames_units[self.k], self.k
                 self.k += 1
                 stamp = (time.time() + rs.shift_s) * 1000.0

@@ -168,6 +168,8 @@ class RealSenseSource:
         self._host_domains = {rs.timestamp_domain.global_time, rs.timestamp_domain.system_time}
 
     def frames(self, start: float, clock: Callable[[], float], stop=None) -> Iterator[SourceFrame]:
+        if not _sleep_until(start, clock, stop):  # frames before the session's start would only be dropped
+            return
         last = clock()
         warned = False
         while stop is None or not stop.is_set():
