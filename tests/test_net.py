@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 from depthskel.camera import Intrinsics
 from depthskel.config import load
@@ -18,7 +19,6 @@ from runtime.net.config import MasterConfig, NodeConfig
 from runtime.net.sources import RealSenseSource, import_pyrealsense2
 from runtime.net.sync import FrameSync
 from runtime.tracker import Tracker
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 HALF_KINECT = Intrinsics(width=320, height=240, fx=262.5, fy=261.0, cx=159.5, cy=119.5)
 """A Kinect v1 at half resolution (fx != fy, as a real calibration gives)."""
@@ -70,14 +70,14 @@ def test_process_detections_needs_a_classifier_and_known_cameras(detections):
 
 # -- wire format -----------------------------------------------------------------------------------
 
-def _frame_parts(dets, camera="cam0", codec="shuffle-zlib", **extra):
+def _frame_parts(dets, camera="cam0", codec="auto", **extra):
     entries, arrays = wire.detections_to_wire(dets)
     header = {"type": "frame", "node": "n1", "camera": camera, "frame": 7, "time": 12.5, "sent": 12.51,
               "clock": "wall", "detections": entries, **extra}
     return wire.encode(header, arrays, codec)
 
 
-@pytest.mark.parametrize("codec", wire.CODECS)
+@pytest.mark.parametrize("codec", wire.ENCODINGS)
 def test_detections_round_trip_bit_exact(detections, codec):
     assert len(detections) == 1 and len(detections[0].cloud) > 100
     parts = _frame_parts(detections, codec=codec)
@@ -96,9 +96,12 @@ def test_detections_round_trip_bit_exact(detections, codec):
         assert size < raw_depth / 4
 
 
-def test_shuffle_compresses_float_coordinates_better_than_zlib_alone(detections):
-    sizes = {c: sum(len(p) for p in _frame_parts(detections, codec=c)) for c in wire.CODECS}
-    assert sizes["shuffle-zlib"] < sizes["zlib"] < sizes["raw"]
+def test_auto_codec_takes_the_smaller_compression_of_each_array(detections):
+    cloud = detections[0].cloud
+    sizes = {c: len(wire.encode_array(cloud, c)[1]) for c in wire.ENCODINGS}
+    assert sizes["auto"] == min(sizes["zlib"], sizes["shuffle-zlib"]) < sizes["raw"] == cloud.nbytes
+    totals = {c: sum(len(p) for p in _frame_parts(detections, codec=c)) for c in wire.ENCODINGS}
+    assert totals["auto"] <= min(totals["zlib"], totals["shuffle-zlib"])
 
 
 def test_array_specs_come_from_the_detection_docstring():

@@ -19,6 +19,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    render,
+    ring_rig,
+    write_recording,
+)
+from test_net import HALF_KINECT, FakeRealSense
 
 from depthskel.config import load
 from depthskel.rig import Rig, depth_to_units
@@ -28,8 +37,6 @@ from runtime.config import RuntimeConfig
 from runtime.net import master, node, wire
 from runtime.net.config import MasterConfig, NodeConfig
 from runtime.net.sources import RealSenseSource
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
-from test_net import HALF_KINECT, FakeRealSense
 
 ROOT = Path(__file__).resolve().parents[1]
 FPS = 10.0
@@ -70,7 +77,7 @@ class MasterThread:
         self.port = _free_port()
         settings = {"rig": str(rig), "bind": f"tcp://127.0.0.1:{self.port}", "out": str(out),
                     "sync_tolerance": 0.02, "max_wait": 1.0, "node_timeout": 1.5, "idle_timeout": 20.0,
-                    "join_timeout": 30.0}
+                    "join_timeout": 30.0, "max_latency": 5.0}
         settings.update(overrides)
         self.config = load(MasterConfig, None, settings)
         self.stop, self.bound, self.result, self.error = threading.Event(), threading.Event(), {}, []
@@ -310,7 +317,14 @@ def test_realsense_node_with_a_skewed_clock_is_tracked_and_reported(tmp_path):
     assert fake.requests[0][0] == "817612070123"
 
 
-def test_master_command_stops_cleanly_on_sigterm_and_on_idle(recording, tmp_path):
+def test_master_stops_after_idle_timeout(recording, tmp_path):
+    m = MasterThread(recording, tmp_path / "out", idle_timeout=1.0)
+    res = m.join(timeout=30)
+    assert res["reason"] == "idle timeout" and read_skeletons(res["skeletons"]) == []
+    assert json.loads(res["summary"].read_text())["reason"] == "idle timeout"
+
+
+def test_master_command_stops_cleanly_on_sigterm(recording, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
     base = [sys.executable, "-m", "runtime.cli", "master", "--rig", str(recording / "rig.json")]
     out = tmp_path / "a"
@@ -325,11 +339,6 @@ def test_master_command_stops_cleanly_on_sigterm_and_on_idle(recording, tmp_path
     assert read_skeletons(out / master.SKELETONS) == []
     assert json.loads((out / master.SUMMARY).read_text())["reason"] == "stopped (signal)"
     assert not (out / (master.SKELETONS + ".tmp")).exists()
-    out = tmp_path / "b"
-    r = subprocess.run(base + ["--bind", f"tcp://127.0.0.1:{_free_port()}", "--out", str(out), "--idle-timeout", "1"],
-                       env=env, cwd=ROOT, capture_output=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert json.loads((out / master.SUMMARY).read_text())["reason"] == "idle timeout"
     r = subprocess.run(base + ["--bind", "tcp://127.0.0.1", "--out", str(out)], env=env, cwd=ROOT,
-                       capture_output=True, timeout=60)
+                       capture_output=True, timeout=60, check=False)
     assert r.returncode == 2 and b"key 'bind'" in r.stderr

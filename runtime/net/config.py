@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
 from runtime.config import RuntimeConfig
-from runtime.net.wire import CODECS
+from runtime.net.wire import ENCODINGS
 
 
 def check_endpoint(where: str, key: str, value: str, bind: bool) -> None:
@@ -40,7 +40,8 @@ class NodeConfig:
     max_frames: int = option(0, "stop after this many frames (0: all)", lo=0)
     send_queue: int = option(100, "frames queued for the master at most (beyond them a live node drops frames, "
                              "a free-running replay waits)", lo=1, hi=100000)
-    codec: str = option("shuffle-zlib", "compression of the detections' arrays on the wire", choices=CODECS)
+    codec: str = option("auto", "compression of the detections' arrays on the wire ('auto': the smaller of zlib "
+                        "and shuffle-zlib for each array)", choices=ENCODINGS)
     clock_offset: float = option(0.0, "seconds added to this node's clock (to try the master's clock check)",
                                  lo=-1e6, hi=1e6)
 
@@ -77,6 +78,9 @@ class MasterConfig:
                                  "with those that joined", lo=0.0, hi=3600.0)
     start_delay: float = option(0.5, "seconds between the last node joining and the session's start (time for "
                                 "the start message to reach every node)", lo=0.0, hi=60.0)
+    max_latency: float = option(1.0, "seconds: a frame (of live or real-time cameras) older than this when its turn "
+                                "comes is skipped, so that a master slower than the cameras stays near the present "
+                                "(0: never skip)", lo=0.0, hi=3600.0)
     max_gap_frames: int = option(30, "most missing frame slots filled with empty frames (as the offline tracker "
                                  "sees a frame that every camera dropped)", lo=0, hi=100000)
     runtime: RuntimeConfig = option(RuntimeConfig(), "the pipeline (cloud, detection, ... tracking); sent to every "

@@ -23,12 +23,10 @@ valid file.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time as _time
 from collections import Counter, deque
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -255,7 +253,15 @@ class Master:
 
     def emit(self, frame_set, now_wall: float) -> None:
         """Track one frame set; write, log and publish its frame (and empty frames for missing slots)."""
-        index = int(round((frame_set.anchor - self.start) * self.fps))
+        index = round((frame_set.anchor - self.start) * self.fps)
+        limit = self.config.max_latency
+        if limit > 0 and now_wall - frame_set.anchor > limit \
+                and all(p[2] == "wall" for p in frame_set.frames.values()):
+            # the master is behind real time: skip the frame (not written) rather than fall further behind
+            self._count("stale", f"frame {index} skipped: {now_wall - frame_set.anchor:.2f} s old (max_latency "
+                                 f"{limit:g} s); the master cannot keep up with the cameras")
+            self.last_index = max(index, self.last_index + 1 if self.last_index is not None else index)
+            return
         if self.last_index is not None:
             if index <= self.last_index:
                 index = self.last_index + 1
@@ -279,7 +285,7 @@ class Master:
         latency = {c: round((done - p[1]) * 1e3, 2) for c, p in payloads.items() if p[2] == "wall"}
         self.latencies.extend(latency.values())
         self.sync_log.append({"frame": index, "time": round(t, 6), "cameras": sorted(payloads),
-                              "latency_ms": latency})
+                              "latency_ms": latency, "done": round(done, 4)})
         if self.publisher is not None:
             import zmq
 
@@ -311,18 +317,22 @@ class Master:
                 "clock_offset_s": round(offsets[-1], 4) if offsets else None,
             }
         lat = np.array(self.latencies)
+        span = self.sync_log[-1]["done"] - self.sync_log[0]["done"] if frames > 1 else 0.0
         return {
             "reason": reason,
             "frames": frames,
             "complete_frames": complete,
             "complete_fraction": round(complete / frames, 4) if frames else 0.0,
             "person_frames": self.persons,
+            "fps": round((frames - 1) / span, 2) if span > 0 else None,
+            "stage_ms": {k: round(v, 2) for k, v in self.tracker.times.median_ms().items()},
             "cameras": per_camera,
             "late": self.sync.counts["late"],
             "malformed": self.counts["malformed"],
             "unknown": self.counts["unknown"],
             "before_start": self.counts["before_start"],
             "failed": self.counts["failed"],
+            "stale": self.counts["stale"],
             "latency_ms": ({"median": round(float(np.median(lat)), 2), "p95": round(float(np.percentile(lat, 95)), 2),
                             "n": int(lat.size)} if lat.size else None),
             "warnings": self.warnings,
@@ -404,7 +414,7 @@ def main(config: MasterConfig, classifier: PartClassifierLike | None = None, sto
     lat = report["latency_ms"]
     summary(f"runtime master: {report['frames']} frames ({100 * report['complete_fraction']:.1f} % with every "
             f"camera), {report['person_frames']} person-frames -> {out / SKELETONS}; late {report['late']}, "
-            f"malformed {report['malformed']}"
+            f"malformed {report['malformed']}, stale {report['stale']}"
             + (f", latency median {lat['median']:.0f} ms p95 {lat['p95']:.0f} ms" if lat else "")
             + f"; {reason}")
     return dict(report, skeletons=out / SKELETONS, sync=out / SYNC, summary=out / SUMMARY, config=out / CONFIG)

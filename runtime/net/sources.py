@@ -12,8 +12,8 @@ from __future__ import annotations
 import logging
 import math
 import time as _time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Callable, Iterator
 
 import numpy as np
 
@@ -153,7 +153,7 @@ class RealSenseSource:
         cfg = rs.config()
         if serial:
             cfg.enable_device(str(serial))
-        cfg.enable_stream(rs.stream.depth, int(width), int(height), rs.format.z16, int(round(fps)))
+        cfg.enable_stream(rs.stream.depth, int(width), int(height), rs.format.z16, round(fps))
         self.pipeline = rs.pipeline()
         try:
             profile = self.pipeline.start(cfg)

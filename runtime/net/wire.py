@@ -25,7 +25,7 @@ import math
 import re
 import typing
 import zlib
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -49,9 +49,13 @@ ZLIB_LEVEL = 1
 DTYPES = ("<f8", "<f4", "<i8", "<i4", "<i2", "|i1", "<u8", "<u4", "<u2", "|u1", "|b1")
 """The array dtypes that may travel (numpy ``dtype.str``): numbers and booleans, never objects."""
 CODECS = ("raw", "zlib", "shuffle-zlib")
-"""``raw``: the bytes as they are; ``zlib``: zlib-compressed; ``shuffle-zlib``: byte k of every
-element together (all first bytes, then all second bytes ...) before zlib, which compresses
-float64 coordinates of one person ~2x better than zlib alone."""
+"""The codecs a buffer may have. ``raw``: the bytes as they are; ``zlib``: zlib-compressed;
+``shuffle-zlib``: byte k of every element together (all first bytes, then all second bytes ...)
+before zlib. Measured on a 640x480 Kinect detection: shuffling makes the world cloud 10 % and the
+pixel list 19 % smaller than zlib alone, the camera-frame points (in raster order) 13 % larger."""
+ENCODINGS = CODECS + ("auto",)
+"""What a sender may ask for: a codec, or ``auto``: the smaller of ``zlib`` and ``shuffle-zlib``
+for each array (twice the compression work, a few % fewer bytes than either)."""
 
 MESSAGE_KEYS: dict[str, dict[str, tuple]] = {
     "hello": {"node": (str,), "camera": (str,), "source": (str,)},
@@ -81,7 +85,7 @@ def encode_array(array: np.ndarray, codec: str = "shuffle-zlib") -> tuple[dict, 
     Parameters
     ----------
     array : ndarray of a dtype in :data:`DTYPES` (converted to little-endian)
-    codec : one of :data:`CODECS`
+    codec : one of :data:`ENCODINGS`
 
     Returns
     -------
@@ -92,8 +96,10 @@ def encode_array(array: np.ndarray, codec: str = "shuffle-zlib") -> tuple[dict, 
     a = np.ascontiguousarray(a.astype(a.dtype.newbyteorder("<"), copy=False))
     if a.dtype.str not in DTYPES:
         raise TypeError(f"array of dtype {a.dtype} cannot travel; expected one of {', '.join(DTYPES)}")
+    if codec == "auto":
+        return min((encode_array(a, c) for c in ("zlib", "shuffle-zlib")), key=lambda e: len(e[1]))
     if codec not in CODECS:
-        raise ValueError(f"codec {codec!r}: expected one of {', '.join(CODECS)}")
+        raise ValueError(f"codec {codec!r}: expected one of {', '.join(ENCODINGS)}")
     raw = a.tobytes()
     if codec == "shuffle-zlib" and a.dtype.itemsize > 1:
         raw = np.frombuffer(raw, np.uint8).reshape(-1, a.dtype.itemsize).T.tobytes()
@@ -146,7 +152,7 @@ def decode_array(desc, buffer: bytes, where: str) -> np.ndarray:
 
 # -- messages -----------------------------------------------------------------------------------
 
-def encode(header: dict, arrays: list[np.ndarray] = (), codec: str = "shuffle-zlib") -> list[bytes]:
+def encode(header: dict, arrays: list[np.ndarray] = (), codec: str = "auto") -> list[bytes]:
     """A message as ZeroMQ parts: the JSON header, then one buffer per array.
 
     ``header["arrays"]`` is set to the arrays' descriptors (``buffer`` k is part k + 1).
@@ -219,7 +225,7 @@ def decode(parts: list[bytes]) -> tuple[dict, list[np.ndarray]]:
 _SPEC_RE = re.compile(r"^\s{0,8}(\w+)\s*:\s*\(([^)]*)\)\s*([a-z]+[0-9]*)", re.MULTILINE)
 
 
-@lru_cache(maxsize=None)
+@cache
 def array_specs(cls=Detection) -> dict[str, tuple[tuple, str]]:
     """Field name to (dims, dtype) of the arrays that a dataclass's docstring declares.
 
