@@ -117,6 +117,7 @@ def main(argv=None) -> None:
     ap.add_argument("--slow-fps", type=float, default=2.0,
                     help="also measure latency with the rig at this fps (one the master keeps up with)")
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
+    ap.add_argument("--skip-fps", action="store_true", help="measure wire sizes and latency only")
     args = ap.parse_args(argv)
     if Path(args.model).is_file():
         threads = load(RuntimeConfig, None).classify.threads
@@ -129,7 +130,7 @@ def main(argv=None) -> None:
         rec = Recording(make_recording(Path(tmp) / "rec", args.frames))
         print(f"recording: {rec.n_frames} frames x {len(rec.rig.cameras)} cameras 640x480 at {rec.rig.fps:g} fps")
         wire_sizes(rec)
-        for n in (2, 4):
+        for n in () if args.skip_fps else (2, 4):
             runs = [run_network(rec, classifier, rec.rig.names[:n], False, Path(tmp) / f"fps{n}-{k}")
                     for k in range(args.repeats)]
             fps = [fps_after_warmup(r, args.warmup) for r in runs]

@@ -81,8 +81,10 @@ class MasterConfig:
     max_latency: float = option(1.0, "seconds: a frame (of live or real-time cameras) older than this when its turn "
                                 "comes is skipped, so that a master slower than the cameras stays near the present "
                                 "(0: never skip)", lo=0.0, hi=3600.0)
-    max_gap_frames: int = option(30, "most missing frame slots filled with empty frames (as the offline tracker "
-                                 "sees a frame that every camera dropped)", lo=0, hi=100000)
+    max_gap_frames: int = option(
+        0, "most frame slots that no camera delivered filled with empty frames, as runtime track sees a frame that "
+        "every camera dropped (0: none; with live cameras slower than the rig's fps, filled slots would count as "
+        "misses and keep tracks from being born)", lo=0, hi=100000)
     runtime: RuntimeConfig = option(RuntimeConfig(), "the pipeline (cloud, detection, ... tracking); sent to every "
                                     "node so that nodes and master use the same settings")
 
