@@ -77,7 +77,7 @@ class MasterThread:
         self.port = _free_port()
         settings = {"rig": str(rig), "bind": f"tcp://127.0.0.1:{self.port}", "out": str(out),
                     "sync_tolerance": 0.02, "max_wait": 1.0, "node_timeout": 1.5, "idle_timeout": 20.0,
-                    "join_timeout": 30.0, "max_latency": 5.0}
+                    "join_timeout": 30.0, "max_latency": 5.0, "keep_up": False}
         settings.update(overrides)
         self.config = load(MasterConfig, None, settings)
         self.stop, self.bound, self.result, self.error = threading.Event(), threading.Event(), {}, []
@@ -308,7 +308,7 @@ def test_realsense_node_with_a_skewed_clock_is_tracked_and_reported(tmp_path):
     assert stats["frames"] == 15 and fake.stopped
     assert res["reason"] == "every node ended"
     offset = res["cameras"]["cam0"]["clock_offset_s"]
-    assert -0.35 < offset < -0.29  # received 0.3 s "before" it was sent, by the node's clock
+    assert -0.35 < offset < -0.2  # received 0.3 s "before" it was sent by the node's clock (+ the master's delay)
     assert any(re.search(r"cam0.*clock is off by -0\.[23]", w) for w in res["warnings"]), res["warnings"]
     frames = read_skeletons(res["skeletons"])
     sync = [json.loads(line) for line in res["sync"].read_text().splitlines()]
@@ -342,3 +342,19 @@ def test_master_command_stops_cleanly_on_sigterm(recording, tmp_path):
     r = subprocess.run(base + ["--bind", "tcp://127.0.0.1", "--out", str(out)], env=env, cwd=ROOT,
                        capture_output=True, timeout=60, check=False)
     assert r.returncode == 2 and b"key 'bind'" in r.stderr
+
+
+def test_frames_older_than_max_latency_are_skipped_and_a_late_clock_reported(recording, tmp_path):
+    """A node whose clock runs 2 s behind: its frames arrive 2 s old, beyond max_latency (1 s): skipped, counted."""
+    m = MasterThread(recording, tmp_path / "out", max_latency=1.0, join_timeout=0.0,
+                     **{"runtime.cameras": ["cam0"]})
+    cfg = load(NodeConfig, None, {"connect": m.endpoint, "replay": str(recording), "camera": "cam0",
+                                  "realtime": True, "clock_offset": -2.0, "max_frames": 8, "max_lag": 5.0})
+    stats = {}
+    t = threading.Thread(target=lambda: stats.update(node.main(cfg)), daemon=True)
+    t.start()
+    t.join(60)
+    res = m.join(timeout=30)
+    assert stats["frames"] == 8
+    assert res["stale"] == 8 and res["frames"] == 0, res
+    assert any(re.search(r"cam0.*clock is off by \+[12]\.", w) for w in res["warnings"]), res["warnings"]

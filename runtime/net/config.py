@@ -78,6 +78,9 @@ class MasterConfig:
                                  "with those that joined", lo=0.0, hi=3600.0)
     start_delay: float = option(0.5, "seconds between the last node joining and the session's start (time for "
                                 "the start message to reach every node)", lo=0.0, hi=60.0)
+    keep_up: bool = option(True, "when several frames of live or real-time cameras are ready at once (the master "
+                           "fell behind), track only the newest and skip the others (false: every frame, as "
+                           "runtime track does, however late)")
     max_latency: float = option(1.0, "seconds: a frame (of live or real-time cameras) older than this when its turn "
                                 "comes is skipped, so that a master slower than the cameras stays near the present "
                                 "(0: never skip)", lo=0.0, hi=3600.0)

@@ -251,16 +251,31 @@ class Master:
         current = [n for n in self.nodes.values() if not n.replaced]
         return self.start is not None and bool(current) and all(n.ended for n in current)
 
+    def emit_all(self, frame_sets: list, now_wall: float) -> None:
+        """Track the frame sets that are ready; with ``keep_up``, of several live ones only the newest."""
+        for k, frame_set in enumerate(frame_sets):
+            if self.config.keep_up and k < len(frame_sets) - 1 and self._live_set(frame_set):
+                self._skip(frame_set, "a newer frame is ready: the master is behind the cameras")
+            else:
+                self.emit(frame_set, now_wall)
+
+    @staticmethod
+    def _live_set(frame_set) -> bool:
+        return all(p[2] == "wall" for p in frame_set.frames.values())
+
+    def _skip(self, frame_set, why: str) -> None:
+        """Leave a frame set out (not written): counted as stale."""
+        index = round((frame_set.anchor - self.start) * self.fps)
+        self._count("stale", f"frame {index} skipped: {why}")
+        self.last_index = max(index, self.last_index + 1 if self.last_index is not None else index)
+
     def emit(self, frame_set, now_wall: float) -> None:
         """Track one frame set; write, log and publish its frame (and empty frames for missing slots)."""
         index = round((frame_set.anchor - self.start) * self.fps)
         limit = self.config.max_latency
-        if limit > 0 and now_wall - frame_set.anchor > limit \
-                and all(p[2] == "wall" for p in frame_set.frames.values()):
-            # the master is behind real time: skip the frame (not written) rather than fall further behind
-            self._count("stale", f"frame {index} skipped: {now_wall - frame_set.anchor:.2f} s old (max_latency "
-                                 f"{limit:g} s); the master cannot keep up with the cameras")
-            self.last_index = max(index, self.last_index + 1 if self.last_index is not None else index)
+        if limit > 0 and now_wall - frame_set.anchor > limit and self._live_set(frame_set):
+            # the master is behind real time: skip the frame rather than fall further behind
+            self._skip(frame_set, f"{now_wall - frame_set.anchor:.2f} s old (max_latency {limit:g} s)")
             return
         if self.last_index is not None:
             if index <= self.last_index:
@@ -441,9 +456,10 @@ def _loop(master: Master, router, stop: threading.Event, progress) -> str:
                 master.handle(msg[0], msg[1:], _time.monotonic())
         now = _time.monotonic()
         master.check(now)
-        for frame_set in master.sync.ready(master.live(), now):
-            master.emit(frame_set, _time.time())
-            progress.update(1)
+        ready = master.sync.ready(master.live(), now)
+        if ready:
+            master.emit_all(ready, _time.time())
+            progress.update(len(ready))
         if master.finished():
             return "every node ended"
         if now - master.last_data > cfg.idle_timeout:
