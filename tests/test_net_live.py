@@ -30,6 +30,7 @@ from support.mannequin import (
 from test_net import HALF_KINECT, FakeRealSense
 
 from depthskel.config import load
+from depthskel.errors import DataError
 from depthskel.rig import Rig, depth_to_units
 from depthskel.skeletons import read_skeletons
 from runtime import track
@@ -358,3 +359,29 @@ def test_frames_older_than_max_latency_are_skipped_and_a_late_clock_reported(rec
     assert stats["frames"] == 8
     assert res["stale"] == 8 and res["frames"] == 0, res
     assert any(re.search(r"cam0.*clock is off by \+[12]\.", w) for w in res["warnings"]), res["warnings"]
+
+
+def test_node_refused_by_the_master_stops_with_its_reason(recording, tmp_path):
+    m = MasterThread(recording, tmp_path / "out", **{"runtime.cameras": ["cam0"]})
+    cfg = load(NodeConfig, None, {"connect": m.endpoint, "replay": str(recording), "camera": "cam1", "wait": 20.0})
+    with pytest.raises(DataError, match=r"refused camera 'cam1': camera 'cam1' is not one of this master's cameras"):
+        node.main(cfg)
+    m.stop.set()
+    res = m.join(timeout=30)
+    assert any("cam1" in w and "refused" in w for w in res["warnings"])
+
+
+def test_node_command_errors_name_the_problem(recording, tmp_path, capsys):
+    from runtime import cli
+
+    code = cli.main(["node", "--connect", "tcp://127.0.0.1:9", "--replay", str(tmp_path / "nope"), "--camera", "cam0"])
+    assert code == 2 and "recording folder not found" in capsys.readouterr().err
+    code = cli.main(["node", "--connect", "tcp://127.0.0.1:9", "--camera", "cam0"])
+    assert code == 2 and "exactly one source" in capsys.readouterr().err
+    cfg = load(NodeConfig, None, {"connect": f"tcp://127.0.0.1:{_free_port()}", "replay": str(tmp_path),
+                                  "camera": "cam0", "wait": 0.5})
+    with pytest.raises(DataError):  # not a recording: fails before connecting
+        node.main(cfg)
+    cfg = dataclasses.replace(cfg, replay=str(recording))
+    with pytest.raises(DataError, match=r"no welcome from the master at tcp://127.0.0.1:\d+ within 0.5 s"):
+        node.main(cfg)  # nobody there
