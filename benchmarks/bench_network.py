@@ -151,7 +151,7 @@ def main(argv=None) -> None:
                 lat = r["latency_ms"]
                 print(f"latency, {n} nodes in real time at {label}: median {lat['median']:.0f} ms, p95 "
                       f"{lat['p95']:.0f} ms over {lat['n']} camera-frames; {r['frames']} of {rec.n_frames} frames "
-                      f"tracked ({r['stale']} skipped as older than max_latency), "
+                      f"tracked ({r['stale']} skipped as stale: keep_up, max_latency), "
                       f"{r['complete_fraction'] * 100:.0f} % of them with every camera, {r['late']} late "
                       f"camera-frames, {sum(c['frames_received'] for c in r['cameras'].values())} camera-frames "
                       "received")

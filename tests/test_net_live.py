@@ -31,7 +31,7 @@ from test_net import HALF_KINECT, FakeRealSense
 
 from depthskel.config import load
 from depthskel.errors import DataError
-from depthskel.rig import Rig, depth_to_units
+from depthskel.rig import Rig, depth_to_units, read_rig, write_rig
 from depthskel.skeletons import read_skeletons
 from runtime import track
 from runtime.config import RuntimeConfig
@@ -183,9 +183,22 @@ def test_network_of_two_nodes_matches_offline_track(recording, offline, tmp_path
     assert res["latency_ms"]["median"] < 1000 and res["malformed"] == 0
 
 
-def test_killed_node_master_goes_on_and_restarted_node_rejoins(recording, tmp_path):
+@pytest.fixture(scope="module")
+def slow_recording(recording, tmp_path_factory):
+    """The recording's frames at half its fps (20 s): room for a restart on a loaded machine (node start-up
+    has been measured at up to ~5 s while the whole suite runs)."""
+    folder = tmp_path_factory.mktemp("netrec_slow")
+    rig = read_rig(recording)
+    write_rig(folder, Rig(cameras=rig.cameras, fps=rig.fps / 2, reference=rig.reference))
+    for cam in rig.names:
+        (folder / cam).symlink_to(recording / cam)
+    return folder
+
+
+def test_killed_node_master_goes_on_and_restarted_node_rejoins(slow_recording, tmp_path):
     import zmq
 
+    recording = slow_recording
     m = MasterThread(recording, tmp_path / "out", publish=f"tcp://127.0.0.1:{_free_port()}")
     ctx = zmq.Context()
     sub = ctx.socket(zmq.SUB)
@@ -281,8 +294,6 @@ def test_realsense_node_with_a_skewed_clock_is_tracked_and_reported(tmp_path):
     clock too): its frames are tracked, its clock reported."""
     ring = ring_rig(1, intrinsics=HALF_KINECT)
     rig = Rig(cameras=ring.cameras, fps=FPS, reference="cam0")
-    from depthskel.rig import write_rig
-
     write_rig(tmp_path, rig)
     scale = 0.00025
     units = []
