@@ -23,6 +23,7 @@ valid file.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time as _time
 from collections import Counter, deque
@@ -61,6 +62,78 @@ POLL_MS = 20
 """milliseconds: longest sleep of the master's loop waiting for messages."""
 MAX_BATCH = 200
 """Messages taken from the socket before the master looks at its frame sets again."""
+RECEIVE_QUEUE = 2000
+"""Messages received but not yet handled, at most (beyond them ZeroMQ's own queues hold the rest)."""
+
+
+class Receiver:
+    """The nodes' socket in a thread of its own, so that arrivals are stamped while the master tracks.
+
+    The thread owns the ROUTER socket: it stamps each message with the
+    master's clocks when it arrives (for clock offsets and latencies that do
+    not include the time the master spent on the frame before) and queues it,
+    and it sends the replies the master's thread hands it through an inproc
+    PUSH/PULL pair (a ZeroMQ socket is used by one thread only).
+
+    Parameters
+    ----------
+    ctx : zmq.Context
+    router : zmq ROUTER socket, bound
+    """
+
+    def __init__(self, ctx, router):
+        import zmq
+
+        self.router = router
+        self.queue: queue.Queue = queue.Queue(maxsize=RECEIVE_QUEUE)
+        endpoint = f"inproc://master-replies-{id(self)}"
+        self._pull = ctx.socket(zmq.PULL)
+        self._pull.bind(endpoint)
+        self._push = ctx.socket(zmq.PUSH)
+        self._push.connect(endpoint)
+        self._done = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="master-receive", daemon=True)
+        self.thread.start()
+
+    def send(self, parts: list[bytes]) -> None:
+        """Queue a reply ``[identity, *message]`` (from the master's thread)."""
+        self._push.send_multipart(parts)
+
+    def _run(self) -> None:
+        import zmq
+
+        poller = zmq.Poller()
+        poller.register(self.router, zmq.POLLIN)
+        poller.register(self._pull, zmq.POLLIN)
+        while not self._done.is_set():
+            events = dict(poller.poll(POLL_MS))
+            for _ in range(MAX_BATCH if self.router in events else 0):
+                try:
+                    msg = self.router.recv_multipart(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                item = (_time.monotonic(), _time.time(), msg)
+                while not self._done.is_set():
+                    try:
+                        self.queue.put(item, timeout=0.1)
+                        break
+                    except queue.Full:  # the master is behind: hold on (ZeroMQ queues the rest)
+                        continue
+            while self._pull in events:
+                try:
+                    parts = self._pull.recv_multipart(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                try:
+                    self.router.send_multipart(parts, zmq.NOBLOCK)
+                except zmq.ZMQError as exc:  # the node went away meanwhile
+                    log.warning("master: reply to a node lost (%s)", exc)
+
+    def close(self) -> None:
+        self._done.set()
+        self.thread.join(10)
+        self._pull.close()
+        self._push.close()
 
 
 @dataclass
@@ -88,14 +161,16 @@ class Master:
     config : MasterConfig
     tracker : Tracker
     writer : SkeletonWriter
-    router, publisher : zmq sockets (publisher may be None)
+    send : callable, list of bytes -> None
+        Sends ``[identity, *message]`` to a node.
+    publisher : zmq PUB socket, optional
     """
 
-    def __init__(self, config: MasterConfig, tracker: Tracker, writer: SkeletonWriter, router, publisher=None):
+    def __init__(self, config: MasterConfig, tracker: Tracker, writer: SkeletonWriter, send, publisher=None):
         self.config = config
         self.tracker = tracker
         self.writer = writer
-        self.router = router
+        self.send = send
         self.publisher = publisher
         self.fps = tracker.rig.fps
         self.sync = FrameSync(config.sync_tolerance, config.max_wait)
@@ -122,8 +197,11 @@ class Master:
         if self.counts[kind] <= LOG_LIMIT:
             log.warning("master: %s%s", text, " (further ones only counted)" if self.counts[kind] == LOG_LIMIT else "")
 
-    def handle(self, identity: bytes, parts: list[bytes], now: float) -> None:
-        """One message from a node: checked, then acted on; anything malformed is counted and dropped."""
+    def handle(self, identity: bytes, parts: list[bytes], now: float, wall: float | None = None) -> None:
+        """One message from a node: checked, then acted on; anything malformed is counted and dropped.
+
+        ``now`` is the master's monotonic clock and ``wall`` its Unix time when the message arrived.
+        """
         self.counts["messages"] += 1
         try:
             header, arrays = wire.decode(parts)
@@ -131,7 +209,8 @@ class Master:
             if kind == "hello":
                 self.on_hello(identity, header, now)
             elif kind == "frame":
-                self.on_frame(header, arrays, sum(len(p) for p in parts), now)
+                self.on_frame(header, arrays, sum(len(p) for p in parts), now,
+                              _time.time() if wall is None else wall)
             elif kind == "end":
                 self.on_end(header)
             else:
@@ -140,12 +219,7 @@ class Master:
             self._count("malformed", f"malformed message dropped: {exc}")
 
     def _send(self, identity: bytes, header: dict) -> None:
-        import zmq
-
-        try:
-            self.router.send_multipart([identity] + wire.encode(header), zmq.NOBLOCK)
-        except zmq.ZMQError as exc:  # the node went away meanwhile
-            log.warning("master: reply to a node lost (%s)", exc)
+        self.send([identity] + wire.encode(header))
 
     def on_hello(self, identity: bytes, header: dict, now: float) -> None:
         camera, node = header["camera"], header["node"]
@@ -172,7 +246,7 @@ class Master:
         self._send(identity, {"type": "welcome", "camera": spec.to_json(), "fps": float(self.fps),
                               "config": to_dict(self.config.runtime), "start": self.start})
 
-    def on_frame(self, header: dict, arrays, size: int, now: float) -> None:
+    def on_frame(self, header: dict, arrays, size: int, now: float, recv_wall: float) -> None:
         camera, node_id = header["camera"], header["node"]
         node = self.nodes.get(node_id)
         if node is None or node.camera != camera or self.owner.get(camera) != node_id:
@@ -183,7 +257,6 @@ class Master:
             raise wire.MessageError(f"frame message: key 'clock' is {header['clock']!r:.30}; expected one of "
                                     f"{', '.join(wire.CLOCKS)}")
         detections = wire.detections_from_wire(header["detections"], arrays, camera, "frame message")
-        recv_wall = _time.time()
         node.last_seen = self.last_data = now
         node.frames += 1
         node.bytes += size
@@ -409,13 +482,15 @@ def main(config: MasterConfig, classifier: PartClassifierLike | None = None, sto
         if bound is not None:
             bound.set()
         writer = SkeletonWriter(out / SKELETONS)
-        master = Master(config, tracker, writer, router, publisher)
+        receiver = Receiver(ctx, router)
+        master = Master(config, tracker, writer, receiver.send, publisher)
         try:
             with stop_on_signals(stop), bar(None, "master", unit="frame") as progress:
-                reason = _loop(master, router, stop, progress)
+                reason = _loop(master, receiver, stop, progress)
                 for frame_set in master.sync.flush():
                     master.emit(frame_set, _time.time())
         finally:
+            receiver.close()
             writer.close()  # on every way out: the frames so far are a valid skeletons/1 file
             atomic_write_text(out / SYNC, "".join(_jsonl(s) for s in master.sync_log))
             report = master.report(reason)
@@ -441,19 +516,21 @@ def _jsonl(obj: dict) -> str:
     return json.dumps(obj, separators=(",", ":")) + "\n"
 
 
-def _loop(master: Master, router, stop: threading.Event, progress) -> str:
+def _loop(master: Master, receiver: Receiver, stop: threading.Event, progress) -> str:
     """Receive, pair and track until done; returns why it stopped."""
-    import zmq
-
     cfg = master.config
     while not stop.is_set():
-        if router.poll(POLL_MS, zmq.POLLIN):
-            for _ in range(MAX_BATCH):
-                try:
-                    msg = router.recv_multipart(zmq.NOBLOCK)
-                except zmq.Again:
-                    break
-                master.handle(msg[0], msg[1:], _time.monotonic())
+        try:
+            batch = [receiver.queue.get(timeout=POLL_MS / 1000)]
+        except queue.Empty:
+            batch = []
+        while batch and len(batch) < MAX_BATCH:
+            try:
+                batch.append(receiver.queue.get_nowait())
+            except queue.Empty:
+                break
+        for mono, wall, msg in batch:
+            master.handle(msg[0], msg[1:], mono, wall)
         now = _time.monotonic()
         master.check(now)
         ready = master.sync.ready(master.live(), now)
