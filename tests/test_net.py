@@ -266,6 +266,11 @@ def test_sync_rules_by_hand():
     (fifth,) = s.ready({"cam0"}, now=1.6)  # cam1 lost: not awaited at all
     assert fifth.frames == {"cam0": "a5"}
     assert s.counts["late"] == 1 and s.counts["late:cam1"] == 1 and s.counts["duplicate"] == 1
+    s.add("cam0", 1.1667, "a6", now=2.0, patient=True)  # a free-running replay: cam1 is behind, not late
+    assert s.ready(live, now=100.0) == []
+    s.add("cam1", 1.1667, "b6", now=100.0, patient=True)
+    (sixth,) = s.ready(live, now=100.0)
+    assert sixth.frames == {"cam0": "a6", "cam1": "b6"}
 
 
 # -- sources -----------------------------------------------------------------------------------------

@@ -276,7 +276,7 @@ class Master:
                           f"(more than the sync tolerance {self.config.sync_tolerance:g} s): its frames cannot "
                           "be paired with the others'; synchronize the clocks (NTP, PTP)")
         payload = (detections, header["time"], header["clock"])
-        result = self.sync.add(camera, header["time"], payload, now)
+        result = self.sync.add(camera, header["time"], payload, now, patient=header["clock"] == "free")
         if result != "ok":
             self._count(result, f"{result} frame {header['frame']} of camera '{camera}' dropped")
 

@@ -5,7 +5,8 @@ frame sets whose times lie within the tolerance of the set's first frame
 (its anchor) and hands the sets out in time order. A set is ready when every
 live camera has either given its frame or already sent a later one (each
 node sends its frames in order, so a camera that moved on dropped this
-frame), or when it has waited ``max_wait`` seconds; a camera-frame that
+frame), or when it has waited ``max_wait`` seconds (sets of free-running
+replays wait for every live camera); a camera-frame that
 arrives after its set was handed out is late: dropped and counted, so that a
 slow camera never holds up the others for longer than ``max_wait``.
 """
@@ -32,10 +33,15 @@ class FrameSet:
         Wall time (master's monotonic clock) the set was opened.
     frames : dict of camera name to payload
     times : dict of camera name to float, seconds
+    patient : bool
+        Opened by a free-running source (a replay as fast as it goes): it
+        waits for every live camera, not ``max_wait`` (a slower node is behind
+        in time, not late).
     """
 
     anchor: float
     created: float
+    patient: bool = False
     frames: dict = field(default_factory=dict)
     times: dict = field(default_factory=dict)
 
@@ -67,7 +73,7 @@ class FrameSync:
         self.counts[f"{reason}:{camera}"] += 1
         return reason
 
-    def add(self, camera: str, time: float, payload, now: float) -> str:
+    def add(self, camera: str, time: float, payload, now: float, patient: bool = False) -> str:
         """Offer one camera-frame.
 
         Parameters
@@ -76,6 +82,8 @@ class FrameSync:
         time : float, seconds, the frame's time
         payload : anything (the frame's detections)
         now : float, seconds, the master's monotonic clock
+        patient : bool
+            A frame of a free-running source: a set it opens does not time out (see :class:`FrameSet`).
 
         Returns
         -------
@@ -91,7 +99,7 @@ class FrameSync:
             if camera in target.frames:
                 return self._drop("duplicate", camera)
         else:
-            target = FrameSet(anchor=float(time), created=now)
+            target = FrameSet(anchor=float(time), created=now, patient=patient)
             self.pending.insert(bisect.bisect_left(anchors, time), target)
         target.frames[camera] = payload
         target.times[camera] = float(time)
@@ -110,7 +118,8 @@ class FrameSync:
             s = self.pending[0]
             settled = all(c in s.frames or self.newest.get(c, float("-inf")) > s.anchor + self.tolerance
                           for c in live)
-            if not (settled or now - s.created >= self.max_wait or len(self.pending) > MAX_PENDING):
+            timed_out = not s.patient and now - s.created >= self.max_wait
+            if not (settled or timed_out or len(self.pending) > MAX_PENDING):
                 break
             out.append(self.pending.pop(0))
             self.last_anchor = s.anchor
