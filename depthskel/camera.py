@@ -236,3 +236,26 @@ def opengl_from_opencv(world_from_camera_cv: np.ndarray) -> np.ndarray:
     check_shape("world_from_camera_cv", world_from_camera_cv, (4, 4))
     flip = np.diag([1.0, -1.0, -1.0, 1.0])
     return np.asarray(world_from_camera_cv, dtype=np.float64) @ flip
+
+
+def depth_noise_sigma(z: np.ndarray, a: float = 0.0012, b: float = 0.0019, z0: float = 0.4) -> np.ndarray:
+    """Axial depth noise of a structured-light camera, sigma = a + b (z - z0)^2 (metres).
+
+    The defaults are the Kinect v1 figures of Nguyen, Izadi and Lovell (3DIMPACT 2012): 2.6 cm at 4 m.
+
+    Parameters
+    ----------
+    z : (...) float, metres
+    a, b, z0 : float, metres, metres per metre^2, metres
+
+    Returns
+    -------
+    (...) float64, metres
+
+    Examples
+    --------
+    >>> round(float(depth_noise_sigma(4.0)), 4)
+    0.0258
+    """
+    z = np.asarray(z, dtype=np.float64)
+    return a + b * (z - z0) ** 2

@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel.camera import Intrinsics
+from depthskel.camera import depth_noise_sigma, Intrinsics
 from depthskel.errors import DataError, bad_value, check_shape
 from depthskel.io import atomic_write_bytes
 from runtime.config import BackgroundConfig
@@ -73,8 +73,8 @@ def depth_tolerance(depth: np.ndarray, config: BackgroundConfig) -> np.ndarray:
     (...) float32, metres: ``noise_sigmas * (a + b (z - z0)^2) + min_tolerance``
     """
     z = np.asarray(depth, dtype=np.float32)
-    sigma = config.sigma_a + config.sigma_b * (z - np.float32(config.sigma_z0)) ** 2
-    return (np.float32(config.noise_sigmas) * sigma + np.float32(config.min_tolerance)).astype(np.float32)
+    sigma = depth_noise_sigma(z, config.sigma_a, config.sigma_b, config.sigma_z0)
+    return (config.noise_sigmas * sigma + config.min_tolerance).astype(np.float32)
 
 
 @dataclass

@@ -241,12 +241,18 @@ class VirtualConfig:
     """Stage 5: the virtual frontal depth image."""
 
     renderer: str = option(
-        "surfaces", "surfaces: each camera's person pixels as a triangle mesh, z-buffered with back faces culled "
-        "and the cameras' layers merged; points: the fused voxel cloud projected point by point (see RUNTIME.md)",
+        "points", "points: the fused voxel cloud projected point by point; surfaces: each camera's person pixels "
+        "as a triangle mesh, z-buffered with back faces culled and the cameras' layers merged (closer to the body "
+        "where the cameras see the front, worse joints on the suite so far: see RUNTIME.md)",
         choices=("surfaces", "points"),
     )
     mesh_max_step_m: float = option(0.05, "metres: neighbouring pixels whose depths differ by more are not joined "
                                     "(surfaces)", lo=0.005, hi=0.5)
+    mesh_max_slope: float = option(0.0, "neighbours also join across a depth step of up to this many grid spacings "
+                                   "(a surface slanted away from the camera: 3 is 72 degrees)", lo=0.0, hi=20.0)
+    mesh_noise_sigmas: float = option(2.0, "neighbours also join when their depths differ by up to this many "
+                                      "times the difference of two noisy depths (sqrt(2) sigma(z) of the sensor "
+                                      "noise in [background]) on top of mesh_max_step_m", lo=0.0, hi=10.0)
     max_triangle_px: int = option(12, "pixels (of the full-size virtual image): a triangle whose image box is "
                                   "wider spans a depth edge and is skipped (surfaces)", lo=1, hi=64)
     cull_back_faces: bool = option(True, "surfaces seen from behind (the camera saw the back) are not drawn")

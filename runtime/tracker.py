@@ -22,7 +22,7 @@ from time import perf_counter, thread_time
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from depthskel.camera import Intrinsics, points_from_pixels, transform_points
+from depthskel.camera import depth_noise_sigma, Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
@@ -386,11 +386,17 @@ class Tracker:
 
     def _surface_patches(self, person: FusedPerson) -> list[SurfacePatch]:
         """Each camera's person pixels as a mesh in the world (ICP applied, floor spill left out)."""
-        stride, step = self.config.cloud.pixel_stride, self.config.virtual.mesh_max_step_m
+        stride, vcfg, noise = self.config.cloud.pixel_stride, self.config.virtual, self.config.background
         patches = []
         for det in person.detections:
             world = transform_points(person.corrections.get(det.camera, np.eye(4)), det.points_world)
-            tris = grid_triangles(det.pixels, det.points_cam[:, 2], stride, step)
+            z = det.points_cam[:, 2]
+            # two neighbours' noises differ by sqrt(2) sigma: a step within a few of those is the same surface
+            # and a surface slanted away from the camera steps by its tangent times the grid spacing
+            spacing = stride * z / self.rig.camera(det.camera).intrinsics.fx
+            step = vcfg.mesh_max_step_m + vcfg.mesh_max_slope * spacing + vcfg.mesh_noise_sigmas * np.sqrt(2.0) * (
+                depth_noise_sigma(z, noise.sigma_a, noise.sigma_b, noise.sigma_z0))
+            tris = grid_triangles(det.pixels, z, stride, step)
             # the fused cloud's floor-spill rule, on the raw points against the whole person's shins
             keep = drop_floor_spill(world, shins_of=person.cloud)
             footprint = stride * det.points_cam[:, 2] / self.rig.camera(det.camera).intrinsics.fx

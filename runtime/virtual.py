@@ -38,6 +38,11 @@ from runtime.config import VirtualConfig
 MIN_VIEW_DEPTH = 0.05
 """metres: points nearer the virtual camera than this (behind it or at its centre) are not drawn."""
 
+CULL_SLACK = 0.3
+"""Triangles whose projected corner angle has a sine below minus this are seen from behind and culled (about
+17 degrees past edge-on): measured on the oblique suite recording, where the cameras see the front at grazing
+angles, culling every clockwise triangle left the view a sieve (IoU with the ideal view 0.58)."""
+
 COVERAGE_EPS = 1e-6
 """Barycentric slack of the inside test, so that pixels on a shared edge of two triangles are never missed."""
 
@@ -264,7 +269,7 @@ class SurfacePatch:
     footprint: np.ndarray
 
 
-def grid_triangles(pixels: np.ndarray, z: np.ndarray, stride: int, max_step: float) -> np.ndarray:
+def grid_triangles(pixels: np.ndarray, z: np.ndarray, stride: int, max_step) -> np.ndarray:
     """Triangles joining neighbouring pixels of a regular pixel grid.
 
     Every 2x2 cell of grid neighbours gives two triangles, (r, c) (r, c+s)
@@ -277,7 +282,8 @@ def grid_triangles(pixels: np.ndarray, z: np.ndarray, stride: int, max_step: flo
     pixels : (k, 2) int64, (row, col), all on one grid of step ``stride``
     z : (k,) float, metres, depth of each pixel
     stride : int, pixels between grid neighbours
-    max_step : float, metres
+    max_step : float or (k,) float, metres; per pixel, a triangle takes the largest of its three
+        (the sensor's noise grows with depth: a Kinect v1 quantizes 4 m in 4.6 cm steps)
 
     Returns
     -------
@@ -304,7 +310,9 @@ def grid_triangles(pixels: np.ndarray, z: np.ndarray, stride: int, max_step: flo
     tris = np.concatenate([np.stack([a, b, c], axis=1), np.stack([b, d, c], axis=1)])
     tris = tris[(tris >= 0).all(axis=1)]
     tz = z[tris]
-    return tris[(tz.max(axis=1) - tz.min(axis=1)) <= max_step]
+    limit = np.asarray(max_step, dtype=np.float64)
+    limit = limit[tris].max(axis=1) if limit.ndim else limit
+    return tris[(tz.max(axis=1) - tz.min(axis=1)) <= limit]
 
 
 def rasterize_triangles(uvz: np.ndarray, shape: tuple[int, int], max_px: int,
@@ -355,7 +363,11 @@ def triangle_samples(uvz: np.ndarray, shape: tuple[int, int], max_px: int,
     area = (u[:, 1] - u[:, 0]) * (v[:, 2] - v[:, 0]) - (u[:, 2] - u[:, 0]) * (v[:, 1] - v[:, 0])
     ok = (np.minimum(np.minimum(z[:, 0], z[:, 1]), z[:, 2]) > MIN_VIEW_DEPTH) & (np.abs(area) > 1e-12)
     if cull_back:
-        ok &= area > 0
+        # A surface seen edge-on by the virtual camera flips its winding with the depth noise from triangle to
+        # triangle; only triangles clearly turned away (sine of their image angle below -CULL_SLACK) are culled.
+        e1 = np.hypot(u[:, 1] - u[:, 0], v[:, 1] - v[:, 0])
+        e2 = np.hypot(u[:, 2] - u[:, 0], v[:, 2] - v[:, 0])
+        ok &= area > -CULL_SLACK * e1 * e2
     u_lo = np.ceil(np.minimum(np.minimum(u[:, 0], u[:, 1]), u[:, 2]))
     v_lo = np.ceil(np.minimum(np.minimum(v[:, 0], v[:, 1]), v[:, 2]))
     u_hi = np.floor(np.maximum(np.maximum(u[:, 0], u[:, 1]), u[:, 2]))
