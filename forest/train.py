@@ -18,7 +18,7 @@ import numpy as np
 from depthskel import config as dsconfig
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir
-from depthskel.parts import PART_NAMES
+from depthskel.parts import N_PARTS, PART_NAMES
 from depthskel.progress import stopwatch, summary
 from depthskel.provenance import git_commit, machine, peak_memory_mb
 from forest import features, onnx_export, sampling
@@ -163,6 +163,8 @@ def main(
     with stopwatch() as t_fit:
         with joblib_backend(backend, scheduler):
             forest.fit(samples.X, samples.y)
+    if not forest.part_layout_:  # the exported graph has the fixed 24-part layout
+        raise DataError(f"training labels {forest.classes_!r}: expected part ids 1..{N_PARTS}")
     held = (
         accuracy_figures(samples.y_held, forest.predict(samples.X_held))
         if len(samples.y_held)

@@ -42,7 +42,7 @@ def test_onnx_matches_python_on_borders_holes_and_background(trained):
     d[:, -1] = 3.0  # and the last column
     pixels = np.argwhere(np.ones_like(d, dtype=bool)).astype(np.int64)  # every pixel, holes included
     probs = clf.predict_proba(d, pixels)
-    ref = f.predict_proba(features.depth_features(d, pixels, f.offsets_))
+    ref = f.part_proba(features.depth_features(d, pixels, f.offsets_))
     assert probs.shape == (len(pixels), 24) and probs.dtype == np.float32
     assert np.abs(probs - ref).max() < 1e-5
     assert np.abs(f.proba_from_depth(d, pixels) - ref).max() == 0
@@ -62,7 +62,7 @@ def test_onnx_matches_python_at_kinect_resolution(trained):
 
     d, _ = testdata.toy_image(KINECT_V1, 2.5, 320.0, rng)
     pixels = np.argwhere(d > 0).astype(np.int64)
-    ref = f.predict_proba(features.depth_features(d, pixels, f.offsets_))
+    ref = f.part_proba(features.depth_features(d, pixels, f.offsets_))
     assert np.abs(clf.predict_proba(d, pixels) - ref).max() < 1e-5
     full = classifier.classify_image(clf, d)
     assert full.shape == d.shape and full.dtype == np.uint8

@@ -34,12 +34,17 @@ def test_tables_reproduce_sklearn_probabilities(learner):
     y = 1 + (X[:, 0] > 0) * 2 + (X[:, 3] > 0.5)
     f = model.PartForest(offsets=off, learner=learner, n_trees=2, max_depth=5, max_features=3,
                          leaf_dtype="float32", random_state=0).fit(X, y)
+    assert list(f.classes_) == [1, 2, 3, 4]
     ours = f.predict_proba(X)
     theirs = f.forest_.predict_proba(X)
-    assert ours.shape == (2000, 24)
-    assert np.abs(ours[:, f.classes_ - 1] - theirs).max() < 1e-6
+    assert ours.shape == (2000, 4)  # one column per class, in the order of classes_
+    assert np.abs(ours - theirs).max() < 1e-6
+    parts = f.part_proba(X)  # the fixed 24-part layout the ONNX export reproduces
+    assert parts.shape == (2000, 24)
+    assert np.array_equal(parts[:, f.classes_ - 1], ours)
     missing = np.setdiff1d(np.arange(24), f.classes_ - 1)
-    assert np.all(ours[:, missing] == 0)
+    assert np.all(parts[:, missing] == 0)
+    assert np.array_equal(f.predict(X), f.classes_[np.argmax(theirs, axis=1)])
 
 
 def test_children_are_adjacent_and_leaves_point_to_themselves():
@@ -56,13 +61,13 @@ def test_children_are_adjacent_and_leaves_point_to_themselves():
 
 def test_float16_leaves_stay_close_to_sklearn():
     f, X = fitted("float16")
-    assert np.abs(f.predict_proba(X)[:, f.classes_ - 1] - f.forest_.predict_proba(X)).max() < 2e-3
+    assert np.abs(f.predict_proba(X) - f.forest_.predict_proba(X)).max() < 2e-3
 
 
 def test_fit_rejects_bad_labels_and_shapes():
     off = np.zeros((3, 4), np.float32)
-    with pytest.raises(ValueError, match="part ids"):
-        model.PartForest(offsets=off).fit(np.zeros((5, 3), np.float32), np.zeros(5, int))
+    with pytest.raises(ValueError, match="Unknown label type"):
+        model.PartForest(offsets=off).fit(np.zeros((5, 3), np.float32), np.linspace(0, 1, 5))
     with pytest.raises(ValueError, match="X"):
         model.PartForest(offsets=off).fit(np.zeros((5, 4), np.float32), np.ones(5, int))
     with pytest.raises(ValueError, match="learner"):
