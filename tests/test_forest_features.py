@@ -59,15 +59,38 @@ def test_nan_depth_reads_background():
     assert feat(d, (0, 2), (0.0, 2.0)) == pytest.approx(BG - 2.0)
 
 
-def test_pool_matches_single_features_and_rejects_outside_pixels():
+def reference_feature(depth, row, col, off):
+    """The probe rule of FOREST.md written out for one pixel and one offset pair, in plain float32 steps."""
+    h, w = depth.shape
+
+    def read(r, c):
+        if 0 <= r < h and 0 <= c < w and depth[r, c] > 0:  # NaN > 0 is false
+            return np.float32(depth[r, c])
+        return BG
+
+    d = read(row, col)
+
+    def probe(dr, dc):
+        r = int(np.floor(np.float32(dr) / d + np.float32(row + 1.5))) - 1
+        c = int(np.floor(np.float32(dc) / d + np.float32(col + 1.5))) - 1
+        return read(r, c)
+
+    return np.float32(probe(off[0], off[1]) - probe(off[2], off[3]))
+
+
+def test_pool_matches_the_written_out_rule_and_rejects_outside_pixels(monkeypatch):
     rng = np.random.default_rng(3)
     d = image()
+    d[4, 6] = np.nan
     off = features.draw_offsets(40, 20.0, 0.3, rng)
     pix = np.array([[r, c] for r in range(6) for c in range(8)], dtype=np.int64)
+    # small chunks: the pool is computed in several passes that must join up
+    monkeypatch.setattr(features, "FEATURE_CHUNK", 7 * 40 + 3)
     pool = features.depth_features(d, pix, off)
     assert pool.shape == (48, 40) and pool.dtype == np.float32
-    for k in (0, 17, 39):
-        assert pool[13, k] == feat(d, tuple(pix[13]), off[k, :2], off[k, 2:])
+    want = np.array([[reference_feature(d, r, c, o) for o in off] for r, c in pix], dtype=np.float32)
+    assert np.array_equal(pool, want)
+    assert (pool == 0).mean() < 0.9 and np.any(pool == BG - 2.0) and np.any(pool == 2.0)  # not a trivial image
     with pytest.raises(ValueError, match="inside"):
         features.depth_features(d, np.array([[6, 0]]), off)
 

@@ -301,7 +301,7 @@ def test_calibration_noise_changes_only_rig_json(tmp_path):
 
 def test_bvh_clips_drive_a_script():
     data = Path(__file__).resolve().parent / "data"
-    cfg = tiny(**{"frames": 30, "people.motions": ["bvh", "still"], "people.motion_weights": [3.0, 1.0],
+    cfg = tiny(**{"frames": 90, "people.motions": ["bvh", "still"], "people.motion_weights": [6.0, 1.0],
                   "people.bvh_dir": str(data)})
     from synth.bvh import load_bvh_dir
 
@@ -313,5 +313,24 @@ def test_bvh_clips_drive_a_script():
     poses, motions = planner.script(cfg.frames)
     assert len(poses) == cfg.frames and "bvh" in motions
     assert all(np.hypot(*p.position_xy) <= cfg.people.area_radius_m + 1e-9 for p in poses)
+    # The clips' own joint rotations are played: past the blend-in, every 'bvh' frame
+    # is exactly some frame of one clip, and the clip frames advance at the clip's rate.
+    frames = [(c, k, clip.pose(k).local_rotations()) for c, clip in enumerate(clips) for k in range(clip.n_frames)]
+    blend = int(round(record.BLEND_S * cfg.fps))
+    played = []
+    for i, (pose, motion) in enumerate(zip(poses, motions, strict=True)):
+        if motion != "bvh":
+            continue
+        R = pose.local_rotations()
+        c, k, dist = min(((c, k, np.abs(R - Rk).max()) for c, k, Rk in frames), key=lambda t: t[2])
+        if dist < 1e-12:
+            played.append((i, c, k))
+    n_bvh = motions.count("bvh")
+    n_segments = sum(1 for i, m in enumerate(motions) if m == "bvh" and (i == 0 or motions[i - 1] != "bvh"))
+    assert len(played) >= n_bvh - n_segments * blend and len(played) >= 5
+    for (i0, c0, k0), (i1, c1, k1) in zip(played, played[1:]):
+        if i1 == i0 + 1 and c1 == c0 and k1 > k0:  # one segment: the clip moves on by fps_clip / fps
+            assert k1 - k0 == pytest.approx(clips[c0].fps / cfg.fps, abs=1)
+    assert len({k for _, _, k in played}) > 1  # not one frozen frame
     with pytest.raises(ConfigError, match="bvh_dir"):
         tiny(**{"people.motions": ["bvh"], "people.motion_weights": [1.0]})

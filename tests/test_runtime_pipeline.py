@@ -113,17 +113,45 @@ def test_two_people_keep_their_ids_while_walking():
         assert np.max(np.linalg.norm(np.diff(path, axis=0), axis=1)) < 0.15
 
 
-def test_single_view_raw_and_no_frontalize_variants_run():
-    rig = ring_rig(2)
-    frames = _frames(rig, Scene(people=[Mannequin(0.0, 0.0, -90.0)]))
+def _method_errors(rig, m, camera="cam0", frames_n=3):
+    frames = _frames(rig, Scene(people=[m]))
+    out = {}
     for name in methods.METHODS:
-        tracker = methods.make(name, rig, SilhouetteClassifier(), camera="cam1")
-        for k in range(2):
+        tracker = methods.make(name, rig, SilhouetteClassifier(), camera=camera)
+        for k in range(frames_n):
             persons = tracker.process(frames, k, k / 30)
         assert len(persons) == 1, name
         assert persons[0].joints.shape == (15, 3)
+        out[name] = (tracker, np.linalg.norm(persons[0].joints - m.joints(), axis=1))
+    return out
+
+
+def test_single_view_raw_and_no_frontalize_variants_run():
+    """Each method does what its name says, seen in its joint errors (measured, mm, in the comments)."""
+    rig = ring_rig(2)
+    # side-on to both cameras: the silhouette classifier only reads frontal views, so
+    # frontalization is what makes the fused skeleton right (median 38 vs 91 mm, 4 joints lost)
+    side = _method_errors(rig, Mannequin(0.3, -0.2, 0.0))
+    fused = side["multi-fused"][1]
+    assert np.median(fused) < 0.05 and fused.max() < 0.13, fused
+    assert np.array_equal(side["multi-icp"][1], fused)  # noise-free views: ICP moves nothing...
+    assert [n for n, (t, _) in side.items() if t.config.fuse.icp] == ["multi-icp"]  # ...but it is on
+    assert [n for n, (t, _) in side.items() if not t.config.frontalize.enabled] == ["multi-no-frontalize"]
+    flat = side["multi-no-frontalize"][1]
+    assert np.isnan(flat).any() or np.nanmedian(flat) > 2 * np.median(fused), flat
+    # 45 degrees from camera 0: the single view alone is enough (median 27 mm), the raw
+    # camera image without a virtual frontal view is not (median 158 mm)
+    oblique = _method_errors(rig, Mannequin(0.3, -0.2, -45.0))
+    tracker, single = oblique["single-detect"]
+    assert tracker.cameras == ["cam0"]
+    assert np.median(single) < 0.045 and single.max() < 0.1, single
+    raw_tracker, raw = oblique["single-raw"]
+    assert raw_tracker.cameras == [rig.reference]
+    assert np.nanmedian(raw) > 2 * np.median(oblique["multi-fused"][1]), raw
     assert methods.single_detect(rig, SilhouetteClassifier(), "cam1").cameras == ["cam1"]
     assert set(methods.per_camera(rig, SilhouetteClassifier())) == {"cam0", "cam1"}
+    with pytest.raises(ValueError, match="single-raw"):
+        methods.make("single_raw", rig, SilhouetteClassifier())
 
 
 def test_dropped_camera_frame_is_skipped():
