@@ -20,7 +20,7 @@ from depthskel.camera import Intrinsics, invert_rigid, points_from_depth, projec
 from depthskel.dataset import FORMAT, SHARD_ARRAYS, Dataset
 from depthskel.errors import ConfigError, DataError
 from depthskel.joints import JOINT_IDS
-from depthskel.parts import N_PARTS, PART_IDS
+from depthskel.parts import N_PARTS, PALETTE, PART_IDS, colorize
 from synth import cli, generate, preview
 from synth.views import ViewsConfig, sample_view, view_metadata, wrap_deg
 
@@ -276,6 +276,26 @@ def test_preview_and_cli(reference_set, tmp_path, capsys):
     assert cli.main(["preview", str(reference_set), "--out", str(sheet), "--n", "6"]) == 0
     image = cv2.imread(str(sheet))
     assert image is not None and image.shape[1] == 4 * (2 * round(160 * preview.PANEL_HEIGHT / 120)) + 5 * preview.GAP
+    # Each tile shows that image's depth and labels: the panels are the dataset's
+    # images, coloured and scaled by nearest neighbour, at the tile's place in the grid.
+    rgb = image[:, :, ::-1]
+    ds = Dataset(reference_set)
+    shown = [(a["depth"][i], a["labels"][i]) for _, a in ds.iter_shards() for i in range(len(a["depth"]))][:6]
+    pw, ph = round(160 * preview.PANEL_HEIGHT / 120), preview.PANEL_HEIGHT
+    th = ph + preview.TEXT_HEIGHT
+    for k, (units, labels) in enumerate(shown):
+        r, c = divmod(k, preview.COLUMNS)
+        y, x = preview.GAP + r * (th + preview.GAP), preview.GAP + c * (2 * pw + preview.GAP)
+        want_depth = cv2.resize(preview.depth_colormap(units * ds.depth_scale), (pw, ph), interpolation=cv2.INTER_NEAREST)
+        want_labels = cv2.resize(colorize(labels), (pw, ph), interpolation=cv2.INTER_NEAREST)
+        assert np.array_equal(rgb[y : y + ph, x : x + pw], want_depth), k
+        assert np.array_equal(rgb[y : y + ph, x + pw : x + 2 * pw], want_labels), k
+        assert (labels > 0).sum() > 100  # a person is in every tile, so the check is not of empty panels
+    # the seventh and eighth places of the second row are empty, and the legend shows every part colour
+    y = preview.GAP + th + preview.GAP
+    assert np.all(rgb[y : y + th, preview.GAP + 2 * (2 * pw + preview.GAP) :] == preview.SHEET_BACKGROUND)
+    legend = rgb[2 * th + 3 * preview.GAP :].reshape(-1, 3)
+    assert all(np.any(np.all(legend == PALETTE[part], axis=1)) for part in range(1, 25))
     assert "preview" in capsys.readouterr().out
     assert cli.main(["preview", str(tmp_path / "nothing"), "--out", str(sheet)]) == 2
 

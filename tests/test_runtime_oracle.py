@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from depthskel.joints import TABLE1_GROUPS
+from depthskel.joints import MIRROR, TABLE1_GROUPS
 from depthskel.rig import Recording
 from depthskel.skeletons import read_skeletons
 
@@ -28,14 +28,15 @@ TINY = ROOT / "configs" / "record" / "tiny.toml"
 # (Before the floor-spill removal and the carried heading: head 115, elbow 41,
 # wrist 158, ankle 53, overall 69: with four tiny frames a shift of the
 # person's centre by a few centimetres moves single joints by 5 cm.)
-# Bounds: 1.5 x those + 30 mm.
+# The recording and the pipeline are deterministic, so the bounds pin those
+# figures: measured + 15 mm (a change of the floor by more is a change to explain).
 GROUP_BOUND_MM = {
-    "head": 115.0, "neck": 100.0, "shoulder": 156.0, "elbow": 161.0, "wrist": 140.0,
-    "hip": 137.0, "knee": 104.0, "ankle": 195.0, "torso": 90.0,
+    "head": 71.0, "neck": 61.0, "shoulder": 100.0, "elbow": 102.0, "wrist": 88.0,
+    "hip": 86.0, "knee": 64.0, "ankle": 125.0, "torso": 55.0,
 }
-OVERALL_BOUND_MM = 140.0
-MIN_ESTIMATED = 0.85
-"""Fraction of joints estimated (measured 0.97)."""
+OVERALL_BOUND_MM = 88.0
+MIN_ESTIMATED = 0.95
+"""Fraction of joints estimated (measured 1.0 on this recording)."""
 
 
 @pytest.fixture(scope="module")
@@ -64,6 +65,12 @@ def test_oracle_floor_on_tiny_recording(tiny_recording):
         assert views, f"frame {i}: no person seen"
         best = min(views, key=lambda v: np.linalg.norm(np.nanmean(v.joints[:, :2], axis=0) - truth[2, :2]))
         errors.append(np.linalg.norm(best.joints - truth, axis=1))
+        # True labels keep the person's own left and right: each side joint is far nearer its
+        # own true joint than the mirrored one (measured 62-95 mm against 416-437 mm per frame).
+        side = np.arange(3, 15)
+        own = np.nanmean(np.linalg.norm(best.joints[side] - truth[side], axis=1))
+        mirrored = np.nanmean(np.linalg.norm(best.joints[side] - truth[MIRROR[side]], axis=1))
+        assert own < mirrored / 3, f"frame {i}: sides {own * 1000:.0f} mm, mirrored {mirrored * 1000:.0f} mm"
     err = np.array(errors) * 1000
     assert np.isfinite(err).mean() >= MIN_ESTIMATED, "too many joints missing with true labels"
     for group, idx in TABLE1_GROUPS.items():
