@@ -12,12 +12,25 @@ import numpy as np
 import pytest
 
 from depthskel import config
+from depthskel.joints import JOINT_NAMES
 from depthskel.skeletons import read_skeletons
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
 MAX_MEAN_ERROR_M = 0.15
+# metres: mean error of each joint over the 12 frames, measured on commit 36a1ef4
+# plus 2 cm: head 44, neck 17, torso 11, shoulders 24/29, elbows 35/61, wrists
+# 36/40, hips 51/39, knees 356/357, ankles 99/105 mm. The knees are far off in
+# this recording (the rest of the leg is not): the bound pins that, it does not
+# bless it. The neck rule taking the upper half of the neck blob moved the neck
+# from 17 to 60 mm here.
+JOINT_BOUNDS_M = {
+    "head": 0.065, "neck": 0.037, "torso": 0.031, "shoulder_left": 0.045, "shoulder_right": 0.05,
+    "elbow_left": 0.055, "elbow_right": 0.081, "wrist_left": 0.056, "wrist_right": 0.06,
+    "hip_left": 0.071, "hip_right": 0.059, "knee_left": 0.376, "knee_right": 0.377,
+    "ankle_left": 0.119, "ankle_right": 0.125,
+}
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +79,6 @@ def test_track_recording_with_shipped_model(recording, tmp_path):
         errors.append(np.linalg.norm(joints - g.persons[0].joints, axis=1))
     mean_error = float(np.mean(errors))
     assert mean_error < MAX_MEAN_ERROR_M, f"mean joint error {mean_error:.3f} m"
+    per_joint = np.mean(errors, axis=0)
+    over = {n: round(float(e), 3) for n, e in zip(JOINT_NAMES, per_joint, strict=True) if not e < JOINT_BOUNDS_M[n]}
+    assert not over, f"mean error per joint over its bound (m): {over}"
