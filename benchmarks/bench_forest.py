@@ -55,7 +55,9 @@ def toy_model(path: Path) -> None:
         pix = pix[rng.choice(len(pix), min(len(pix), 3000), replace=False)]
         X.append(features.depth_features(d, pix, off))
         y.append(lab[pix[:, 0], pix[:, 1]])
-    f = PartForest(offsets=off, max_depth=20, min_samples_leaf=1, random_state=0).fit(np.concatenate(X), np.concatenate(y))
+    f = PartForest(offsets=off, max_depth=20, min_samples_leaf=1, random_state=0).fit(
+        np.concatenate(X), np.concatenate(y)
+    )
     m = onnx_export.build_model(f.tables_, off, {"training_view": "{}"})
     path.write_bytes(m.SerializeToString())
 

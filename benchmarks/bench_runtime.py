@@ -30,7 +30,7 @@ from runtime.timing import StageTimes
 from runtime.tracker import Tracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording  # noqa: E402
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, ring_rig, write_recording
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -52,7 +52,7 @@ def run(rec: Recording, all_frames: list[dict], classifier, cameras: list[str], 
     for i in range(warmup):
         tracker.process(frames[i % len(frames)], i, i / rec.rig.fps)
     timed = StageTimes()
-    for r in range(repeats):
+    for _ in range(repeats):
         tracker = Tracker(rec.rig, classifier, cfg)  # fresh tracks each pass: births are timed too
         for i, depth in enumerate(frames):
             tracker.process(depth, i, i / rec.rig.fps)

@@ -41,11 +41,11 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from depthskel import config as cfglib
     import synth.render  # noqa: F401  (sets the rendering environment defaults)
-    from synth import generate
+    from depthskel import config as cfglib
     from depthskel.io import npz_bytes
     from depthskel.provenance import machine_line, peak_memory_mb
+    from synth import generate
     from synth.body import BodyModel, sample_shape
     from synth.noise import apply_noise
     from synth.pose import sample_pose
@@ -77,7 +77,8 @@ def main(argv=None) -> int:
         )
     print(f"images/s, one worker, median of {args.repeats}: {statistics.median(rates):.1f} wall-clock")
     print(
-        f"images per CPU-second (all threads of the process, robust to a busy machine), median: {statistics.median(cpu_rates):.1f}"
+        "images per CPU-second (all threads of the process, robust to a busy machine), median: "
+        f"{statistics.median(cpu_rates):.1f}"
     )
     print(f"load average during the run: {os.getloadavg()[0]:.2f}")
 
@@ -112,9 +113,13 @@ def main(argv=None) -> int:
     t = clock()
     npz_bytes({"depth": depth_stack, "labels": label_stack}, cfg.output.compress_level)
     t_zip = (clock() - t) / n
-    print("per image, median CPU ms: " + ", ".join(f"{k} {1e3 * statistics.median(v):.1f}" for k, v in stages.items())
-          + f", compression {1e3 * t_zip:.1f}, body build {1e3 * t_build:.0f} once per {cfg.bodies.images_per_body} images "
-          f"({1e3 * t_build / cfg.bodies.images_per_body:.1f} per image)")
+    print(
+        "per image, median CPU ms: "
+        + ", ".join(f"{k} {1e3 * statistics.median(v):.1f}" for k, v in stages.items())
+        + f", compression {1e3 * t_zip:.1f}, body build {1e3 * t_build:.0f} once per "
+        f"{cfg.bodies.images_per_body} images "
+        f"({1e3 * t_build / cfg.bodies.images_per_body:.1f} per image)"
+    )
     peak = peak_memory_mb()["self"]
     print(f"peak memory (ru_maxrss): {peak:.0f} MB")
     return 0

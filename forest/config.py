@@ -19,11 +19,15 @@ from forest.model import LEAF_DTYPES, LEARNERS
 
 @dataclass
 class FeatureConfig:
-    pool_size: int = option(500, "candidate feature offsets (u, v) drawn once; columns of the training matrix", lo=1, hi=20000)
+    pool_size: int = option(
+        500, "candidate feature offsets (u, v) drawn once; columns of the training matrix", lo=1, hi=20000
+    )
     max_offset: float = option(
         SHOTTON_MAX_OFFSET, "radius of the disc u and v are drawn from, pixel-metres (Shotton: ~129)", lo=1.0, hi=1000.0
     )
-    unary_fraction: float = option(0.25, "fraction of features with v = 0 (compare against the pixel itself)", lo=0.0, hi=1.0)
+    unary_fraction: float = option(
+        0.25, "fraction of features with v = 0 (compare against the pixel itself)", lo=0.0, hi=1.0
+    )
     seed: int = option(7, "seed of the offset draw", lo=0)
 
 
@@ -37,9 +41,14 @@ class SamplingConfig:
         lo=0.0,
         hi=1.0,
     )
-    holdout_fraction: float = option(0.1, "fraction of bodies held out from training to report accuracy", lo=0.0, hi=0.5)
+    holdout_fraction: float = option(
+        0.1, "fraction of bodies held out from training to report accuracy", lo=0.0, hi=0.5
+    )
     max_abs_yaw_deg: float = option(
-        180.0, "train only on images whose person |yaw| to the camera is at most this, degrees (180 = all)", lo=0.0, hi=180.0
+        180.0,
+        "train only on images whose person |yaw| to the camera is at most this, degrees (180 = all)",
+        lo=0.0,
+        hi=180.0,
     )
     max_samples: int = option(3_000_000, "cap on training rows (memory: rows x pool_size x 4 bytes)", lo=1)
     seed: int = option(11, "seed of the pixel draw and the held-out split", lo=0)
@@ -67,7 +76,9 @@ class EvalConfig:
 
 @dataclass
 class DataConfig:
-    synth_config: str = option("configs/synth/default.toml", "synth config for make-model (relative to the working directory)")
+    synth_config: str = option(
+        "configs/synth/default.toml", "synth config for make-model (relative to the working directory)"
+    )
     train_images: int = option(16000, "training images make-model generates", lo=1)
     train_seed: int = option(1000, "root seed of the training images", lo=0)
     train_frontal_fraction: float = option(

@@ -23,7 +23,7 @@ from forest import sampling
 from forest.classifier import PartClassifier
 from forest.config import ForestConfig
 
-YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:]))
+YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:], strict=True))
 """|yaw| bins, degrees: 0 = facing the camera, 180 = back to it."""
 
 DISTANCE_BINS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, float("inf")))
@@ -233,7 +233,10 @@ def plots(result: dict, out_dir: Path, prefix: str) -> dict[str, str]:
     fig.colorbar(im, ax=ax, fraction=0.046)
     _save_figure(fig, out_dir / files["confusion"])
     plt.close(fig)
-    for kind, key, xlabel in (("yaw", "by_yaw", "|yaw| relative to the camera"), ("distance", "by_distance", "distance")):
+    for kind, key, xlabel in (
+        ("yaw", "by_yaw", "|yaw| relative to the camera"),
+        ("distance", "by_distance", "distance"),
+    ):
         bins = result[key]
         fig, ax = plt.subplots(figsize=(6, 4))
         x = np.arange(len(bins))

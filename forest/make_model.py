@@ -103,7 +103,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     report["peak_memory_mb"] = peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
     summary(
-        f"forest make-model: {out} in {times['total'] / 60:.1f} min (data {(times['generate_train'] + times['generate_heldout']) / 60:.1f}, "
+        f"forest make-model: {out} in {times['total'] / 60:.1f} min "
+        f"(data {(times['generate_train'] + times['generate_heldout']) / 60:.1f}, "
         f"train {times['train'] / 60:.1f}, eval {times['evaluate'] / 60:.1f}); held-out frontal accuracy "
         f"{evaluate._fmt(result['frontal_target']['frontal_pixel_accuracy'])}"
     )

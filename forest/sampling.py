@@ -86,7 +86,7 @@ def sample_pixels(
 def body_keys(arrays: dict, shard: str) -> list[str]:
     """One key per image naming its body: ``<shard>/<body>`` (or the image index)."""
     keys = []
-    for meta, index in zip(arrays["meta_json"], arrays["image_index"]):
+    for meta, index in zip(arrays["meta_json"], arrays["image_index"], strict=True):
         try:
             body = json.loads(str(meta)).get("body")
         except (json.JSONDecodeError, AttributeError):
@@ -251,9 +251,9 @@ def collect(
             results = joblib.Parallel(n_jobs=workers, return_as="generator")(tasks)
         else:
             results = (t[0](*t[1], **t[2]) for t in tasks)
-        for count, part in zip(counts, results):
+        for count, part in zip(counts, results, strict=True):
             pbar.update(count)
-            for feats, lab in zip(part["X"], part["y"]):
+            for feats, lab in zip(part["X"], part["y"], strict=True):
                 k = len(lab)
                 X[filled : filled + k] = feats
                 y[filled : filled + k] = lab

@@ -19,8 +19,8 @@ rotated by the pose heading about z and moved to the pose's floor position.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import scipy.sparse
@@ -29,8 +29,8 @@ import scipy.sparse.csgraph
 from depthskel.errors import check_shape
 from depthskel.parts import PART_IDS
 from synth import skeleton as sk
-from synth.shape import LOWER_GARMENTS, SHAPE_RANGES, BodyShape, sample_shape  # noqa: F401
 from synth.pose import Pose, rot_z
+from synth.shape import LOWER_GARMENTS, SHAPE_RANGES, BodyShape, sample_shape  # noqa: F401
 
 # re-exported: the mesh code and its callers use the shape as synth.body.BodyShape
 # --------------------------------------------------------- mesh constants

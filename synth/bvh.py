@@ -378,7 +378,7 @@ def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
         glob[k] = local[k] if j.parent < 0 else glob[j.parent] @ local[k]
     ours = sk.rest_skeleton(_nominal_shape())
     by = {v: k for k, v in mapping.items()}
-    children = {n: [c for c, (_, p) in zip(sk.NAMES, sk.JOINT_TREE) if p == n] for n in sk.NAMES}
+    children = {n: [c for c, (_, p) in zip(sk.NAMES, sk.JOINT_TREE, strict=True) if p == n] for n in sk.NAMES}
     D = np.broadcast_to(np.eye(3), (sk.N_INTERNAL, F, 3, 3)).copy()
     Qs = np.broadcast_to(np.eye(3), (sk.N_INTERNAL, 3, 3)).copy()
     for idx, name in enumerate(sk.NAMES):

@@ -21,12 +21,16 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 def _add_generate(sub) -> None:
     p = sub.add_parser("generate", help="render a labelled synthetic depth dataset (resumable)")
-    p.add_argument("--config", default=None, help="TOML config (default: built-in defaults, see configs/synth/default.toml)")
+    p.add_argument(
+        "--config", default=None, help="TOML config (default: built-in defaults, see configs/synth/default.toml)"
+    )
     p.add_argument("--out", required=True, help="dataset folder")
     p.add_argument("--images", type=int, required=True, help="number of images")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
-    p.add_argument("--backend", default="loky", choices=("loky", "threading", "dask"), help="joblib backend (default loky)")
+    p.add_argument(
+        "--backend", default="loky", choices=("loky", "threading", "dask"), help="joblib backend (default loky)"
+    )
     p.add_argument("--scheduler", default=None, help="dask.distributed scheduler address (with --backend dask)")
     p.add_argument("--bvh", default=None, help="folder of .bvh motions to mix into the poses")
     p.add_argument("--overwrite", action="store_true", help="start afresh in a folder made with another config or seed")

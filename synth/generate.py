@@ -41,9 +41,9 @@ from depthskel.dataset import FORMAT, MANIFEST, SHARD_ARRAYS, file_sha256, shard
 from depthskel.dataset import manifest as dataset_manifest
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir, npz_bytes
-from depthskel.seeds import TRAINING_SEED_LIMIT
 from depthskel.joints import N_JOINTS
 from depthskel.progress import bar, stopwatch, summary
+from depthskel.seeds import TRAINING_SEED_LIMIT
 from synth.noise import NoiseConfig, apply_noise
 from synth.views import ViewsConfig, sample_view
 
@@ -90,7 +90,9 @@ class CameraConfig:
 class BodiesConfig:
     """How many images each procedural body is used for."""
 
-    images_per_body: int = option(16, "images rendered from one built body (building costs ~0.3-1 s, posing a few ms)", lo=1, hi=100000)
+    images_per_body: int = option(
+        16, "images rendered from one built body (building costs ~0.3-1 s, posing a few ms)", lo=1, hi=100000
+    )
     views_per_pose: int = option(1, "viewpoints rendered of each pose of a body", lo=1, hi=100)
 
 
@@ -107,7 +109,9 @@ class PosesConfig:
 class OutputConfig:
     """Shard layout."""
 
-    shard_size: int = option(128, "images per shard (bounds a worker's memory: ~0.9 MB per 640x480 image)", lo=1, hi=100000)
+    shard_size: int = option(
+        128, "images per shard (bounds a worker's memory: ~0.9 MB per 640x480 image)", lo=1, hi=100000
+    )
     compress_level: int = option(1, "zlib level of the shard files, 0 = stored, 9 = smallest", lo=0, hi=9)
 
 
@@ -125,17 +129,30 @@ class SynthConfig:
     def validate(self, where: str) -> None:
         if self.poses.kind_weights and len(self.poses.kind_weights) != len(self.poses.kinds):
             raise ConfigError(
-                bad_value(where, "poses.kind_weights", self.poses.kind_weights, f"{len(self.poses.kinds)} weights, one per entry of poses.kinds")
+                bad_value(
+                    where,
+                    "poses.kind_weights",
+                    self.poses.kind_weights,
+                    f"{len(self.poses.kinds)} weights, one per entry of poses.kinds",
+                )
             )
         if self.poses.kind_weights and sum(self.poses.kind_weights) <= 0:
-            raise ConfigError(bad_value(where, "poses.kind_weights", self.poses.kind_weights, "weights with a positive sum"))
+            raise ConfigError(
+                bad_value(where, "poses.kind_weights", self.poses.kind_weights, "weights with a positive sum")
+            )
         from synth.pose import POSE_KINDS
 
         unknown = [k for k in self.poses.kinds if k not in POSE_KINDS]
         if unknown:
-            raise ConfigError(bad_value(where, "poses.kinds", self.poses.kinds, "pose kinds among " + ", ".join(POSE_KINDS)))
+            raise ConfigError(
+                bad_value(where, "poses.kinds", self.poses.kinds, "pose kinds among " + ", ".join(POSE_KINDS))
+            )
         if self.camera.znear_m >= self.camera.zfar_m:
-            raise ConfigError(bad_value(where, "camera.znear_m", self.camera.znear_m, f"less than camera.zfar_m ({self.camera.zfar_m})"))
+            raise ConfigError(
+                bad_value(
+                    where, "camera.znear_m", self.camera.znear_m, f"less than camera.zfar_m ({self.camera.zfar_m})"
+                )
+            )
 
 
 def resolve_config(config) -> SynthConfig:
@@ -217,7 +234,7 @@ def _sample_pose(cfg: SynthConfig, motions: list, rng: np.random.Generator):
     weights = None
     if cfg.poses.kinds:
         w = cfg.poses.kind_weights or [1.0] * len(cfg.poses.kinds)
-        weights = dict(zip(cfg.poses.kinds, w))
+        weights = dict(zip(cfg.poses.kinds, w, strict=True))
     return sample_pose(rng, kinds_weights=weights), "sampler"
 
 
@@ -237,7 +254,9 @@ def _jsonable(value):
     return value if isinstance(value, (str, type(None))) else str(value)
 
 
-def render_shard(cfg: SynthConfig, seed: int, shard: int, start: int, count: int, bvh_dir: str | None = None) -> dict[str, np.ndarray]:
+def render_shard(
+    cfg: SynthConfig, seed: int, shard: int, start: int, count: int, bvh_dir: str | None = None
+) -> dict[str, np.ndarray]:
     """Render the images of one shard.
 
     Parameters
@@ -328,7 +347,9 @@ def render_shard(cfg: SynthConfig, seed: int, shard: int, start: int, count: int
     return arrays
 
 
-def _shard_task(cfg: SynthConfig, seed: int, shard: int, start: int, count: int, bvh_dir: str | None) -> tuple[int, bytes, int, float]:
+def _shard_task(
+    cfg: SynthConfig, seed: int, shard: int, start: int, count: int, bvh_dir: str | None
+) -> tuple[int, bytes, int, float]:
     """joblib task: render one shard and return its file bytes."""
     t0 = time.perf_counter()
     arrays = render_shard(cfg, seed, shard, start, count, bvh_dir)
@@ -406,7 +427,9 @@ def _finished(out: Path, old: dict | None, plan: list[tuple[int, int, int]]) -> 
 def _check_resume(out: Path, old: dict, cfg: SynthConfig, seed: int, bvh_id: dict | None) -> None:
     where = str(out / MANIFEST)
     if old.get("format") != FORMAT:
-        raise DataError(f"{where}: key 'format' is {old.get('format')!r}; expected '{FORMAT}' (use --overwrite to start afresh)")
+        raise DataError(
+            f"{where}: key 'format' is {old.get('format')!r}; expected '{FORMAT}' (use --overwrite to start afresh)"
+        )
     if old.get("seed") != seed:
         raise ConfigError(
             f"{out}: folder was generated with seed {old.get('seed')!r}, not {seed}; "
@@ -421,7 +444,8 @@ def _check_resume(out: Path, old: dict, cfg: SynthConfig, seed: int, bvh_id: dic
         )
     if (old.get("bvh") or None) != bvh_id:
         raise ConfigError(
-            f"{out}: folder was generated with different BVH motions (key 'bvh'); use another --out, the same --bvh, or --overwrite"
+            f"{out}: folder was generated with different BVH motions (key 'bvh'); "
+            "use another --out, the same --bvh, or --overwrite"
         )
 
 
@@ -508,7 +532,12 @@ def main(
     images, seed, workers = int(images), int(seed), int(workers)
     if seed >= TRAINING_SEED_LIMIT:
         raise ConfigError(
-            bad_value("arguments", "seed", seed, f"an integer in [0, {TRAINING_SEED_LIMIT - 1}] (larger seeds are kept for test recordings)")
+            bad_value(
+                "arguments",
+                "seed",
+                seed,
+                f"an integer in [0, {TRAINING_SEED_LIMIT - 1}] (larger seeds are kept for test recordings)",
+            )
         )
     if backend not in BACKENDS:
         raise ConfigError(bad_value("arguments", "backend", backend, "one of " + ", ".join(BACKENDS)))

@@ -74,18 +74,36 @@ def _check_range(where: str, key: str, pair) -> None:
 class KinectV1Noise:
     """Structured-light (Kinect v1 / Xtion) noise parameters."""
 
-    sigma_a_m: float = option(0.0012, "axial noise constant term a of sigma_z = a + b (z - z0)^2, metres", lo=0.0, hi=0.05)
+    sigma_a_m: float = option(
+        0.0012, "axial noise constant term a of sigma_z = a + b (z - z0)^2, metres", lo=0.0, hi=0.05
+    )
     sigma_b_m: float = option(0.0019, "axial noise quadratic term b, metres per metre^2", lo=0.0, hi=0.05)
     sigma_z0_m: float = option(0.4, "axial noise reference depth z0, metres", lo=0.0, hi=2.0)
-    baseline_m: float = option(0.075, "projector to IR camera baseline, metres (shadow width and disparity)", lo=0.0, hi=0.3)
-    disparity_focal_px: float = option(580.0, "IR camera focal length for disparity quantisation, pixels", lo=100.0, hi=3000.0)
-    subpixel_steps: int = option(8, "disparity steps per pixel (1/8 px sub-pixel on Kinect v1); 0 = no quantisation", lo=0, hi=64)
-    projector_side: str = option("right", "side of the IR camera the projector is on, seen from behind the camera", choices=("right", "left"))
-    edge_jitter_probability: float = option(0.5, "chance that a pixel on a depth edge takes a random neighbour's depth and label", lo=0.0, hi=1.0)
-    grazing_cos_min: float = option(0.15, "pixels whose surface normal makes a cosine below this with the ray are lost", lo=0.0, hi=1.0)
-    grazing_cos_soft: float = option(0.1, "above grazing_cos_min the loss chance falls linearly to 0 over this cosine width", lo=0.0, hi=1.0)
+    baseline_m: float = option(
+        0.075, "projector to IR camera baseline, metres (shadow width and disparity)", lo=0.0, hi=0.3
+    )
+    disparity_focal_px: float = option(
+        580.0, "IR camera focal length for disparity quantisation, pixels", lo=100.0, hi=3000.0
+    )
+    subpixel_steps: int = option(
+        8, "disparity steps per pixel (1/8 px sub-pixel on Kinect v1); 0 = no quantisation", lo=0, hi=64
+    )
+    projector_side: str = option(
+        "right", "side of the IR camera the projector is on, seen from behind the camera", choices=("right", "left")
+    )
+    edge_jitter_probability: float = option(
+        0.5, "chance that a pixel on a depth edge takes a random neighbour's depth and label", lo=0.0, hi=1.0
+    )
+    grazing_cos_min: float = option(
+        0.15, "pixels whose surface normal makes a cosine below this with the ray are lost", lo=0.0, hi=1.0
+    )
+    grazing_cos_soft: float = option(
+        0.1, "above grazing_cos_min the loss chance falls linearly to 0 over this cosine width", lo=0.0, hi=1.0
+    )
     blob_rate: float = option(3.0, "mean number of random holes per 10000 valid pixels", lo=0.0, hi=100.0)
-    blob_radius_px: list[float] = option([1.0, 3.0], "radius range of a random hole, pixels [low, high]", lo=0.5, hi=50.0, length=2)
+    blob_radius_px: list[float] = option(
+        [1.0, 3.0], "radius range of a random hole, pixels [low, high]", lo=0.5, hi=50.0, length=2
+    )
     min_range_m: float = option(0.4, "nearest measurable depth, metres", lo=0.0, hi=3.0)
     max_range_m: float = option(6.0, "farthest measurable depth, metres (Kinect v1: 4.5 to 8)", lo=0.5, hi=20.0)
 
@@ -96,13 +114,27 @@ class KinectV2Noise:
 
     sigma_a_m: float = option(0.0005, "axial noise constant term a of sigma_z = a + b z, metres", lo=0.0, hi=0.05)
     sigma_b: float = option(0.001, "axial noise linear term b, metres per metre of depth", lo=0.0, hi=0.05)
-    flying_probability: float = option(0.5, "chance that a pixel on a depth discontinuity gets a depth mixed between its two sides", lo=0.0, hi=1.0)
-    silhouette_drop_probability: float = option(0.3, "chance that a pixel on an outline against empty space is lost", lo=0.0, hi=1.0)
-    illumination_baseline_m: float = option(0.02, "emitter to camera offset, metres (width of the narrow shadow)", lo=0.0, hi=0.3)
-    grazing_cos_min: float = option(0.1, "pixels whose surface normal makes a cosine below this with the ray are lost", lo=0.0, hi=1.0)
-    grazing_cos_soft: float = option(0.1, "above grazing_cos_min the loss chance falls linearly to 0 over this cosine width", lo=0.0, hi=1.0)
-    blob_rate: float = option(2.0, "mean number of random holes (dark patches) per 10000 valid pixels", lo=0.0, hi=100.0)
-    blob_radius_px: list[float] = option([1.0, 4.0], "radius range of a random hole, pixels [low, high]", lo=0.5, hi=50.0, length=2)
+    flying_probability: float = option(
+        0.5, "chance that a pixel on a depth discontinuity gets a depth mixed between its two sides", lo=0.0, hi=1.0
+    )
+    silhouette_drop_probability: float = option(
+        0.3, "chance that a pixel on an outline against empty space is lost", lo=0.0, hi=1.0
+    )
+    illumination_baseline_m: float = option(
+        0.02, "emitter to camera offset, metres (width of the narrow shadow)", lo=0.0, hi=0.3
+    )
+    grazing_cos_min: float = option(
+        0.1, "pixels whose surface normal makes a cosine below this with the ray are lost", lo=0.0, hi=1.0
+    )
+    grazing_cos_soft: float = option(
+        0.1, "above grazing_cos_min the loss chance falls linearly to 0 over this cosine width", lo=0.0, hi=1.0
+    )
+    blob_rate: float = option(
+        2.0, "mean number of random holes (dark patches) per 10000 valid pixels", lo=0.0, hi=100.0
+    )
+    blob_radius_px: list[float] = option(
+        [1.0, 4.0], "radius range of a random hole, pixels [low, high]", lo=0.5, hi=50.0, length=2
+    )
     min_range_m: float = option(0.5, "nearest measurable depth, metres", lo=0.0, hi=3.0)
     max_range_m: float = option(6.0, "farthest measurable depth, metres (Kinect v2: 4.5 to 8)", lo=0.5, hi=20.0)
 
@@ -121,7 +153,12 @@ class NoiseConfig:
             _check_range(where, f"noise.{name}.blob_radius_px", sub.blob_radius_px)
             if sub.min_range_m >= sub.max_range_m:
                 raise ConfigError(
-                    bad_value(where, f"noise.{name}.min_range_m", sub.min_range_m, f"less than max_range_m ({sub.max_range_m})")
+                    bad_value(
+                        where,
+                        f"noise.{name}.min_range_m",
+                        sub.min_range_m,
+                        f"less than max_range_m ({sub.max_range_m})",
+                    )
                 )
 
 
@@ -215,7 +252,7 @@ def discontinuity_mask(depth: np.ndarray, focal_px: float) -> np.ndarray:
     valid = depth > 0
     thr = edge_threshold(depth, focal_px)
     mask = np.zeros(depth.shape, dtype=bool)
-    for nb, nb_thr in zip(_neighbour_views(depth, 0.0), _neighbour_views(thr, 0.0)):
+    for nb, nb_thr in zip(_neighbour_views(depth, 0.0), _neighbour_views(thr, 0.0), strict=True):
         nb_valid = nb > 0
         step = np.abs(nb - depth) > np.maximum(thr, nb_thr)
         mask |= (valid != nb_valid) | (valid & nb_valid & step)
@@ -370,7 +407,9 @@ def grazing_dropout(cos: np.ndarray, cos_min: float, cos_soft: float, rng: np.ra
     return cos < cos_min
 
 
-def random_holes(valid: np.ndarray, rate: float, radius_px: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+def random_holes(
+    valid: np.ndarray, rate: float, radius_px: tuple[float, float], rng: np.random.Generator
+) -> np.ndarray:
     """Small round holes at random valid pixels.
 
     Parameters
@@ -392,9 +431,11 @@ def random_holes(valid: np.ndarray, rate: float, radius_px: tuple[float, float],
     if n:
         pick = rng.integers(0, rows.size, size=n)
         radii = rng.uniform(radius_px[0], radius_px[1], size=n)
-        for r, c, rad in zip(rows[pick], cols[pick], radii):
+        for r, c, rad in zip(rows[pick], cols[pick], radii, strict=True):
             # cv2 draws with 1/16 px precision through the shift argument.
-            cv2.circle(holes, (int(c) * 16, int(r) * 16), int(round(rad * 16)), 1, thickness=-1, lineType=cv2.LINE_8, shift=4)
+            cv2.circle(
+                holes, (int(c) * 16, int(r) * 16), int(round(rad * 16)), 1, thickness=-1, lineType=cv2.LINE_8, shift=4
+            )
     return holes.astype(bool)
 
 
@@ -425,7 +466,7 @@ def flying_pixels(depth: np.ndarray, labels: np.ndarray, focal_px: float, probab
     best = np.zeros(depth.shape, dtype=np.float32)
     best_jump = np.zeros(depth.shape, dtype=np.float32)
     best_label = np.zeros(labels.shape, dtype=np.uint8)
-    for nb, nb_l in zip(_neighbour_views(depth, 0.0), _neighbour_views(labels, 0)):
+    for nb, nb_l in zip(_neighbour_views(depth, 0.0), _neighbour_views(labels, 0), strict=True):
         jump = np.where(valid & (nb > 0), np.abs(nb - depth), 0.0)
         take = (jump > thr) & (jump > best_jump)
         best = np.where(take, nb, best)
@@ -449,7 +490,9 @@ def flying_pixels(depth: np.ndarray, labels: np.ndarray, focal_px: float, probab
 def _kinect_v1(depth, labels, intr, cfg: KinectV1Noise, rng, origin):
     valid0 = depth > 0
     shadow = projector_shadow(depth, intr.fx, cfg.baseline_m, cfg.projector_side)
-    lost = shadow | grazing_dropout(incidence_cosine(depth, intr, origin), cfg.grazing_cos_min, cfg.grazing_cos_soft, rng)
+    lost = shadow | grazing_dropout(
+        incidence_cosine(depth, intr, origin), cfg.grazing_cos_min, cfg.grazing_cos_soft, rng
+    )
     edges = discontinuity_mask(depth, intr.fx)
     depth, labels = jitter_edges(depth, labels, edges, cfg.edge_jitter_probability, rng)
     valid = depth > 0
@@ -474,7 +517,9 @@ def _kinect_v1(depth, labels, intr, cfg: KinectV1Noise, rng, origin):
 def _kinect_v2(depth, labels, intr, cfg: KinectV2Noise, rng, origin):
     valid0 = depth > 0
     shadow = projector_shadow(depth, intr.fx, cfg.illumination_baseline_m, "right")
-    lost = shadow | grazing_dropout(incidence_cosine(depth, intr, origin), cfg.grazing_cos_min, cfg.grazing_cos_soft, rng)
+    lost = shadow | grazing_dropout(
+        incidence_cosine(depth, intr, origin), cfg.grazing_cos_min, cfg.grazing_cos_soft, rng
+    )
     # Outline pixels against empty space return little light: valid pixels
     # with an empty 4-neighbour.
     empty_nb = np.zeros(depth.shape, dtype=bool)
@@ -494,7 +539,9 @@ def _kinect_v2(depth, labels, intr, cfg: KinectV2Noise, rng, origin):
     return noisy, labels
 
 
-def apply_noise(depth: np.ndarray, labels: np.ndarray, intrinsics: Intrinsics, cfg: NoiseConfig, rng: np.random.Generator):
+def apply_noise(
+    depth: np.ndarray, labels: np.ndarray, intrinsics: Intrinsics, cfg: NoiseConfig, rng: np.random.Generator
+):
     """Turn a clean rendered depth/label pair into a sensor-like one.
 
     Parameters

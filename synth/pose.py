@@ -253,7 +253,7 @@ def set_trunk(rot: dict, flexion=0.0, lateral=0.0, twist=0.0, shares=(0.3, 0.35,
     f = _D(_clip("trunk_flexion", flexion))
     lat = _D(_clip("trunk_lateral", lateral))
     tw = _D(_clip("trunk_twist", twist))
-    for name, s in zip(("spine_lower", "spine_upper", "chest"), shares):
+    for name, s in zip(("spine_lower", "spine_upper", "chest"), shares, strict=True):
         rot[name] = rot_z(tw * s) @ rot_y(f * s) @ rot_x(-lat * s)
 
 

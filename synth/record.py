@@ -56,7 +56,6 @@ from synth.render import DepthRenderer
 from synth.room import Room, RoomConfig, build_room
 from synth.views import roll_about_axis, wrap_deg, yaw_to_camera_deg
 
-
 CONFIG_FILE = "config.toml"
 TRUE_RIG_FILE = "rig_true.json"
 META_FILE = "gt_meta.jsonl"
@@ -132,13 +131,19 @@ class CameraNetworkConfig:
     )
     azimuth_jitter_deg: float = option(8.0, "random offset of each camera's azimuth, degrees", lo=0.0, hi=45.0)
     distance_m: list[float] = option(
-        [2.5, 2.8], "horizontal distance of each camera from the area centre, metres (min, max)", lo=0.5, hi=15.0, length=2
+        [2.5, 2.8],
+        "horizontal distance of each camera from the area centre, metres (min, max)",
+        lo=0.5,
+        hi=15.0,
+        length=2,
     )
     height_m: list[float] = option([2.0, 3.0], "mounting height, metres (min, max)", lo=0.3, hi=5.0, length=2)
     aim_height_m: list[float] = option(
         [0.8, 1.1], "height of the point each camera looks at, metres (min, max)", lo=0.0, hi=3.0, length=2
     )
-    aim_offset_m: float = option(0.3, "horizontal random offset of that point from the area centre, metres", lo=0.0, hi=3.0)
+    aim_offset_m: float = option(
+        0.3, "horizontal random offset of that point from the area centre, metres", lo=0.0, hi=3.0
+    )
     roll_jitter_deg: float = option(1.5, "random roll of each camera about its optical axis, degrees", lo=0.0, hi=20.0)
     calibration_rotation_deg: float = option(
         0.0, "calibration error written to rig.json: rotation of each camera pose about a random axis, degrees",
@@ -163,12 +168,22 @@ class PeopleConfig:
         "|yaw relative to cam0| people keep when they hold a direction, degrees (min, max); [0, 180] = any",
         lo=0.0, hi=180.0, length=2,
     )
-    motions: list[str] = option(["walk", "turn", "arms", "crouch", "still"], "motion segments to draw from", choices=MOTIONS)
+    motions: list[str] = option(
+        ["walk", "turn", "arms", "crouch", "still"], "motion segments to draw from", choices=MOTIONS
+    )
     motion_weights: list[float] = option([3.0, 2.0, 2.0, 1.0, 1.0], "relative frequency of each motion", lo=0.0)
-    segment_s: list[float] = option([1.2, 2.5], "duration of a motion segment, seconds (min, max)", lo=0.1, hi=60.0, length=2)
-    walk_speed_mps: list[float] = option([0.6, 1.1], "walking speed, metres per second (min, max)", lo=0.1, hi=3.0, length=2)
-    turn_speed_dps: list[float] = option([60.0, 120.0], "turning speed, degrees per second (min, max)", lo=5.0, hi=720.0, length=2)
-    turn_deg: list[float] = option([60.0, 180.0], "size of a free turn on the spot, degrees (min, max)", lo=0.0, hi=360.0, length=2)
+    segment_s: list[float] = option(
+        [1.2, 2.5], "duration of a motion segment, seconds (min, max)", lo=0.1, hi=60.0, length=2
+    )
+    walk_speed_mps: list[float] = option(
+        [0.6, 1.1], "walking speed, metres per second (min, max)", lo=0.1, hi=3.0, length=2
+    )
+    turn_speed_dps: list[float] = option(
+        [60.0, 120.0], "turning speed, degrees per second (min, max)", lo=5.0, hi=720.0, length=2
+    )
+    turn_deg: list[float] = option(
+        [60.0, 180.0], "size of a free turn on the spot, degrees (min, max)", lo=0.0, hi=360.0, length=2
+    )
     min_separation_m: float = option(0.8, "least floor distance between two people, metres", lo=0.3, hi=5.0)
     bvh_dir: str = option("", "folder of BVH files for 'bvh' segments (empty: none)")
 
@@ -177,8 +192,11 @@ class PeopleConfig:
 class RecordConfig:
     """Everything that defines a recording of ``synth record``."""
 
-    seed: int = option(RECORDING_SEED_MIN, f"seed of the scene (>= {RECORDING_SEED_MIN}; training data uses < {TRAINING_SEED_LIMIT})",
-                       lo=RECORDING_SEED_MIN)
+    seed: int = option(
+        RECORDING_SEED_MIN,
+        f"seed of the scene (>= {RECORDING_SEED_MIN}; training data uses < {TRAINING_SEED_LIMIT})",
+        lo=RECORDING_SEED_MIN,
+    )
     seed_range: list[int] = option(
         [RECORDING_SEED_MIN, RECORDING_SEED_MIN + 999_999], "seeds this config is meant for (min, max), inclusive",
         lo=RECORDING_SEED_MIN, length=2,
@@ -199,7 +217,11 @@ class RecordConfig:
             raise ConfigError(bad_value(where, "seed", self.seed, f"a seed in seed_range [{lo}, {hi}]"))
         cams, ppl = self.cameras, self.people
         if len(cams.layout_deg) < cams.count:
-            raise ConfigError(bad_value(where, "cameras.layout_deg", cams.layout_deg, f"at least cameras.count = {cams.count} entries"))
+            raise ConfigError(
+                bad_value(
+                    where, "cameras.layout_deg", cams.layout_deg, f"at least cameras.count = {cams.count} entries"
+                )
+            )
         for key in ("distance_m", "height_m", "aim_height_m"):
             a, b = getattr(cams, key)
             if a > b:
@@ -212,13 +234,23 @@ class RecordConfig:
             raise ConfigError(bad_value(where, "people.motion_weights", ppl.motion_weights,
                                         f"{len(ppl.motions)} weights (one per people.motions entry), not all 0"))
         if "bvh" in ppl.motions and not ppl.bvh_dir:
-            raise ConfigError(bad_value(where, "people.bvh_dir", ppl.bvh_dir, "a folder of BVH files when motions has 'bvh'"))
+            raise ConfigError(
+                bad_value(where, "people.bvh_dir", ppl.bvh_dir, "a folder of BVH files when motions has 'bvh'")
+            )
         inner = min(self.room.width_m, self.room.length_m) / 2
         if cams.distance_m[1] > inner - 0.1:
-            raise ConfigError(bad_value(where, "cameras.distance_m", cams.distance_m,
-                                        f"cameras inside the room: max < {inner - 0.1:g} m (half the room's smaller side - 0.1)"))
+            raise ConfigError(
+                bad_value(
+                    where,
+                    "cameras.distance_m",
+                    cams.distance_m,
+                    f"cameras inside the room: max < {inner - 0.1:g} m (half the room's smaller side - 0.1)",
+                )
+            )
         if ppl.area_radius_m > inner - BODY_RADIUS_M:
-            raise ConfigError(bad_value(where, "people.area_radius_m", ppl.area_radius_m, f"<= {inner - BODY_RADIUS_M:g} m"))
+            raise ConfigError(
+                bad_value(where, "people.area_radius_m", ppl.area_radius_m, f"<= {inner - BODY_RADIUS_M:g} m")
+            )
 
 
 # ---------------------------------------------------------------------------
@@ -752,7 +784,13 @@ def main(config: RecordConfig | str | os.PathLike | None, out: str | os.PathLike
             with bar(cfg.frames, "record", unit="frame", disable=not progress) as pbar:
                 for f in range(cfg.frames):
                     bodies = scene.bodies(f)
-                    frames.append(Frame(f, f / cfg.fps, [Person(t.person_id, b.joints) for t, b in zip(scene.tracks, bodies)]))
+                    frames.append(
+                        Frame(
+                            f,
+                            f / cfg.fps,
+                            [Person(t.person_id, b.joints) for t, b in zip(scene.tracks, bodies, strict=True)],
+                        )
+                    )
                     meta.append({"frame": f, "persons": [_person_meta(t, f, camera_xy) for t in scene.tracks]})
                     for k, cam in enumerate(scene.rig_true.cameras):
                         if dropped(cfg.seed, f, k, cfg.cameras.dropped_frame_fraction):
@@ -765,7 +803,9 @@ def main(config: RecordConfig | str | os.PathLike | None, out: str | os.PathLike
                         if renderer is None:
                             renderer = DepthRenderer(intr)
                         depth, labels = renderer.render(bodies + scene.room.meshes, cam.world_from_camera)
-                        depth, labels = apply_noise(depth, labels, intr, cfg.noise, stream_rng(cfg.seed, STREAM_NOISE, f, k))
+                        depth, labels = apply_noise(
+                            depth, labels, intr, cfg.noise, stream_rng(cfg.seed, STREAM_NOISE, f, k)
+                        )
                         write_frame(out, cam, f, depth)
                         if cfg.write_labels:
                             _write_labels(labels_path(out, cam.name, f), labels)

@@ -29,8 +29,8 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 # workers already use every core. Read when the first GL context is made.
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -145,7 +145,7 @@ def part_groups(faces: np.ndarray, face_parts: np.ndarray) -> _PartGroups:
     sorted_parts = face_parts[order]
     starts = np.flatnonzero(np.r_[True, sorted_parts[1:] != sorted_parts[:-1]])
     ends = np.r_[starts[1:], len(order)]
-    for s, e in zip(starts, ends):
+    for s, e in zip(starts, ends, strict=True):
         f = faces[order[s:e]]
         vidx, inverse = np.unique(f, return_inverse=True)
         groups.parts.append(int(sorted_parts[s]))
@@ -220,7 +220,7 @@ class DepthRenderer:
         if gl is not None:
             gl.delete()
 
-    def __enter__(self) -> "DepthRenderer":
+    def __enter__(self) -> DepthRenderer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -241,7 +241,7 @@ class DepthRenderer:
     def _new_person_slot(self, groups: _PartGroups, vertices: np.ndarray) -> _PersonSlot:
         pyrender = self._pyrender
         nodes, prims = [], []
-        for vidx, local in zip(groups.vertex_index, groups.local_faces):
+        for vidx, local in zip(groups.vertex_index, groups.local_faces, strict=True):
             prim = pyrender.Primitive(positions=vertices[vidx].astype(np.float32), indices=local)
             nodes.append(self._scene.add(pyrender.Mesh([prim])))
             prims.append(prim)
@@ -257,7 +257,7 @@ class DepthRenderer:
         from OpenGL.GL import GL_ARRAY_BUFFER, glBindBuffer, glBufferSubData
 
         made_current = False
-        for node, prim, vidx in zip(slot.nodes, slot.primitives, slot.groups.vertex_index):
+        for node, prim, vidx in zip(slot.nodes, slot.primitives, slot.groups.vertex_index, strict=True):
             positions = np.ascontiguousarray(vertices[vidx], dtype=np.float32)
             prim.positions = positions
             node.mesh._bounds = None
@@ -291,7 +291,7 @@ class DepthRenderer:
                 else:
                     self._people.append(slot)
             slot.source = person
-            for node, part in zip(slot.nodes, groups.parts):
+            for node, part in zip(slot.nodes, groups.parts, strict=True):
                 colour = [0, 0, 0]
                 colour[PART_CHANNEL] = part
                 colour[PERSON_CHANNEL] = k + 1
@@ -415,7 +415,9 @@ class DepthRenderer:
         x, y, bw, bh = self._read_box
         glBindFramebuffer(GL_READ_FRAMEBUFFER, r._main_fb_ms)
         glBindFramebuffer(GL_DRAW_FRAMEBUFFER, r._main_fb)
-        glBlitFramebuffer(x, y, x + bw, y + bh, x, y, x + bw, y + bh, GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT, GL_NEAREST)
+        glBlitFramebuffer(
+            x, y, x + bw, y + bh, x, y, x + bw, y + bh, GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT, GL_NEAREST
+        )
         glBindFramebuffer(GL_READ_FRAMEBUFFER, r._main_fb)
         raw_depth = glReadPixels(x, y, bw, bh, GL_DEPTH_COMPONENT, GL_FLOAT)
         raw_colour = glReadPixels(x, y, bw, bh, GL_RGBA, GL_UNSIGNED_BYTE)

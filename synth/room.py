@@ -57,8 +57,13 @@ class RoomConfig:
             raise ConfigError(bad_value(where, "room.clutter_ring_m", self.clutter_ring_m, "min <= max"))
         if hi > 0.5 * min(self.width_m, self.length_m) - 0.3 and self.clutter:
             raise ConfigError(
-                bad_value(where, "room.clutter_ring_m", self.clutter_ring_m,
-                          f"max < half the room's smaller side minus 0.3 m ({0.5 * min(self.width_m, self.length_m) - 0.3:g})")
+                bad_value(
+                    where,
+                    "room.clutter_ring_m",
+                    self.clutter_ring_m,
+                    "max < half the room's smaller side minus 0.3 m "
+                    f"({0.5 * min(self.width_m, self.length_m) - 0.3:g})",
+                )
             )
 
 
@@ -86,7 +91,7 @@ class Room:
 
     def to_json(self) -> list[dict]:
         out = []
-        for name, mesh in zip(self.names, self.meshes):
+        for name, mesh in zip(self.names, self.meshes, strict=True):
             lo, hi = mesh.bounds
             out.append({"name": name, "bounds_min": [round(float(v), 4) for v in lo],
                         "bounds_max": [round(float(v), 4) for v in hi]})

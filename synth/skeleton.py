@@ -178,7 +178,7 @@ def rest_leg_direction(side: int) -> np.ndarray:
     return np.array([0.0, side * np.sin(a), -np.cos(a)])
 
 
-def rest_skeleton(shape: "BodyShape") -> Skeleton:
+def rest_skeleton(shape: BodyShape) -> Skeleton:
     """Rest joint centres of a body shape (A-pose, body frame, soles at z = 0).
 
     Parameters

@@ -27,15 +27,29 @@ HIP_LEFT, HIP_RIGHT, NECK, TORSO = (JOINT_IDS[n] for n in ("hip_left", "hip_righ
 class ViewsConfig:
     """Distributions of camera viewpoints around the person."""
 
-    height_m: list[float] = option([0.5, 3.0], "camera height above the floor, uniform in [low, high], metres", lo=0.1, hi=6.0, length=2)
-    distance_m: list[float] = option([1.0, 5.0], "horizontal camera-to-person distance, uniform in [low, high], metres", lo=0.3, hi=15.0, length=2)
-    frontal_fraction: float = option(0.5, "share of views within frontal_half_width_deg of the body's front", lo=0.0, hi=1.0)
+    height_m: list[float] = option(
+        [0.5, 3.0], "camera height above the floor, uniform in [low, high], metres", lo=0.1, hi=6.0, length=2
+    )
+    distance_m: list[float] = option(
+        [1.0, 5.0], "horizontal camera-to-person distance, uniform in [low, high], metres", lo=0.3, hi=15.0, length=2
+    )
+    frontal_fraction: float = option(
+        0.5, "share of views within frontal_half_width_deg of the body's front", lo=0.0, hi=1.0
+    )
     frontal_half_width_deg: float = option(30.0, "half width of the frontal yaw sector, degrees", lo=0.0, hi=180.0)
     target_torso_fraction: list[float] = option(
-        [0.0, 0.8], "look-at point between hip centre (0) and neck (1), uniform in [low, high]", lo=-0.5, hi=1.5, length=2
+        [0.0, 0.8],
+        "look-at point between hip centre (0) and neck (1), uniform in [low, high]",
+        lo=-0.5,
+        hi=1.5,
+        length=2,
     )
-    target_jitter_m: float = option(0.05, "standard deviation of the look-at point jitter per axis, metres", lo=0.0, hi=0.5)
-    roll_jitter_deg: float = option(3.0, "standard deviation of the camera roll about its optical axis, degrees", lo=0.0, hi=45.0)
+    target_jitter_m: float = option(
+        0.05, "standard deviation of the look-at point jitter per axis, metres", lo=0.0, hi=0.5
+    )
+    roll_jitter_deg: float = option(
+        3.0, "standard deviation of the camera roll about its optical axis, degrees", lo=0.0, hi=45.0
+    )
 
     def validate(self, where: str) -> None:
         for key in ("height_m", "distance_m", "target_torso_fraction"):
@@ -112,7 +126,9 @@ def roll_about_axis(world_from_camera: np.ndarray, roll_rad: float) -> np.ndarra
     return np.asarray(world_from_camera, dtype=np.float64) @ camera_from_rolled
 
 
-def view_metadata(world_from_camera: np.ndarray, joints: np.ndarray, heading_rad: float) -> tuple[float, float, float, float]:
+def view_metadata(
+    world_from_camera: np.ndarray, joints: np.ndarray, heading_rad: float
+) -> tuple[float, float, float, float]:
     """(yaw_deg, pitch_deg, distance_m, camera_height_m) of a camera relative to a person.
 
     Parameters

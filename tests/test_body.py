@@ -56,7 +56,7 @@ def test_spec_joints_lie_inside_the_mesh(bodies):
         for pose in poses:
             posed = model.pose(pose)
             w = winding_number(posed.vertices, posed.faces, posed.joints)
-            outside = [n for n, wi in zip(JOINT_IDS, w) if wi < 0.5]
+            outside = [n for n, wi in zip(JOINT_IDS, w, strict=True) if wi < 0.5]
             assert not outside, f"{pose.kind}: joints outside the mesh: {outside} (winding {np.round(w, 2)})"
 
 
@@ -95,7 +95,9 @@ def test_part_extents_follow_the_label_table(bodies):
     head = cent[(parts == PART_IDS["head"]) & (model.face_kind != 2)]
     assert head[:, 2].min() > skel.chin_z - 0.01
     hair = cent[model.face_kind == 2]
-    assert np.all(parts[model.face_kind == 2] == PART_IDS["head"]) and (len(hair) == 0 or hair[:, 2].max() > skel.chin_z)
+    assert np.all(parts[model.face_kind == 2] == PART_IDS["head"]) and (
+        len(hair) == 0 or hair[:, 2].max() > skel.chin_z
+    )
     neck = cent[parts == PART_IDS["neck"], 2]
     assert neck.min() > skel.shoulder_top_z - 0.01 and neck.max() < skel.chin_z + 0.01
     assert cent[parts == PART_IDS["chest_left"], 2].min() > skel.navel_z - 0.01
@@ -138,7 +140,9 @@ def _extent(model, part_names, axis=1):
 def test_shape_parameters_change_the_mesh():
     narrow = BodyModel(BodyShape(shoulder_width=0.9), voxel_m=COARSE_VOXEL_M)
     wide = BodyModel(BodyShape(shoulder_width=1.1), voxel_m=COARSE_VOXEL_M)
-    assert _extent(wide, ["shoulder_left", "shoulder_right"]) > _extent(narrow, ["shoulder_left", "shoulder_right"]) + 0.04
+    assert (
+        _extent(wide, ["shoulder_left", "shoulder_right"]) > _extent(narrow, ["shoulder_left", "shoulder_right"]) + 0.04
+    )
     slim_hips = BodyModel(BodyShape(hip_width=0.9), voxel_m=COARSE_VOXEL_M)
     wide_hips = BodyModel(BodyShape(hip_width=1.1), voxel_m=COARSE_VOXEL_M)
     assert _extent(wide_hips, ["hip_left", "hip_right"]) > _extent(slim_hips, ["hip_left", "hip_right"]) + 0.02
@@ -220,8 +224,8 @@ def test_interpolation_and_walk_cycle():
     skel = sk.rest_skeleton(BodyShape())
     P0 = sk.forward_kinematics(skel.offsets, walk_cycle(0.25).local_rotations())[:, :3, 3]
     P1 = sk.forward_kinematics(skel.offsets, walk_cycle(0.75).local_rotations())[:, :3, 3]
-    l, r = sk.INDEX["ankle_l"], sk.INDEX["ankle_r"]
-    assert P0[l, 0] > P0[r, 0] + 0.2 and P1[r, 0] > P1[l, 0] + 0.2
+    left, right = sk.INDEX["ankle_l"], sk.INDEX["ankle_r"]
+    assert P0[left, 0] > P0[right, 0] + 0.2 and P1[right, 0] > P1[left, 0] + 0.2
 
 
 def test_shape_validation_and_sampling():

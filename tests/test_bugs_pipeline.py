@@ -16,8 +16,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from depthskel.camera import KINECT_V1, Intrinsics, points_from_pixels, project, transform_points
-from depthskel.camera import world_from_camera_look_at
+from depthskel.camera import (
+    KINECT_V1,
+    Intrinsics,
+    points_from_pixels,
+    project,
+    transform_points,
+    world_from_camera_look_at,
+)
 from depthskel.config import load
 from depthskel.joints import JOINT_IDS, JOINT_NAMES
 from depthskel.rig import CameraSpec

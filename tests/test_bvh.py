@@ -44,24 +44,24 @@ def test_header_and_name_mapping(name):
 @pytest.mark.parametrize("name", FILES)
 def test_mapped_poses_move_the_right_limbs(name, skeleton):
     motion = load_bvh(DATA / name)
-    I = sk.INDEX
+    idx = sk.INDEX
     t_pose = _joints(skeleton, motion.pose(0))
     # T-pose: the left wrist straight out to the body's left at shoulder height
-    arm = t_pose[I["wrist_l"]] - t_pose[I["shoulder_l"]]
+    arm = t_pose[idx["wrist_l"]] - t_pose[idx["shoulder_l"]]
     assert arm[1] > 0.45 and abs(arm[2]) < 0.02 and abs(arm[0]) < 0.02
-    assert t_pose[I["wrist_r"], 1] < -0.45
+    assert t_pose[idx["wrist_r"], 1] < -0.45
     raised = _joints(skeleton, motion.pose(1))
-    arm = raised[I["wrist_l"]] - raised[I["shoulder_l"]]
+    arm = raised[idx["wrist_l"]] - raised[idx["shoulder_l"]]
     assert arm[2] > 0.5 and abs(arm[1]) < 0.03  # straight up, still on the left shoulder
-    assert raised[I["shoulder_l"], 1] > 0.1
-    assert np.allclose(raised[I["wrist_r"]], t_pose[I["wrist_r"]], atol=1e-9)  # right arm untouched
+    assert raised[idx["shoulder_l"], 1] > 0.1
+    assert np.allclose(raised[idx["wrist_r"]], t_pose[idx["wrist_r"]], atol=1e-9)  # right arm untouched
     bent = _joints(skeleton, motion.pose(2))
-    thigh = bent[I["knee_l"]] - bent[I["hip_l"]]
-    shin = bent[I["ankle_l"]] - bent[I["knee_l"]]
+    thigh = bent[idx["knee_l"]] - bent[idx["hip_l"]]
+    shin = bent[idx["ankle_l"]] - bent[idx["knee_l"]]
     # hip flexion 30 deg: knee forward; knee bend 60 deg: the shin 30 deg behind vertical
     assert np.degrees(np.arctan2(thigh[0], -thigh[2])) == pytest.approx(30.0, abs=1.0)
     assert np.degrees(np.arctan2(shin[0], -shin[2])) == pytest.approx(-30.0, abs=1.0)
-    assert np.allclose(bent[I["ankle_r"]], t_pose[I["ankle_r"]], atol=1e-9)
+    assert np.allclose(bent[idx["ankle_r"]], t_pose[idx["ankle_r"]], atol=1e-9)
 
 
 @pytest.mark.parametrize("name", FILES)
@@ -117,8 +117,8 @@ def test_same_motion_in_another_channel_order(tmp_path):
     lines = src.splitlines()
     # swap every "Zrotation Yrotation Xrotation" to "Xrotation Yrotation Zrotation" and reverse the values
     joints, _, motion = parse_bvh(src, "cmu")
-    new_lines = [l.replace("Zrotation Yrotation Xrotation", "Xrotation Yrotation Zrotation") for l in lines]
-    start = next(i for i, l in enumerate(new_lines) if l.startswith("Frame Time")) + 1
+    new_lines = [line.replace("Zrotation Yrotation Xrotation", "Xrotation Yrotation Zrotation") for line in lines]
+    start = next(i for i, line in enumerate(new_lines) if line.startswith("Frame Time")) + 1
     col, perm = 0, []
     for j in joints:
         n = len(j.channels)

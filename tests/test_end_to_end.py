@@ -72,7 +72,7 @@ def test_track_recording_with_shipped_model(recording, tmp_path):
     gt = read_skeletons(recording / "gt.jsonl")
     assert [f.frame for f in pred] == list(range(FRAMES))
     errors = []
-    for p, g in zip(pred, gt):
+    for p, g in zip(pred, gt, strict=True):
         assert len(p.persons) == 1, f"frame {p.frame}: {len(p.persons)} persons"
         joints = p.persons[0].joints
         assert np.isfinite(joints).all(), f"frame {p.frame}: null joints"

@@ -17,7 +17,7 @@ def trained(tmp_path_factory):
     intr = testdata.TINY
     off = features.draw_offsets(40, 129.0, 0.25, rng)
     X, y = [], []
-    for i in range(12):
+    for _ in range(12):
         d, lab = testdata.toy_image(intr, rng.uniform(1.5, 4.0), rng.uniform(10, 150), rng)
         pix = np.argwhere(lab > 0)
         X.append(features.depth_features(d, pix, off))

@@ -76,7 +76,9 @@ def test_dataset_layout_and_manifest(clean_set):
     assert [e["name"] for e in manifest["shards"]] == ["shard-00000.npz", "shard-00001.npz"]
     assert manifest["label_table"][1] == "head" and len(manifest["label_table"]) == 25
     assert manifest["config"]["noise"]["model"] == "none"
-    assert cfglib.load(generate.SynthConfig, clean_set / "config.toml") == tiny_config(**{"noise.model": "none", "output.shard_size": 12})
+    assert cfglib.load(generate.SynthConfig, clean_set / "config.toml") == tiny_config(
+        **{"noise.model": "none", "output.shard_size": 12}
+    )
     ds = Dataset(clean_set)
     assert ds.n_images == 24
     for _, arrays in ds.iter_shards():
@@ -174,7 +176,20 @@ def test_killed_run_resumes_to_the_same_shards(reference_set, tmp_path):
     import time
 
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "synth.cli", "generate", "--config", str(TINY), "--out", str(out), "--images", "16", "--seed", "5"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "synth.cli",
+        "generate",
+        "--config",
+        str(TINY),
+        "--out",
+        str(out),
+        "--images",
+        "16",
+        "--seed",
+        "5",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
@@ -218,7 +233,9 @@ def test_dask_backend_matches_local(reference_set, tmp_path, monkeypatch):
     monkeypatch.setattr(generate, "render_shard", not_here)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         out = tmp_path / "dask"
-        generate.main(tiny_config(), out, images=8, seed=5, workers=2, backend="dask", scheduler=cluster.scheduler_address)
+        generate.main(
+            tiny_config(), out, images=8, seed=5, workers=2, backend="dask", scheduler=cluster.scheduler_address
+        )
     assert shard_bytes(out) == shard_bytes(reference_set)
 
 
@@ -286,7 +303,9 @@ def test_preview_and_cli(reference_set, tmp_path, capsys):
     for k, (units, labels) in enumerate(shown):
         r, c = divmod(k, preview.COLUMNS)
         y, x = preview.GAP + r * (th + preview.GAP), preview.GAP + c * (2 * pw + preview.GAP)
-        want_depth = cv2.resize(preview.depth_colormap(units * ds.depth_scale), (pw, ph), interpolation=cv2.INTER_NEAREST)
+        want_depth = cv2.resize(
+            preview.depth_colormap(units * ds.depth_scale), (pw, ph), interpolation=cv2.INTER_NEAREST
+        )
         want_labels = cv2.resize(colorize(labels), (pw, ph), interpolation=cv2.INTER_NEAREST)
         assert np.array_equal(rgb[y : y + ph, x : x + pw], want_depth), k
         assert np.array_equal(rgb[y : y + ph, x + pw : x + 2 * pw], want_labels), k
@@ -317,7 +336,9 @@ def test_bvh_poses_and_bad_bvh(tmp_path, capsys):
     with pytest.raises(DataError, match=r"broken\.bvh.*line"):
         generate.main(tiny_config(), tmp_path / "never", images=2, seed=0, bvh=bad)
     assert not (tmp_path / "never").exists()
-    code = cli.main(["generate", "--config", str(TINY), "--out", str(tmp_path / "never"), "--images", "2", "--bvh", str(bad)])
+    code = cli.main(
+        ["generate", "--config", str(TINY), "--out", str(tmp_path / "never"), "--images", "2", "--bvh", str(bad)]
+    )
     assert code == 2 and "broken.bvh" in capsys.readouterr().err
 
 

@@ -137,7 +137,9 @@ def test_projector_shadow_band_width_and_side():
 
 def test_kinect_v1_drops_the_shadow_band():
     depth, labels = box_in_front_of_wall()
-    out_d, _ = apply_noise(depth, labels, INTR, config("kinect_v1", edge_jitter_probability=0.0, blob_rate=0.0), np.random.default_rng(6))
+    out_d, _ = apply_noise(
+        depth, labels, INTR, config("kinect_v1", edge_jitter_probability=0.0, blob_rate=0.0), np.random.default_rng(6)
+    )
     assert np.count_nonzero(out_d[200:280, 238:248]) == 0
     assert np.count_nonzero(out_d[200:280, 395:420]) > 0.95 * 80 * 25
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def test_camera_network_geometry():
         assert np.linalg.norm(pos[:2] + t * forward[:2]) < 0.35
         assert np.degrees(np.arctan2(pos[1], pos[0])) == pytest.approx(az, abs=1e-6)
     offsets = [record.wrap_deg(az - slots[0][0]) for az, _ in slots]
-    for got, want in zip(offsets, [0.0, 180.0, 90.0, -90.0]):
+    for got, want in zip(offsets, [0.0, 180.0, 90.0, -90.0], strict=True):
         assert abs(record.wrap_deg(got - want)) <= 2 * cfg.azimuth_jitter_deg + 1e-9
 
 
@@ -107,11 +108,13 @@ def test_calibration_error_has_the_configured_size(rot_deg, shift_m):
     cfg = tiny(**{"cameras.count": 3, "cameras.calibration_rotation_deg": rot_deg,
                   "cameras.calibration_translation_m": shift_m})
     true, written, _ = record.make_rigs(cfg, 5_900_100)
-    for a, b in zip(true.cameras, written.cameras):
+    for a, b in zip(true.cameras, written.cameras, strict=True):
         assert rigidity_error(b.world_from_camera) < 1e-9
         delta = b.world_from_camera[:3, :3] @ a.world_from_camera[:3, :3].T
         assert np.degrees(Rotation.from_matrix(delta).magnitude()) == pytest.approx(rot_deg, abs=1e-6)
-        assert np.linalg.norm(b.world_from_camera[:3, 3] - a.world_from_camera[:3, 3]) == pytest.approx(shift_m, abs=1e-9)
+        assert np.linalg.norm(b.world_from_camera[:3, 3] - a.world_from_camera[:3, 3]) == pytest.approx(
+            shift_m, abs=1e-9
+        )
 
 
 @pytest.mark.parametrize("yaw", [0.0, 30.0, -75.0, 135.0, 180.0])
@@ -137,11 +140,11 @@ def test_room_has_walls_and_clutter_clear_of_people_and_cameras():
     assert set(room.CLUTTER_KINDS) <= set(r.names)
     floor = r.meshes[0]
     assert floor.bounds[1, 2] == pytest.approx(0.0)
-    for name, mesh in zip(r.names, r.meshes):
+    for name, mesh in zip(r.names, r.meshes, strict=True):
         if name in room.CLUTTER_KINDS:
             assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)  # stands on the floor
             assert np.all(np.abs(mesh.bounds[:, :2]) <= r.half_extent + 1e-9)
-    tall = {n: m.bounds[1, 2] for n, m in zip(r.names, r.meshes) if n in ("coat_stand", "plant", "boxes")}
+    tall = {n: m.bounds[1, 2] for n, m in zip(r.names, r.meshes, strict=True) if n in ("coat_stand", "plant", "boxes")}
     assert all(1.4 <= h <= 2.0 for h in tall.values())  # person-sized
     for x, y, radius in r.footprints:
         assert np.hypot(x, y) - radius >= tiny().people.area_radius_m - 0.5
@@ -222,7 +225,7 @@ def test_recording_layout_and_ground_truth(clean_recording):
     assert [m["frame"] for m in meta] == list(range(cfg.frames))
     # The scorer's skeleton-based yaw agrees with the body's heading (shoulders may twist a little).
     cam = read_rig(out / "rig_true.json").reference_camera.world_from_camera[:3, 3]
-    for f, m in zip(gt, meta):
+    for f, m in zip(gt, meta, strict=True):
         assert abs(record.wrap_deg(relative_yaw_deg(f.persons[0].joints, cam) - m["persons"][0]["yaw_deg"])) < 30.0
     saved = dconfig.load(record.RecordConfig, out / "config.toml")
     assert saved == cfg
@@ -234,7 +237,7 @@ def test_calibration_written_equals_the_one_rendered(clean_recording):
     out, _ = clean_recording
     written = read_rig(out / "rig.json")
     true = read_rig(out / "rig_true.json")
-    for a, b in zip(written.cameras, true.cameras):
+    for a, b in zip(written.cameras, true.cameras, strict=True):
         assert np.allclose(a.world_from_camera, b.world_from_camera, atol=1e-12)
 
 
@@ -254,7 +257,7 @@ def test_ground_truth_projects_onto_the_person(clean_recording):
             pts = transform_points(invert_rigid(cam.world_from_camera), f.persons[0].joints)
             uv = np.rint(project(pts, intr)).astype(int)
             inside = (uv[:, 0] >= 0) & (uv[:, 0] < intr.width) & (uv[:, 1] >= 0) & (uv[:, 1] < intr.height)
-            for (u, v), z in zip(uv[inside], pts[inside, 2]):
+            for (u, v), z in zip(uv[inside], pts[inside, 2], strict=True):
                 d = depth[v, u]
                 assert labels[v, u] > 0, f"{cam.name} frame {f.frame}: joint pixel ({u}, {v}) not on the person"
                 assert d <= z + DEPTH_MARGIN_M
@@ -284,7 +287,7 @@ def test_calibration_noise_changes_only_rig_json(tmp_path):
     a = record.main(base, tmp_path / "a", progress=False)
     b = record.main(noisy, tmp_path / "b", progress=False)
     written, true = read_rig(b / "rig.json"), read_rig(b / "rig_true.json")
-    for w, t, ta in zip(written.cameras, true.cameras, read_rig(a / "rig.json").cameras):
+    for w, t, ta in zip(written.cameras, true.cameras, read_rig(a / "rig.json").cameras, strict=True):
         assert np.array_equal(t.world_from_camera, ta.world_from_camera)
         delta = w.world_from_camera[:3, :3] @ t.world_from_camera[:3, :3].T
         assert np.degrees(Rotation.from_matrix(delta).magnitude()) == pytest.approx(3.0, abs=1e-4)
@@ -328,7 +331,7 @@ def test_bvh_clips_drive_a_script():
     n_bvh = motions.count("bvh")
     n_segments = sum(1 for i, m in enumerate(motions) if m == "bvh" and (i == 0 or motions[i - 1] != "bvh"))
     assert len(played) >= n_bvh - n_segments * blend and len(played) >= 5
-    for (i0, c0, k0), (i1, c1, k1) in zip(played, played[1:]):
+    for (i0, c0, k0), (i1, c1, k1) in itertools.pairwise(played):
         if i1 == i0 + 1 and c1 == c0 and k1 > k0:  # one segment: the clip moves on by fps_clip / fps
             assert k1 - k0 == pytest.approx(clips[c0].fps / cfg.fps, abs=1)
     assert len({k for _, _, k in played}) > 1  # not one frozen frame

@@ -71,7 +71,10 @@ def test_rectangle_edges_land_on_projected_pixels(renderer):
     z = 3.0
     u0, u1, v0, v1 = 200.3, 410.7, 100.6, 300.2  # pixel coords of the edges
     corners_cam = np.array(
-        [[(u - INTR.cx) * z / INTR.fx, (v - INTR.cy) * z / INTR.fy, z] for u, v in [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]]
+        [
+            [(u - INTR.cx) * z / INTR.fx, (v - INTR.cy) * z / INTR.fy, z]
+            for u, v in [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
+        ]
     )
     corners_world = transform_points(CAMERA, corners_cam)
     rect = trimesh.Trimesh(vertices=corners_world, faces=[[0, 1, 2], [0, 2, 3], [0, 2, 1], [0, 3, 2]], process=False)
@@ -206,7 +209,7 @@ def test_part_groups_reindexing():
     parts = np.array([3] * 6 + [17] * 6, dtype=np.uint8)
     groups = part_groups(mesh.faces, parts)
     assert groups.parts == [3, 17]
-    for vidx, local, p in zip(groups.vertex_index, groups.local_faces, groups.parts):
+    for vidx, local, p in zip(groups.vertex_index, groups.local_faces, groups.parts, strict=True):
         np.testing.assert_array_equal(vidx[local], mesh.faces[parts == p])
     with pytest.raises(ValueError, match="face_parts"):
         part_groups(mesh.faces, np.zeros(12, dtype=np.uint8))

@@ -13,9 +13,8 @@ from depthskel.joints import JOINT_IDS, N_JOINTS
 from depthskel.rig import write_frame, write_rig
 from depthskel.skeletons import Frame, Person, read_skeletons, write_skeletons
 from runtime import cli
-from runtime.evaluation import evaluate
 from runtime.config import RuntimeConfig
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
+from runtime.evaluation import evaluate
 from runtime.evaluation.skeleton_fusion import (
     DISPUTED_CONFIDENCE,
     CameraSkeleton,
@@ -24,6 +23,7 @@ from runtime.evaluation.skeleton_fusion import (
     fuse_joint_estimates,
     weighted_median,
 )
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 N_FRAMES = 3
 FEET = {"frontalize.birth_facing": "feet"}  # the stand-in classifier cannot tell front from back
@@ -178,7 +178,9 @@ def test_cli_bad_input_exits_2(recording, tmp_path, capsys):
     assert cli.main(["eval", str(recording), "--out", str(tmp_path / "o"), "--methods", "multi-fused,bogus"]) == 2
     err = capsys.readouterr().err
     assert "'bogus'" in err and "expected one of single-raw" in err
-    assert cli.main(["eval", "--pred", str(tmp_path / "missing.jsonl"), str(recording), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        cli.main(["eval", "--pred", str(tmp_path / "missing.jsonl"), str(recording), "--out", str(tmp_path / "o")]) == 2
+    )
     assert "missing.jsonl: skeleton file not found" in capsys.readouterr().err
     assert not (tmp_path / "o" / "report.md").exists()
 

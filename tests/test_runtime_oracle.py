@@ -87,8 +87,10 @@ def test_oracle_labels_are_the_true_parts():
     from runtime.evaluation.oracle import OracleClassifier
 
     verts = np.array([[2.0, -0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8],   # face 0 at y < 0
-                      [2.0, 0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8]])   # face 1 at y > 0
-    body = SimpleNamespace(vertices=verts, faces=np.array([[0, 1, 2], [3, 4, 5]]), face_parts=np.array([5, 6], np.uint8))
+                      [2.0, 0.2, 1.0], [2.0, 0.0, 1.2], [2.0, 0.0, 0.8]])  # face 1 at y > 0
+    body = SimpleNamespace(
+        vertices=verts, faces=np.array([[0, 1, 2], [3, 4, 5]]), face_parts=np.array([5, 6], np.uint8)
+    )
     oracle = OracleClassifier(KINECT_V1)
     oracle.set_bodies([body])
     oracle.world_from_view = world_from_camera_look_at(np.array([0.0, 0.0, 1.0]), np.array([2.0, 0.0, 1.0]))

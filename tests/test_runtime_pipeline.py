@@ -1,6 +1,7 @@
 """The whole runtime on hand-made people: Tracker, methods, the track command and bad input."""
 
 import logging
+
 import numpy as np
 import pytest
 
@@ -10,11 +11,11 @@ from depthskel.joints import JOINT_IDS
 from depthskel.rig import frame_path, read_rig
 from depthskel.skeletons import read_skeletons
 from runtime import cli, track
-from runtime.evaluation import methods
 from runtime.config import RuntimeConfig
-from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
+from runtime.evaluation import methods
 from runtime.fuse import fuse
 from runtime.tracker import Tracker
+from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
 
 
 def _frames(rig, scene):
@@ -86,7 +87,9 @@ def test_one_frame_swing_of_the_shoulder_line_does_not_flip_the_front():
 def test_fused_skeleton_is_near_truth_left_right_correct():
     rig = ring_rig(2)
     m = Mannequin(0.2, -0.1, 40.0)
-    tracker = methods.multi_fused(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"}))
+    tracker = methods.multi_fused(
+        rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"frontalize.birth_facing": "feet"})
+    )
     frames = _frames(rig, Scene(people=[m], boxes=[Box(1.3, 0.6)]))
     for k in range(3):
         persons = tracker.process(frames, k, k / 30)
@@ -206,6 +209,7 @@ def _cli(args, capsys):
 
 def test_bad_inputs_give_clear_errors_and_keep_old_output(recording, tmp_path, capsys):
     import shutil
+
     import cv2
 
     out = tmp_path / "out"

@@ -25,9 +25,9 @@ from runtime.frontalize import (
 )
 from runtime.fuse import associate, fuse, icp_point_to_point
 from runtime.joints import extract_joints
-from support.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
 from runtime.tracker import HAND_JOINTS, TrackSet
 from runtime.virtual import fill_holes, render_virtual, zbuffer
+from support.mannequin import DEFAULT_TRAINING_VIEW, Box, Mannequin, Scene, render, ring_rig
 
 
 @pytest.fixture
@@ -192,7 +192,9 @@ def test_virtual_image_of_a_square_at_known_distance(cfg):
     xs, zs = np.meshgrid(np.arange(-0.2, 0.2, 0.01), np.arange(1.0, 1.6, 0.01))
     square = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1)
     behind = square + [0.0, 0.3, 0.0]  # a second square 30 cm farther: hidden
-    vv = render_virtual(np.concatenate([square, behind[::7]]), pose, KINECT_V1, dataclasses.replace(cfg.virtual, splat_m=0.02))
+    vv = render_virtual(
+        np.concatenate([square, behind[::7]]), pose, KINECT_V1, dataclasses.replace(cfg.virtual, splat_m=0.02)
+    )
     d = view["distance_m"]
     valid = vv.depth > 0
     assert np.allclose(vv.depth[valid], d, atol=1e-4)
@@ -281,7 +283,7 @@ def test_hand_gains_differ_and_track_a_step_faster(cfg):
 def test_missing_joint_coasts_then_is_null():
     f = AlphaBetaFilter([0.5], [0.1], max_coast=2)
     f.update(np.zeros((1, 3)), [0.8], 0.1)
-    for k, alive in ((1, True), (2, True), (3, False)):
+    for _, alive in ((1, True), (2, True), (3, False)):
         x, c = f.update(np.full((1, 3), np.nan), None, 0.1)
         assert np.isfinite(x).all() == alive
         assert (c[0] > 0) == alive
@@ -348,7 +350,7 @@ def test_cell_components_equal_labelling_the_grown_grid(seed, dims, reach):
     lab, _ = ndimage.label(grown, structure=cube)
     want = lab[tuple(ijk.T)]
     # the same partition of the rows (component numbers may differ)
-    pairs = {(a, b) for a, b in zip(got, want)}
+    pairs = {(a, b) for a, b in zip(got, want, strict=True)}
     assert len(pairs) == len(set(got)) == len(set(want))
 
 

@@ -70,7 +70,11 @@ def gt_track(n_frames: int, people: dict[int, tuple[float, float, float]], speed
 def offset(frames: list[Frame], delta, ids: dict[int, int] | None = None) -> list[Frame]:
     """Predictions: the ground truth shifted by ``delta`` (metres), ids remapped."""
     return [
-        Frame(f.frame, f.time, [Person((ids or {}).get(p.id, p.id + 100), p.joints + np.asarray(delta)) for p in f.persons])
+        Frame(
+            f.frame,
+            f.time,
+            [Person((ids or {}).get(p.id, p.id + 100), p.joints + np.asarray(delta)) for p in f.persons],
+        )
         for f in frames
     ]
 
@@ -214,7 +218,7 @@ def test_errors_binned_by_yaw(rig):
     for t, yaw in enumerate([10.0, -20.0, 45.0, 75.0, -80.0, 135.0, 170.0, -179.0]):
         gt.append(Frame(t, t / 30.0, [Person(1, facing_camera(0.0, 0.0, yaw))]))
     pred = offset(gt, (0.0, 0.0, 0.02))
-    for f, extra in zip(pred, [0.0, 0.0, 0.02, 0.04, 0.04, 0.06, 0.06, 0.06]):
+    for f, extra in zip(pred, [0.0, 0.0, 0.02, 0.04, 0.04, 0.06, 0.06, 0.06], strict=True):
         f.persons[0].joints += (0.0, 0.0, extra)
     s = scoring.score(pred, gt, rig)
     by = s["by_yaw"]

@@ -120,7 +120,7 @@ class Mannequin:
         t = self.world_from_body
         return body @ t[:3, :3].T + t[:3, 3]
 
-    def primitives(self) -> list["Ellipsoid"]:
+    def primitives(self) -> list[Ellipsoid]:
         """The ellipsoids of the body, world frame."""
         s = self.scale
         j = self._body_joints()
@@ -225,7 +225,9 @@ def _segment(part: str, a: np.ndarray, b: np.ndarray, radius: float) -> Ellipsoi
     x = np.cross(z, [0.0, 0.0, 1.0]) if abs(z[2]) < 0.99 else np.cross(z, [1.0, 0.0, 0.0])
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
-    return Ellipsoid(part, 0.5 * (a + b), np.stack([x, y, z], axis=1), np.array([radius, radius, 0.5 * length + 0.6 * radius]))
+    return Ellipsoid(
+        part, 0.5 * (a + b), np.stack([x, y, z], axis=1), np.array([radius, radius, 0.5 * length + 0.6 * radius])
+    )
 
 
 @dataclass
