@@ -214,30 +214,78 @@ def _box_of_segment(a, b, r):
     return np.minimum(a, b) - r, np.maximum(a, b) + r
 
 
-def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
-    """The solids of one body, in its rest pose."""
-    H = shape.stature_m
-    P = skel.position
-    g = np.sqrt(shape.bmi / 22.0)  # girth factor: cross-section area ~ BMI
-    fem = 1.0 - shape.sex
-    limb_g = 1.0 + 0.75 * (g - 1.0)
-    prims: list[_Primitive] = []
+@dataclass
+class _Trunk:
+    """The trunk's elliptical profile, shared by the garments that follow it."""
 
-    def add(tag, group, fn, lo, hi, blend):
-        prims.append(_Primitive(tag, group, fn, np.asarray(lo, float), np.asarray(hi, float), blend))
+    u: np.ndarray  # (k,) profile heights as fractions of hip -> shoulder top
+    zl: np.ndarray  # (k,) metres
+    width: np.ndarray  # (k,) half widths, metres
+    front: np.ndarray  # (k,) metres in front of the spine line
+    back: np.ndarray  # (k,) metres behind it
+    hip_z: float
+    span: float
+    top_z: float
+    lo: np.ndarray  # (3,) bounding box of the torso solid
+    hi: np.ndarray
 
-    def capsule(tag, group, a, b, ra, rb, blend, e1=None, aspect=1.0):
+
+@dataclass
+class _Head:
+    cranium_c: np.ndarray  # (3,) metres
+    cranium_r: np.ndarray  # (3,) metres
+    eye_z: float
+
+
+class _Solids:
+    """The solids of one body being built, with the measures every part needs."""
+
+    def __init__(self, shape: BodyShape, skel: sk.Skeleton):
+        self.shape, self.skel = shape, skel
+        self.H = shape.stature_m
+        self.P = skel.position
+        self.g = np.sqrt(shape.bmi / 22.0)  # girth factor: cross-section area ~ BMI
+        self.fem = 1.0 - shape.sex
+        self.limb_g = 1.0 + 0.75 * (self.g - 1.0)
+        self.prims: list[_Primitive] = []
+
+    def add(self, tag, group, fn, lo, hi, blend):
+        self.prims.append(_Primitive(tag, group, fn, np.asarray(lo, float), np.asarray(hi, float), blend))
+
+    def capsule(self, tag, group, a, b, ra, rb, blend, e1=None, aspect=1.0):
         a, b = np.asarray(a, float), np.asarray(b, float)
         lo, hi = _box_of_segment(a, b, max(ra, rb) * max(1.0, aspect))
-        add(tag, group, lambda p: tapered_capsule(p, a, b, ra, rb, e1, aspect), lo, hi, blend)
+        self.add(tag, group, lambda p: tapered_capsule(p, a, b, ra, rb, e1, aspect), lo, hi, blend)
 
-    def blob(tag, group, c, radii, blend, rotation=None):
+    def blob(self, tag, group, c, radii, blend, rotation=None):
         c = np.asarray(c, float)
         radii = np.asarray(radii, float)
         R = max(radii)
-        add(tag, group, lambda p: ellipsoid(p, c, radii, rotation), c - R, c + R, blend)
+        self.add(tag, group, lambda p: ellipsoid(p, c, radii, rotation), c - R, c + R, blend)
 
-    # ---- trunk: stacked ellipses
+
+def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
+    """The solids of one body, in its rest pose (trunk, head, arms, legs, then garments and hair)."""
+    b = _Solids(shape, skel)
+    trunk = _add_trunk(b)
+    head = _add_neck_and_head(b)
+    for s, t in ((1, "l"), (-1, "r")):
+        _add_arm(b, s, t)
+    leg_g = b.limb_g * (1.0 + 0.04 * b.fem)
+    for s, t in ((1, "l"), (-1, "r")):
+        _add_leg(b, s, t, leg_g)
+    if shape.top_bulk_m > 0.0:
+        _add_top(b, trunk)
+    if shape.lower_garment in ("skirt", "dress"):
+        _add_skirt(b, trunk, leg_g)
+    if shape.hair_volume > 0.0:
+        _add_hair(b, head)
+    return b.prims
+
+
+def _add_trunk(b: _Solids) -> _Trunk:
+    """Stacked ellipses from the hips to the shoulders, then buttocks and bust."""
+    shape, skel, H, P, g, fem = b.shape, b.skel, b.H, b.P, b.g, b.fem
     hip_z = P("hip_l")[2]
     span = skel.shoulder_top_z - hip_z
     tp = TRUNK_PROFILE
@@ -257,169 +305,199 @@ def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
     top_z = hip_z + TRUNK_TOP_U * span
     t_lo = np.array([-back.max(), -width.max(), zl[0] - 0.03])
     t_hi = np.array([front.max(), width.max(), top_z + 0.03])
-    add("torso", "core", lambda p: profile_solid(p, zl, width, front, back, cap_blend=0.035,
-                                                 z_cut=(zl[0], top_z)), t_lo, t_hi, 0.0)
+    b.add("torso", "core", lambda p: profile_solid(p, zl, width, front, back, cap_blend=0.035,
+                                                   z_cut=(zl[0], top_z)), t_lo, t_hi, 0.0)
     # buttocks and bust
     bz = hip_z + 0.0 * span
     for s in (1, -1):
-        blob("torso", "core", (-np.interp(bz, zl, back) * 0.5, s * 0.042 * H, bz - 0.010 * H),
-             np.array([0.046, 0.050, 0.062]) * H * (1.0 + 0.6 * (g - 1.0)) * (1.0 + 0.1 * fem), 0.045)
+        b.blob("torso", "core", (-np.interp(bz, zl, back) * 0.5, s * 0.042 * H, bz - 0.010 * H),
+               np.array([0.046, 0.050, 0.062]) * H * (1.0 + 0.6 * (g - 1.0)) * (1.0 + 0.1 * fem), 0.045)
     if shape.bust > 0.0:
         cz = hip_z + 0.70 * span
         r = (0.022 + 0.022 * shape.bust) * H * (1.0 + 0.5 * (g - 1.0))
         for s in (1, -1):
             c = (np.interp(cz, zl, front) - 0.75 * r, s * 0.046 * H, cz)
-            blob("torso", "core", c, (r, r, r * 0.95), BLEND_TRUNK_M)
-    # ---- neck and head
+            b.blob("torso", "core", c, (r, r, r * 0.95), BLEND_TRUNK_M)
+    return _Trunk(u, zl, width, front, back, hip_z, span, top_z, t_lo, t_hi)
+
+
+def _add_neck_and_head(b: _Solids) -> _Head:
+    """Neck capsule, cranium, jaw, nose and ears."""
+    shape, skel, H, P, g, fem = b.shape, b.skel, b.H, b.P, b.g, b.fem
     hs = shape.head_scale
     neck_r = (0.030 * fem + 0.034 * shape.sex) * H * (1.0 + 0.5 * (g - 1.0))
     nb = P("neck_base")
-    capsule("neck", "core", nb - np.array([0.0, 0.0, 0.04 * H]), P("head") + np.array([-0.004 * H, 0, 0]),
-            neck_r * 1.08, neck_r, BLEND_TRUNK_M, e1=(1.0, 0.0, 0.0), aspect=1.05)
+    b.capsule("neck", "core", nb - np.array([0.0, 0.0, 0.04 * H]), P("head") + np.array([-0.004 * H, 0, 0]),
+              neck_r * 1.08, neck_r, BLEND_TRUNK_M, e1=(1.0, 0.0, 0.0), aspect=1.05)
     cranium_c = np.array([-0.004 * H, 0.0, H - 0.062 * H * hs])
     cranium_r = np.array([0.057, 0.047, 0.062]) * H * hs
-    blob("head", "core", cranium_c, cranium_r, 0.0)
+    b.blob("head", "core", cranium_c, cranium_r, 0.0)
     jaw_c = np.array([0.024 * H * hs, 0.0, skel.chin_z + 0.040 * H * hs])
-    blob("head", "core", jaw_c, np.array([0.040, 0.036 + 0.002 * shape.sex, 0.040]) * H * hs, 0.02)
+    b.blob("head", "core", jaw_c, np.array([0.040, 0.036 + 0.002 * shape.sex, 0.040]) * H * hs, 0.02)
     eye_z = H - 0.064 * H * hs
-    capsule("head", "core", (0.050 * H * hs, 0.0, eye_z - 0.002 * H), (0.064 * H * hs, 0.0, eye_z - 0.026 * H * hs),
-            0.006 * H, 0.009 * H, 0.012)
+    b.capsule("head", "core", (0.050 * H * hs, 0.0, eye_z - 0.002 * H),
+              (0.064 * H * hs, 0.0, eye_z - 0.026 * H * hs), 0.006 * H, 0.009 * H, 0.012)
     for s in (1, -1):  # ears: small flat blobs, a side cue for the head's orientation
-        blob("head", "core", (-0.004 * H, s * 0.047 * H * hs, eye_z - 0.01 * H), np.array([0.014, 0.008, 0.02]) * H,
-             0.008)
-    # ---- arms
+        b.blob("head", "core", (-0.004 * H, s * 0.047 * H * hs, eye_z - 0.01 * H),
+               np.array([0.014, 0.008, 0.02]) * H, 0.008)
+    return _Head(cranium_c, cranium_r, eye_z)
+
+
+def _add_arm(b: _Solids, s: int, t: str) -> None:
+    """One arm (side ``s`` = +1 left, -1 right; suffix ``t``): shoulder, arm, hand, sleeve."""
+    shape, skel, H, P, limb_g = b.shape, b.skel, b.H, b.P, b.limb_g
     top = shape.top_bulk_m
-    for s, t in ((1, "l"), (-1, "r")):
-        sh, el, wr, he = P(f"shoulder_{t}"), P(f"elbow_{t}"), P(f"wrist_{t}"), P(f"hand_end_{t}")
-        d = sk.rest_arm_direction(s)
-        across = np.cross(d, [1.0, 0.0, 0.0])  # palm normal direction (the hand is flat in x-d plane)
-        arm_g = limb_g * (0.92 + 0.08 * shape.sex)
-        r_sh, r_el, r_fa, r_wr = 0.028 * H * arm_g, 0.021 * H * arm_g, 0.022 * H * arm_g, 0.0145 * H * arm_g
-        capsule("torso", "core", (nb[0], s * 0.03 * H, skel.shoulder_top_z - 0.022 * H),
-                sh + np.array([0.0, -s * 0.01 * H, 0.006 * H]), 0.030 * H * limb_g, 0.036 * H * limb_g,
-                BLEND_TRUNK_M)
-        blob(f"upperarm_{t}", "core", sh + d * 0.01 * H + np.array([0.0, s * 0.006 * H, 0.0]),
-             np.array([0.040, 0.036, 0.040]) * H * arm_g, BLEND_TRUNK_M)
-        capsule(f"upperarm_{t}", "core", sh, el, r_sh, r_el, BLEND_LIMB_M)
-        mid = el + 0.25 * (wr - el)
-        capsule(f"forearm_{t}", "core", el, mid, r_el, r_fa, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.85)
-        capsule(f"forearm_{t}", "core", mid, wr, r_fa, r_wr, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.75)
-        hand_len = np.linalg.norm(he - wr)
-        palm_end = wr + d * 0.50 * hand_len
-        hw = 0.024 * H * arm_g ** 0.3
-        capsule(f"hand_{t}", "core", wr + d * 0.1 * hand_len, palm_end, hw * 0.85, hw, 0.012,
-                e1=(1.0, 0.0, 0.0), aspect=0.45)
-        capsule(f"hand_{t}", "core", palm_end, he - d * 0.012 * H, hw * 0.95, hw * 0.7, 0.01,
-                e1=(1.0, 0.0, 0.0), aspect=0.4)
-        thumb_a = wr + d * 0.18 * hand_len + np.array([0.015 * H, 0, 0]) - across * 0.004 * H
-        thumb_b = wr + d * 0.55 * hand_len + np.array([0.034 * H, 0, 0]) - across * 0.008 * H
-        capsule(f"hand_{t}", "core", thumb_a, thumb_b, 0.0085 * H, 0.0065 * H, 0.01)
-        # sleeves of the top: a shell over the upper arm (and forearm for long sleeves)
-        if shape.sleeve_length > 0.0 and top > 0.0:
-            arm_len = np.linalg.norm(wr - sh)
-            end = sh + d * arm_len * shape.sleeve_length
-            r_end = np.interp(shape.sleeve_length * arm_len, [0, np.linalg.norm(el - sh), arm_len],
-                              [r_sh, r_el, r_wr])
-            capsule("garment", "garment", sh + np.array([0, 0, 0.005 * H]), end, r_sh + top * 0.9,
-                    r_end + top * 0.7, BLEND_GARMENT_M)
-    # ---- legs
-    leg_g = limb_g * (1.0 + 0.04 * fem)
-    for s, t in ((1, "l"), (-1, "r")):
-        hp, kn, an, to, te = (P(f"{n}_{t}") for n in ("hip", "knee", "ankle", "toe", "toe_end"))
-        grp = f"leg_{t}"
-        r_th, r_kn, r_ca, r_an = 0.050 * H * leg_g, 0.032 * H * leg_g, 0.031 * H * leg_g, 0.0185 * H * leg_g ** 0.5
-        thigh_top = hp + np.array([0.0, s * 0.012 * H, -0.012 * H])
-        capsule(f"thigh_{t}", grp, thigh_top, kn, r_th, r_kn, BLEND_LIMB_M)
-        capsule(f"shin_{t}", grp, kn, an, r_kn * 0.98, r_an, BLEND_LIMB_M)
-        calf_c = kn + 0.32 * (an - kn) + np.array([-0.010 * H, 0.0, 0.0])
-        blob(f"shin_{t}", grp, calf_c, (r_ca, r_ca * 0.95, 0.075 * H), BLEND_LIMB_M)
-        # wedge foot: a 2D tapered footprint from heel to toe, cut by the sole and a sloped instep
-        fl = shape.foot_length
-        heel = an + np.array([-sk.HEEL_BACK * H * fl + 0.024 * H, 0.0, 0.0])
-        tip = te + np.array([-0.026 * H, 0.0, 0.0])
-        heel[2] = tip[2] = 0.0
-        heel_h, toe_h = 0.062 * H, 0.022 * H
-        r_heel, r_ball = 0.022 * H, 0.028 * H
+    nb = P("neck_base")
+    sh, el, wr, he = P(f"shoulder_{t}"), P(f"elbow_{t}"), P(f"wrist_{t}"), P(f"hand_end_{t}")
+    d = sk.rest_arm_direction(s)
+    across = np.cross(d, [1.0, 0.0, 0.0])  # palm normal direction (the hand is flat in x-d plane)
+    arm_g = limb_g * (0.92 + 0.08 * shape.sex)
+    r_sh, r_el, r_fa, r_wr = 0.028 * H * arm_g, 0.021 * H * arm_g, 0.022 * H * arm_g, 0.0145 * H * arm_g
+    b.capsule("torso", "core", (nb[0], s * 0.03 * H, skel.shoulder_top_z - 0.022 * H),
+              sh + np.array([0.0, -s * 0.01 * H, 0.006 * H]), 0.030 * H * limb_g, 0.036 * H * limb_g,
+              BLEND_TRUNK_M)
+    b.blob(f"upperarm_{t}", "core", sh + d * 0.01 * H + np.array([0.0, s * 0.006 * H, 0.0]),
+           np.array([0.040, 0.036, 0.040]) * H * arm_g, BLEND_TRUNK_M)
+    b.capsule(f"upperarm_{t}", "core", sh, el, r_sh, r_el, BLEND_LIMB_M)
+    mid = el + 0.25 * (wr - el)
+    b.capsule(f"forearm_{t}", "core", el, mid, r_el, r_fa, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.85)
+    b.capsule(f"forearm_{t}", "core", mid, wr, r_fa, r_wr, BLEND_LIMB_M, e1=(1.0, 0.0, 0.0), aspect=0.75)
+    hand_len = np.linalg.norm(he - wr)
+    palm_end = wr + d * 0.50 * hand_len
+    hw = 0.024 * H * arm_g ** 0.3
+    b.capsule(f"hand_{t}", "core", wr + d * 0.1 * hand_len, palm_end, hw * 0.85, hw, 0.012,
+              e1=(1.0, 0.0, 0.0), aspect=0.45)
+    b.capsule(f"hand_{t}", "core", palm_end, he - d * 0.012 * H, hw * 0.95, hw * 0.7, 0.01,
+              e1=(1.0, 0.0, 0.0), aspect=0.4)
+    thumb_a = wr + d * 0.18 * hand_len + np.array([0.015 * H, 0, 0]) - across * 0.004 * H
+    thumb_b = wr + d * 0.55 * hand_len + np.array([0.034 * H, 0, 0]) - across * 0.008 * H
+    b.capsule(f"hand_{t}", "core", thumb_a, thumb_b, 0.0085 * H, 0.0065 * H, 0.01)
+    # sleeves of the top: a shell over the upper arm (and forearm for long sleeves)
+    if shape.sleeve_length > 0.0 and top > 0.0:
+        arm_len = np.linalg.norm(wr - sh)
+        end = sh + d * arm_len * shape.sleeve_length
+        r_end = np.interp(shape.sleeve_length * arm_len, [0, np.linalg.norm(el - sh), arm_len],
+                          [r_sh, r_el, r_wr])
+        b.capsule("garment", "garment", sh + np.array([0, 0, 0.005 * H]), end, r_sh + top * 0.9,
+                  r_end + top * 0.7, BLEND_GARMENT_M)
 
-        def foot(p, heel=heel, tip=tip, heel_h=heel_h, toe_h=toe_h, r_heel=r_heel, r_ball=r_ball):
-            flat = p.copy()
-            flat[:, 2] = 0.0
-            d2 = tapered_capsule(flat, heel, tip, r_heel, r_ball)
-            frac = np.clip((p[:, 0] - heel[0]) / (tip[0] - heel[0]), 0.0, 1.0)
-            roof = heel_h + (toe_h - heel_h) * frac
-            return smooth_max(smooth_max(d2, -p[:, 2], 0.008), p[:, 2] - roof, 0.02)
 
-        lo = np.array([heel[0] - r_heel, min(heel[1], tip[1]) - r_ball, 0.0]) - 0.01
-        hi = np.array([tip[0] + r_ball, max(heel[1], tip[1]) + r_ball, heel_h]) + 0.01
-        add(f"foot_{t}", grp, foot, lo, hi, BLEND_LIMB_M)
+def _add_leg(b: _Solids, s: int, t: str, leg_g: float) -> None:
+    """One leg: thigh, shin, calf, wedge foot, and trousers or shorts over it."""
+    shape, H, P = b.shape, b.H, b.P
+    hp, kn, an, to, te = (P(f"{n}_{t}") for n in ("hip", "knee", "ankle", "toe", "toe_end"))
+    grp = f"leg_{t}"
+    r_th, r_kn, r_ca, r_an = 0.050 * H * leg_g, 0.032 * H * leg_g, 0.031 * H * leg_g, 0.0185 * H * leg_g ** 0.5
+    thigh_top = hp + np.array([0.0, s * 0.012 * H, -0.012 * H])
+    b.capsule(f"thigh_{t}", grp, thigh_top, kn, r_th, r_kn, BLEND_LIMB_M)
+    b.capsule(f"shin_{t}", grp, kn, an, r_kn * 0.98, r_an, BLEND_LIMB_M)
+    calf_c = kn + 0.32 * (an - kn) + np.array([-0.010 * H, 0.0, 0.0])
+    b.blob(f"shin_{t}", grp, calf_c, (r_ca, r_ca * 0.95, 0.075 * H), BLEND_LIMB_M)
+    _add_foot(b, t, grp, an, te)
+    if shape.lower_garment in ("trousers", "shorts"):
         # trousers / shorts: a shell over the leg down to the hem
-        if shape.lower_garment in ("trousers", "shorts"):
-            gb = shape.garment_bulk_m
-            if shape.lower_garment == "trousers":
-                capsule("garment", grp, thigh_top, kn, r_th + gb + 0.003, r_kn + gb + 0.003, BLEND_GARMENT_M)
-                capsule("garment", grp, kn, an + np.array([0, 0, 0.012 * H]), r_kn + gb + 0.003,
-                        r_an + 0.6 * gb + 0.006, BLEND_GARMENT_M)
-            else:
-                hem_z = shape.hem_height * H
-                f = np.clip((thigh_top[2] - hem_z) / (thigh_top[2] - kn[2]), 0.1, 1.0)
-                end = thigh_top + f * (kn - thigh_top)
-                r_end = r_th + f * (r_kn - r_th)
-                capsule("garment", grp, thigh_top, end, r_th + gb + 0.004, r_end + gb + 0.004,
-                        BLEND_GARMENT_M)
-    # ---- top: a shell over the trunk from the hem to the shoulders
-    if top > 0.0:
-        hem_u = 0.0 if shape.lower_garment != "dress" else -0.13
-        sel = u >= hem_u - 0.2
-        zt, wt, ft, bt = zl[sel], width[sel] + top, front[sel] + top, back[sel] + top
-        lo_z = hip_z + hem_u * span
-        t_lo2 = t_lo - top
-        t_lo2[2] = lo_z - 0.02
-        add("garment", "garment", lambda p: profile_solid(p, zt, wt, ft, bt, cap_blend=0.01,
-                                                          z_cut=(lo_z, top_z - 0.01 * H)),
-            t_lo2, t_hi + top, BLEND_GARMENT_M)
-    # ---- skirt / dress: one flared volume around both thighs
-    if shape.lower_garment in ("skirt", "dress"):
-        waist_z = hip_z + 0.30 * span
-        hem_z = min(shape.hem_height * H, hip_z - 0.04 * H)
-        thigh_out = P("hip_l")[1] + 0.053 * H * leg_g
-        z_s = np.array([hem_z, hip_z - 0.05 * span, hip_z + 0.05 * span, waist_z])
-        flare = (0.01 + 0.09 * shape.skirt_flare) * H * np.clip((hip_z - hem_z) / (0.3 * H), 0.2, 1.0)
-        ws = np.array([max(thigh_out, np.interp(hip_z, zl, width)) + 0.01 + flare,
-                       np.interp(hip_z - 0.05 * span, zl, width) + 0.012,
-                       np.interp(hip_z + 0.05 * span, zl, width) + 0.012,
-                       np.interp(waist_z, zl, width) + 0.006]) + shape.garment_bulk_m * 0.5
-        fs = np.array([np.interp(hip_z, zl, front) + 0.6 * flare + 0.02, np.interp(hip_z, zl, front) + 0.012,
-                       np.interp(hip_z, zl, front) + 0.012, np.interp(waist_z, zl, front) + 0.006])
-        bs = np.array([np.interp(hip_z, zl, back) + 0.6 * flare + 0.02, np.interp(hip_z, zl, back) + 0.015,
-                       np.interp(hip_z, zl, back) + 0.015, np.interp(waist_z, zl, back) + 0.006])
-        s_lo = np.array([-bs.max(), -ws.max(), hem_z]) - 0.02
-        s_hi = np.array([fs.max(), ws.max(), waist_z]) + 0.02
-        add("skirt", "garment", lambda p: profile_solid(p, z_s, ws, fs, bs, cap_blend=0.006,
-                                                          z_cut=(hem_z, waist_z)), s_lo, s_hi, BLEND_GARMENT_M)
-    # ---- hair: a shell over the skull (not the face), long hair hanging at the back
-    if shape.hair_volume > 0.0:
-        th = 0.004 + 0.03 * shape.hair_volume
-        cr = cranium_r + np.array([th, th, th * 0.6])
-        cc = cranium_c + np.array([-0.3 * th, 0.0, 0.0])
-        brow_z = eye_z + 0.012 * H * hs
-        face_x = cranium_c[0] + 0.35 * cranium_r[0]
+        gb = shape.garment_bulk_m
+        if shape.lower_garment == "trousers":
+            b.capsule("garment", grp, thigh_top, kn, r_th + gb + 0.003, r_kn + gb + 0.003, BLEND_GARMENT_M)
+            b.capsule("garment", grp, kn, an + np.array([0, 0, 0.012 * H]), r_kn + gb + 0.003,
+                      r_an + 0.6 * gb + 0.006, BLEND_GARMENT_M)
+        else:
+            hem_z = shape.hem_height * H
+            f = np.clip((thigh_top[2] - hem_z) / (thigh_top[2] - kn[2]), 0.1, 1.0)
+            end = thigh_top + f * (kn - thigh_top)
+            r_end = r_th + f * (r_kn - r_th)
+            b.capsule("garment", grp, thigh_top, end, r_th + gb + 0.004, r_end + gb + 0.004,
+                      BLEND_GARMENT_M)
 
-        def hair(p, cc=cc, cr=cr, brow_z=brow_z, face_x=face_x):
-            d = ellipsoid(p, cc, cr)
-            # keep the face free: cut away the front below the brow
-            face = np.minimum(p[:, 0] - face_x, brow_z - p[:, 2])
-            return smooth_max(d, face, 0.012)
 
-        lo = cc - cr - 0.01
-        hi = cc + cr + 0.01
-        add("hair", "hair", hair, lo, hi, 0.01)
-        if shape.hair_length_m > 0.02:
-            a = cranium_c + np.array([-0.6 * cranium_r[0], 0.0, -0.1 * cranium_r[2]])
-            b = a + np.array([-0.01 * H - 0.02 * shape.hair_volume, 0.0, -shape.hair_length_m])
-            ra = 0.7 * cranium_r[1] + th
-            capsule("hair", "hair", a, b, ra, 0.55 * ra + 0.02 * shape.hair_volume, 0.02,
-                    e1=(0.0, 1.0, 0.0), aspect=0.45)
-    return prims
+def _add_foot(b: _Solids, t: str, grp: str, an: np.ndarray, te: np.ndarray) -> None:
+    """Wedge foot: a 2D tapered footprint from heel to toe, cut by the sole and a sloped instep."""
+    H = b.H
+    fl = b.shape.foot_length
+    heel = an + np.array([-sk.HEEL_BACK * H * fl + 0.024 * H, 0.0, 0.0])
+    tip = te + np.array([-0.026 * H, 0.0, 0.0])
+    heel[2] = tip[2] = 0.0
+    heel_h, toe_h = 0.062 * H, 0.022 * H
+    r_heel, r_ball = 0.022 * H, 0.028 * H
+
+    def foot(p):
+        flat = p.copy()
+        flat[:, 2] = 0.0
+        d2 = tapered_capsule(flat, heel, tip, r_heel, r_ball)
+        frac = np.clip((p[:, 0] - heel[0]) / (tip[0] - heel[0]), 0.0, 1.0)
+        roof = heel_h + (toe_h - heel_h) * frac
+        return smooth_max(smooth_max(d2, -p[:, 2], 0.008), p[:, 2] - roof, 0.02)
+
+    lo = np.array([heel[0] - r_heel, min(heel[1], tip[1]) - r_ball, 0.0]) - 0.01
+    hi = np.array([tip[0] + r_ball, max(heel[1], tip[1]) + r_ball, heel_h]) + 0.01
+    b.add(f"foot_{t}", grp, foot, lo, hi, BLEND_LIMB_M)
+
+
+def _add_top(b: _Solids, trunk: _Trunk) -> None:
+    """The top: a shell over the trunk from the hem to the shoulders."""
+    shape, H = b.shape, b.H
+    top = shape.top_bulk_m
+    hem_u = 0.0 if shape.lower_garment != "dress" else -0.13
+    sel = trunk.u >= hem_u - 0.2
+    zt, wt, ft, bt = trunk.zl[sel], trunk.width[sel] + top, trunk.front[sel] + top, trunk.back[sel] + top
+    lo_z = trunk.hip_z + hem_u * trunk.span
+    top_z = trunk.top_z
+    t_lo2 = trunk.lo - top
+    t_lo2[2] = lo_z - 0.02
+    b.add("garment", "garment", lambda p: profile_solid(p, zt, wt, ft, bt, cap_blend=0.01,
+                                                        z_cut=(lo_z, top_z - 0.01 * H)),
+          t_lo2, trunk.hi + top, BLEND_GARMENT_M)
+
+
+def _add_skirt(b: _Solids, trunk: _Trunk, leg_g: float) -> None:
+    """Skirt or dress: one flared volume around both thighs."""
+    shape, H, P = b.shape, b.H, b.P
+    hip_z, span, zl, width, front, back = trunk.hip_z, trunk.span, trunk.zl, trunk.width, trunk.front, trunk.back
+    waist_z = hip_z + 0.30 * span
+    hem_z = min(shape.hem_height * H, hip_z - 0.04 * H)
+    thigh_out = P("hip_l")[1] + 0.053 * H * leg_g
+    z_s = np.array([hem_z, hip_z - 0.05 * span, hip_z + 0.05 * span, waist_z])
+    flare = (0.01 + 0.09 * shape.skirt_flare) * H * np.clip((hip_z - hem_z) / (0.3 * H), 0.2, 1.0)
+    ws = np.array([max(thigh_out, np.interp(hip_z, zl, width)) + 0.01 + flare,
+                   np.interp(hip_z - 0.05 * span, zl, width) + 0.012,
+                   np.interp(hip_z + 0.05 * span, zl, width) + 0.012,
+                   np.interp(waist_z, zl, width) + 0.006]) + shape.garment_bulk_m * 0.5
+    fs = np.array([np.interp(hip_z, zl, front) + 0.6 * flare + 0.02, np.interp(hip_z, zl, front) + 0.012,
+                   np.interp(hip_z, zl, front) + 0.012, np.interp(waist_z, zl, front) + 0.006])
+    bs = np.array([np.interp(hip_z, zl, back) + 0.6 * flare + 0.02, np.interp(hip_z, zl, back) + 0.015,
+                   np.interp(hip_z, zl, back) + 0.015, np.interp(waist_z, zl, back) + 0.006])
+    s_lo = np.array([-bs.max(), -ws.max(), hem_z]) - 0.02
+    s_hi = np.array([fs.max(), ws.max(), waist_z]) + 0.02
+    b.add("skirt", "garment", lambda p: profile_solid(p, z_s, ws, fs, bs, cap_blend=0.006,
+                                                      z_cut=(hem_z, waist_z)), s_lo, s_hi, BLEND_GARMENT_M)
+
+
+def _add_hair(b: _Solids, head: _Head) -> None:
+    """Hair: a shell over the skull (not the face), long hair hanging at the back."""
+    shape, H = b.shape, b.H
+    hs = shape.head_scale
+    cranium_c, cranium_r = head.cranium_c, head.cranium_r
+    th = 0.004 + 0.03 * shape.hair_volume
+    cr = cranium_r + np.array([th, th, th * 0.6])
+    cc = cranium_c + np.array([-0.3 * th, 0.0, 0.0])
+    brow_z = head.eye_z + 0.012 * H * hs
+    face_x = cranium_c[0] + 0.35 * cranium_r[0]
+
+    def hair(p):
+        d = ellipsoid(p, cc, cr)
+        # keep the face free: cut away the front below the brow
+        face = np.minimum(p[:, 0] - face_x, brow_z - p[:, 2])
+        return smooth_max(d, face, 0.012)
+
+    lo = cc - cr - 0.01
+    hi = cc + cr + 0.01
+    b.add("hair", "hair", hair, lo, hi, 0.01)
+    if shape.hair_length_m > 0.02:
+        a = cranium_c + np.array([-0.6 * cranium_r[0], 0.0, -0.1 * cranium_r[2]])
+        end = a + np.array([-0.01 * H - 0.02 * shape.hair_volume, 0.0, -shape.hair_length_m])
+        ra = 0.7 * cranium_r[1] + th
+        b.capsule("hair", "hair", a, end, ra, 0.55 * ra + 0.02 * shape.hair_volume, 0.02,
+                  e1=(0.0, 1.0, 0.0), aspect=0.45)
 
 
 # ------------------------------------------------------------ grid + mesh
