@@ -12,7 +12,7 @@ export PYOPENGL_PLATFORM ?= egl
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: all setup system-deps demo test model eval bench clean-venv
+.PHONY: all setup system-deps demo lint test model eval bench clean-venv
 
 all: demo
 
@@ -38,8 +38,19 @@ demo: setup
 	$(BIN)/runtime track $(DEMO)/recording --out $(DEMO)/track --video
 	@echo "demo: recording in $(DEMO)/recording, skeletons in $(DEMO)/track/skeletons.jsonl, video in $(DEMO)/track/"
 
-test: setup
+# Packages held to the [tool.ruff] rules of pyproject.toml (runtime/ and depthskel/
+# join when their remaining findings are fixed: then this becomes `.`).
+LINT_PATHS ?= forest synth benchmarks tests
+lint: setup
+	$(BIN)/ruff check $(LINT_PATHS)
+
+# Doctests of the small pure functions: modules that import no EGL/pyrender at
+# import time (pytest imports every module it collects).
+DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py \
+	synth/body.py synth/generate.py synth/bvh.py
+test: setup lint
 	$(PY) -m pytest tests
+	$(PY) -m pytest --doctest-modules $(DOCTEST_MODULES)
 
 model: setup
 	$(BIN)/forest make-model --config configs/forest/default.toml --work data/model --out models/forest.onnx

@@ -58,7 +58,17 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
 
 
 def confusion_figures(confusion: np.ndarray) -> dict:
-    """Accuracy figures of a (24, 24) confusion matrix (rows true part 1..24, columns predicted)."""
+    """Accuracy figures of a (24, 24) confusion matrix (rows true part 1..24, columns predicted).
+
+    Three head pixels (two right), one neck pixel (wrong): pixel accuracy 2/4, mean
+    class accuracy (2/3 + 0) / 2; parts without pixels are None.
+
+    >>> f = confusion_figures(confusion_matrix([1, 1, 1, 2], [1, 1, 2, 1]))
+    >>> f["pixels"], f["pixel_accuracy"], round(f["mean_class_accuracy"], 4)
+    (4, 0.5, 0.3333)
+    >>> f["per_part"]["neck"], f["per_part"]["hand_left"]
+    (0.0, None)
+    """
     total = confusion.sum()
     rows = confusion.sum(axis=1)
     per_part = {

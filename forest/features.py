@@ -100,6 +100,14 @@ def padded_background(depth: np.ndarray) -> np.ndarray:
         ``padded[r + 1, c + 1] = depth[r, c]`` where that is > 0, else
         BACKGROUND_DEPTH; the border and the squaring margin are
         BACKGROUND_DEPTH too.
+
+    A 1 x 2 image (2 m, no depth) becomes 4 x 4, background (10 m) but for the 2 m pixel:
+
+    >>> padded_background(np.array([[2.0, 0.0]], np.float32))
+    array([[10., 10., 10., 10.],
+           [10.,  2., 10., 10.],
+           [10., 10., 10., 10.],
+           [10., 10., 10., 10.]], dtype=float32)
     """
     depth = np.asarray(depth, dtype=np.float32)
     if depth.ndim != 2:
@@ -123,6 +131,9 @@ def pixel_depth(depth: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     Returns
     -------
     (n,) float32, metres: the pixel's depth, BACKGROUND_DEPTH where it is not > 0.
+
+    >>> pixel_depth(np.array([[2.5, 0.0, np.nan]], np.float32), np.array([[0, 0], [0, 1], [0, 2]]))
+    array([ 2.5, 10. , 10. ], dtype=float32)
     """
     check_pixels(pixels, np.shape(depth))
     d = np.asarray(depth, dtype=np.float32)[pixels[:, 0], pixels[:, 1]]

@@ -95,6 +95,15 @@ def float32_at_most(threshold: np.ndarray) -> np.ndarray:
     scikit-learn compares float32 features with float64 thresholds; for any
     float32 ``x``, ``x <= t64`` holds exactly when ``x <= float32_at_most(t64)``.
 
+    0.1 has no exact float32: the nearest float32 is above 0.1, so the next one
+    down is taken; 0.5 is exact and stays.
+
+    >>> float(np.float32(0.1)) > 0.1  # the nearest float32 to 0.1
+    True
+    >>> t = float32_at_most(np.array([0.1, 0.5]))
+    >>> t.dtype, float(t[0]) < 0.1, float(t[1])
+    (dtype('float32'), True, 0.5)
+
     Parameters
     ----------
     threshold : (n,) float64

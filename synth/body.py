@@ -84,7 +84,16 @@ TRUNK_TOP_U = 1.03
 
 # --------------------------------------------------------------- SDF parts
 def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
-    """Polynomial smooth minimum of two distance fields; blend radius ``k`` metres."""
+    """Polynomial smooth minimum of two distance fields; blend radius ``k`` metres.
+
+    Far apart (more than ``k``) it is the plain minimum; where both fields are
+    equal it dips ``k / 4`` below them, which rounds the crease of a union.
+
+    >>> smooth_min(np.array([0.1, 0.0]), np.array([0.5, 0.0]), 0.04)
+    array([ 0.1 , -0.01])
+    >>> smooth_min(np.array([0.1]), np.array([0.5]), 0.0)
+    array([0.1])
+    """
     if k <= 0:
         return np.minimum(a, b)
     h = np.maximum(k - np.abs(a - b), 0.0) / k
@@ -92,7 +101,11 @@ def smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
 
 
 def smooth_max(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
-    """Polynomial smooth maximum (smooth intersection); radius ``k`` metres."""
+    """Polynomial smooth maximum (smooth intersection); radius ``k`` metres.
+
+    >>> smooth_max(np.array([0.1, 0.0]), np.array([0.5, 0.0]), 0.04)
+    array([0.5 , 0.01])
+    """
     return -smooth_min(-a, -b, k)
 
 
@@ -122,6 +135,14 @@ def tapered_capsule(points, a, b, ra, rb, e1=None, aspect=1.0) -> np.ndarray:
     Returns
     -------
     (n,) float64, metres, negative inside
+
+    A capsule from the origin 1 m up z, radius 0.1 m at the bottom and 0.05 m at the
+    top: the base centre is 0.1 m inside, a point level with its middle 0.5 m off the
+    axis is 0.5 - 0.075 m outside, a point 0.2 m above the top cap 0.15 m outside.
+
+    >>> pts = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.5], [0.0, 0.0, 1.2]])
+    >>> tapered_capsule(pts, (0, 0, 0), (0, 0, 1), 0.1, 0.05).round(6)
+    array([-0.1  ,  0.425,  0.15 ])
     """
     a = np.asarray(a, float)
     b = np.asarray(b, float)
@@ -152,6 +173,12 @@ def ellipsoid(points, centre, radii, rotation=None) -> np.ndarray:
     Returns
     -------
     (n,) float64, metres
+
+    Exact on the axes of a sphere; negative inside, zero on the surface:
+
+    >>> pts = np.array([[0.3, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.2]])
+    >>> ellipsoid(pts, (0, 0, 0), (0.1, 0.1, 0.1)).round(6)
+    array([0.2, 0. , 0.1])
     """
     q = points - np.asarray(centre, float)
     if rotation is not None:

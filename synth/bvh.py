@@ -347,10 +347,10 @@ def _map_joints(joints: list[_Joint], path: str) -> dict[int, str]:
     return mapping
 
 
-def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
+def _file_rest_and_rotations(joints: list[_Joint], motion: np.ndarray):
+    """Rest positions (nb, 3), local rotations (nb, F, 3, 3) and root positions (F, 3) in the file's frame."""
     F = len(motion)
     nb = len(joints)
-    # rest positions and per-joint channel slices
     rest = np.zeros((nb, 3))
     col = 0
     local = np.empty((nb, F, 3, 3))
@@ -365,6 +365,12 @@ def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
                 if ch.endswith("position"):
                     root_pos[:, "xyz".index(ch[0])] = vals[:, c]
         col += len(j.channels)
+    return rest, local, root_pos
+
+
+def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
+    F = len(motion)
+    rest, local, root_pos = _file_rest_and_rotations(joints, motion)
     ends = [rest[k] + j.end_offset for k, j in enumerate(joints) if j.end_offset is not None]
     mapping = _map_joints(joints, path)
     C = _file_frame(joints, rest, mapping, path)
@@ -376,6 +382,21 @@ def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
     glob = np.empty_like(local)
     for k, j in enumerate(joints):
         glob[k] = local[k] if j.parent < 0 else glob[j.parent] @ local[k]
+    D = _body_deltas(glob, rest, mapping, C, F)
+    R = np.empty((F, sk.N_INTERNAL, 3, 3))
+    for idx in range(sk.N_INTERNAL):
+        parent = sk.PARENTS[idx]
+        R[:, idx] = D[idx] if parent < 0 else np.einsum("fba,fbc->fac", D[parent], D[idx])
+    fwd = D[0][:, :, 0]  # where the body's forward axis points
+    heading = np.arctan2(fwd[:, 1], fwd[:, 0])
+    for f in range(F):
+        R[f, 0] = rot_z(-heading[f]) @ R[f, 0]
+    pos = (root_pos @ C.T) * scale
+    return R, heading, pos[:, :2], {joints[k].name: v for k, v in mapping.items()}
+
+
+def _body_deltas(glob: np.ndarray, rest: np.ndarray, mapping: dict, C: np.ndarray, F: int) -> np.ndarray:
+    """(J, F, 3, 3) global rotation of each internal joint in body axes, corrected to our rest bones."""
     ours = sk.rest_skeleton(_nominal_shape())
     by = {v: k for k, v in mapping.items()}
     children = {n: [c for c, (_, p) in zip(sk.NAMES, sk.JOINT_TREE, strict=True) if p == n] for n in sk.NAMES}
@@ -401,16 +422,7 @@ def _retarget(joints: list[_Joint], motion: np.ndarray, path: str):
                 Q = rotation_between(ours_dir, file_dir)
         Qs[idx] = Q
         D[idx] = dW @ Q
-    R = np.empty((F, sk.N_INTERNAL, 3, 3))
-    for idx in range(sk.N_INTERNAL):
-        parent = sk.PARENTS[idx]
-        R[:, idx] = D[idx] if parent < 0 else np.einsum("fba,fbc->fac", D[parent], D[idx])
-    fwd = D[0][:, :, 0]  # where the body's forward axis points
-    heading = np.arctan2(fwd[:, 1], fwd[:, 0])
-    for f in range(F):
-        R[f, 0] = rot_z(-heading[f]) @ R[f, 0]
-    pos = (root_pos @ C.T) * scale
-    return R, heading, pos[:, :2], {joints[k].name: v for k, v in mapping.items()}
+    return D
 
 
 def _nominal_shape():

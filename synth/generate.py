@@ -371,7 +371,13 @@ def _first_difference(old: dict, new: dict) -> tuple[str, object, object] | None
 
 
 def _plan(images: int, shard_size: int) -> list[tuple[int, int, int]]:
-    """(shard, start, count) of every shard."""
+    """(shard, start, count) of every shard; the last one takes what is left.
+
+    >>> _plan(10, 4)
+    [(0, 0, 4), (1, 4, 4), (2, 8, 2)]
+    >>> _plan(8, 4)
+    [(0, 0, 4), (1, 4, 4)]
+    """
     n = math.ceil(images / shard_size)
     return [(k, k * shard_size, min(shard_size, images - k * shard_size)) for k in range(n)]
 
@@ -526,6 +532,16 @@ def main(
         folder made with another config/seed; nothing is written then.
     """
     cfg = resolve_config(config)
+    images, seed, workers = _check_arguments(images, seed, workers, backend, scheduler)
+    bvh_dir, bvh_id = _bvh_folder(bvh)
+    out = Path(out)
+    old = _prepare_folder(out, cfg, seed, bvh_id, overwrite)
+    _run(cfg, out, old, images, seed, workers, backend, scheduler, bvh_dir, bvh_id)
+    return out
+
+
+def _check_arguments(images, seed, workers, backend: str, scheduler: str | None) -> tuple[int, int, int]:
+    """The command-line arguments of :func:`main`, checked: (images, seed, workers) as int."""
     for name, value, lo in (("images", images, 1), ("seed", seed, 0), ("workers", workers, 1)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
             raise ConfigError(bad_value("arguments", name, value, f"an integer >= {lo}"))
@@ -543,16 +559,23 @@ def main(
         raise ConfigError(bad_value("arguments", "backend", backend, "one of " + ", ".join(BACKENDS)))
     if scheduler is not None and backend != "dask":
         raise ConfigError(bad_value("arguments", "scheduler", scheduler, "only with backend 'dask'"))
-    bvh_dir = None
-    bvh_id = None
-    if bvh is not None:
-        bvh_path = Path(bvh)
-        if not bvh_path.is_dir():
-            raise DataError(f"{bvh_path}: BVH folder not found")
-        _motions_for(str(bvh_path.resolve()))  # parse now: a bad file fails before anything is written
-        bvh_dir = str(bvh_path.resolve())
-        bvh_id = _bvh_identity(bvh_dir)
-    out = Path(out)
+    return images, seed, workers
+
+
+def _bvh_folder(bvh) -> tuple[str | None, str | None]:
+    """(resolved folder, identity) of the BVH motions, parsed now so a bad file fails before anything is written."""
+    if bvh is None:
+        return None, None
+    bvh_path = Path(bvh)
+    if not bvh_path.is_dir():
+        raise DataError(f"{bvh_path}: BVH folder not found")
+    _motions_for(str(bvh_path.resolve()))
+    bvh_dir = str(bvh_path.resolve())
+    return bvh_dir, _bvh_identity(bvh_dir)
+
+
+def _prepare_folder(out: Path, cfg: SynthConfig, seed: int, bvh_id: str | None, overwrite: bool) -> dict | None:
+    """Check that ``out`` may be written (and resumed); clear it on ``overwrite``; return the old manifest."""
     old = None
     manifest_path = out / MANIFEST
     if manifest_path.is_file() and not overwrite:
@@ -566,7 +589,13 @@ def main(
         for p in list(out.glob("shard-*.npz")) + [manifest_path]:
             p.unlink(missing_ok=True)
     _clean_temporaries(out)
+    return old
 
+
+def _run(cfg: SynthConfig, out: Path, old: dict | None, images: int, seed: int, workers: int, backend: str,
+         scheduler: str | None, bvh_dir: str | None, bvh_id: str | None) -> None:
+    """Render the shards not finished yet, updating the manifest after each; a one-line summary at the end."""
+    manifest_path = out / MANIFEST
     plan = _plan(images, cfg.output.shard_size)
     entries = _finished(out, old, plan)
     done_names = {e["name"] for e in entries}
@@ -599,4 +628,3 @@ def main(
         f"synth generate: {images} images in {len(plan)} shards ({made} rendered now, {n_done} reused) "
         f"in {seconds:.1f} s, {rate:.1f} images/s -> {out}"
     )
-    return out
