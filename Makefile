@@ -12,7 +12,7 @@ export PYOPENGL_PLATFORM ?= egl
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: all setup system-deps demo lint test model eval bench clean-venv
+.PHONY: all setup system-deps demo lint test mutate model eval bench clean-venv
 
 all: demo
 
@@ -66,3 +66,9 @@ bench: setup
 
 clean-venv:
 	rm -rf $(VENV)
+
+# Mutation testing of the pipeline's pure modules and the forest features
+# ([tool.mutmut] in pyproject.toml says which); one worker, about 25 min here.
+mutate: setup
+	$(BIN)/mutmut run --max-children 1
+	$(BIN)/mutmut results

@@ -1,0 +1,1 @@
+"""Tests that kill the mutants mutmut left alive (see ARCHITECTURE.md, mutation testing)."""
