@@ -1,1 +1,204 @@
-"""Tests that kill the mutants mutmut left alive (see ARCHITECTURE.md, mutation testing)."""
+"""Tests that kill the mutants a mutmut pass left alive in the pipeline's pure modules.
+
+Each test pins an exact, hand-solved answer of a function whose earlier tests
+only checked part of its output (the image size, a count, one pixel). The
+mutmut pass and the list of survivors are in ARCHITECTURE.md ("Checks").
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from depthskel.camera import Intrinsics
+from depthskel.config import load
+from runtime.alphabeta import MIN_DT, AlphaBetaFilter
+from runtime.config import RuntimeConfig
+from runtime.virtual import remove_see_through, render_virtual
+
+# A small virtual camera with fx != fy: 40 x 30 pixels.
+SMALL = Intrinsics(width=40, height=30, fx=50.0, fy=30.0, cx=19.5, cy=14.5)
+
+
+def _at_pixel(col, row, z, intr=SMALL):
+    """The camera-frame point that projects onto the centre of (col, row) at depth z."""
+    return [(col - intr.cx) * z / intr.fx, (row - intr.cy) * z / intr.fy, z]
+
+
+def _virtual_config(**changes):
+    base = load(RuntimeConfig, None).virtual
+    return dataclasses.replace(base, **{"hole_radius_px": 0.0, "splat_m": 0.0, "occlusion_window_px": 3,
+                                        "occlusion_margin": 0.1, "margin_px": 2, **changes})
+
+
+def _scene():
+    block = [_at_pixel(c, r, 2.0) for r in range(8, 12) for c in range(10, 15) if (c, r) != (12, 10)]
+    hidden = [_at_pixel(12, 9, 3.0)]  # behind the block: the z-buffer keeps the block
+    see_through = [_at_pixel(15, 9, 3.0)]  # beside the block, 1 m behind it: removed
+    alone = [_at_pixel(20, 20, 3.0)]  # far from everything: kept
+    too_near = [_at_pixel(5, 5, 0.03)]  # in front of the 5 cm near cut: dropped
+    outside = [_at_pixel(45, 5, 2.0)]  # projects right of the image: dropped
+    return np.array(block + hidden + see_through + alone + too_near + outside, dtype=np.float64)
+
+
+def test_render_virtual_gives_the_hand_solved_image():
+    # the virtual camera frame is the world frame: identity pose
+    view = render_virtual(_scene(), np.eye(4), SMALL, _virtual_config())
+    want = np.zeros((30, 40), np.float32)
+    want[8:12, 10:15] = 2.0
+    want[10, 12] = 0.0  # the hole in the block (no filling)
+    want[20, 20] = 3.0
+    assert view.depth.dtype == np.float32 and view.depth.shape == (30, 40)
+    assert np.array_equal(view.depth, want)
+    # box: rows 8..20 and columns 10..20 of the projected points (the see-through one
+    # included, the dropped ones not) with the 2-pixel margin, end exclusive
+    assert view.box == (6, 23, 8, 23)
+    assert np.array_equal(view.world_from_virtual, np.eye(4)) and view.intrinsics == SMALL
+
+
+def test_render_virtual_fills_holes_within_the_radius_only():
+    view = render_virtual(_scene(), np.eye(4), SMALL, _virtual_config(hole_radius_px=1.0))
+    filled = np.zeros((30, 40), np.float32)
+    filled[8:12, 10:15] = 2.0
+    filled[20, 20] = 3.0
+    # radius 1: the hole and every empty 4-neighbour of a filled pixel take its depth
+    # (diagonals are sqrt(2) away); pixels outside the box stay empty
+    want = filled.copy()
+    for r, c in zip(*np.nonzero(filled == 0), strict=True):
+        near = [(r + dr, c + dc) for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1))
+                if 0 <= r + dr < 30 and 0 <= c + dc < 40 and filled[r + dr, c + dc] > 0]
+        if near and 6 <= r < 23 and 8 <= c < 23:
+            want[r, c] = filled[near[0]]
+    assert np.array_equal(view.depth, want)
+
+
+def test_render_virtual_splats_with_fx_and_half_the_leaf():
+    # half side rint(fx * splat / 2 / z) = rint(50 * 0.16 / 2 / 2) = 2: a 5 x 5 square
+    # (with fy it would be rint(1.2) = 1, with a third of the leaf rint(1.33) = 1)
+    view = render_virtual(np.array([_at_pixel(20, 15, 2.0)]), np.eye(4), SMALL, _virtual_config(splat_m=0.16))
+    want = np.zeros((30, 40), np.float32)
+    want[13:18, 18:23] = 2.0
+    assert np.array_equal(view.depth, want)
+    assert view.box == (13, 18, 18, 23)  # the box is the projected point's, with its margin
+
+
+def test_render_virtual_of_nothing_in_view_is_empty():
+    pose = np.eye(4)
+    for cloud in (np.zeros((0, 3)), np.array([[0.0, 0.0, -1.0]]), np.array([_at_pixel(60, 5, 2.0)])):
+        view = render_virtual(cloud, pose, SMALL, _virtual_config())
+        assert view.box == (0, 0, 0, 0) and not view.depth.any() and view.depth.shape == (30, 40)
+
+
+def test_remove_see_through_empties_only_pixels_behind_their_window():
+    d = np.zeros((5, 6), np.float32)
+    d[1:4, 1:3] = 2.0
+    d[2, 3] = 2.05  # within the margin of its window's nearest (2.0): kept
+    d[1, 3] = 2.5  # 0.5 m behind: removed
+    d[4, 5] = 3.0  # alone in its window: kept
+    out = remove_see_through(d, 3, 0.1)
+    want = d.copy()
+    want[1, 3] = 0.0
+    assert np.array_equal(out, want)
+    assert d[1, 3] == np.float32(2.5)  # the input is not changed
+    # a window of one pixel removes nothing; a margin of 0.6 m keeps the 2.5 m pixel too
+    assert np.array_equal(remove_see_through(d, 1, 0.1), d)
+    assert np.array_equal(remove_see_through(d, 3, 0.6), d)
+
+
+def test_alpha_beta_prediction():
+    f = AlphaBetaFilter([0.5, 0.5], [0.1, 0.1], max_coast=1)
+    before = f.predict(0.1)
+    assert before.shape == (2, 1) and np.isnan(before).all()  # nothing measured yet
+    f.update(np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 1.0]]), None, 0.1)
+    f.v[:] = [[1.0, 0.0, 0.0], [0.0, -2.0, 0.0]]  # a known velocity, m/s
+    assert np.array_equal(f.predict(0.5), [[1.5, 2.0, 0.0], [0.0, -1.0, 1.0]])
+    # a repeated timestamp predicts MIN_DT ahead, not zero or backwards
+    assert np.array_equal(f.predict(0.0), [[1.0 + MIN_DT, 2.0, 0.0], [0.0, -2 * MIN_DT, 1.0]])
+    assert np.array_equal(f.predict(-1.0), f.predict(0.0))
+    # a row that coasted past max_coast is not live: NaN, the other row still predicted
+    for _ in range(2):
+        f.update(np.array([[1.0, 2.0, 0.0], [np.nan, np.nan, np.nan]]), None, 0.1)
+    p = f.predict(0.1)
+    assert np.isnan(p[1]).all() and np.isfinite(p[0]).all()
+    assert f.predict(0.1) is not f.x  # a new array: the state is not handed out
+    p[0] = 99.0
+    assert f.x[0, 0] != 99.0
+
+
+def test_alpha_beta_rejects_mismatched_gains():
+    with pytest.raises(ValueError, match="beta"):
+        AlphaBetaFilter([0.5, 0.5], [0.1])
+
+
+def test_alpha_beta_defaults_and_coasting_confidence_halves_each_frame():
+    f = AlphaBetaFilter([0.5], [0.1])
+    assert f.gate == np.inf and f.max_coast == 3 and f.coast_confidence == 0.5
+    f.update(np.zeros((1, 3)), [0.8], 0.1)
+    confs = [f.update(np.full((1, 3), np.nan), None, 0.1)[1][0] for _ in range(4)]
+    assert confs == pytest.approx([0.4, 0.2, 0.1, 0.0])  # dropped after max_coast = 3 frames
+    # a far measurement is blended in without a gate: 0.5 of a 10 m jump
+    g = AlphaBetaFilter([0.5], [0.1])
+    g.update(np.zeros((1, 3)), None, 0.1)
+    x, _ = g.update(np.array([[10.0, 0.0, 0.0]]), None, 0.1)
+    assert x[0, 0] == pytest.approx(5.0)
+
+
+def _rotation_z(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_icp_recovers_a_rotation_and_a_shift_exactly():
+    from runtime.fuse import icp_point_to_point
+
+    rng = np.random.default_rng(1)
+    target = rng.uniform(-0.3, 0.3, size=(1500, 3)) * [1.0, 0.6, 3.0]
+    true = np.eye(4)
+    true[:3, :3] = _rotation_z(2.0)
+    true[:3, 3] = [0.02, -0.01, 0.005]
+    source = (target - true[:3, 3]) @ true[:3, :3]  # target = R source + t
+    t = icp_point_to_point(source, target, 30, 0.1)
+    assert np.allclose(t, true, atol=1e-6)
+    assert np.linalg.det(t[:3, :3]) == pytest.approx(1.0)  # a rotation, never a reflection
+
+
+def test_icp_gives_identity_when_too_few_points_pair():
+    from runtime.fuse import icp_point_to_point
+
+    rng = np.random.default_rng(2)
+    cloud = rng.uniform(-0.3, 0.3, size=(200, 3))
+    few = cloud[:5] + 0.01
+    assert np.array_equal(icp_point_to_point(few, cloud, 10, 0.1, min_pairs=10), np.eye(4))
+    assert np.array_equal(icp_point_to_point(cloud, few, 10, 0.1, min_pairs=10), np.eye(4))
+    # every point farther than max_distance from the target: no pair, no move
+    assert np.array_equal(icp_point_to_point(cloud + [5.0, 0.0, 0.0], cloud, 10, 0.1), np.eye(4))
+    # a single iteration of a pure shift already lands on it
+    shift = icp_point_to_point(cloud - [0.001, 0.0, 0.0], cloud, 1, 0.1)  # 1 mm: every pair right
+    assert np.allclose(shift[:3, 3], [0.001, 0.0, 0.0], atol=1e-9)
+
+
+def test_small_enough_bounds_rotation_and_translation():
+    from runtime.fuse import small_enough
+
+    t = np.eye(4)
+    t[:3, :3] = _rotation_z(4.0)
+    t[:3, 3] = [0.03, 0.04, 0.0]  # 5 cm
+    assert small_enough(t, 5.0, 0.05)
+    assert small_enough(t, 4.0 + 1e-9, 0.05 + 1e-12)
+    assert not small_enough(t, 3.9, 0.05)
+    assert not small_enough(t, 5.0, 0.049)
+
+
+def test_draw_offsets_one_feature_and_distinct_radii():
+    from forest.features import draw_offsets
+
+    one = draw_offsets(1, 50.0, 0.0, np.random.default_rng(0))
+    assert one.shape == (1, 4) and np.hypot(*one[0, :2]) > 0
+    off = draw_offsets(400, 50.0, 0.0, np.random.default_rng(1))
+    r = np.hypot(off[:, 0], off[:, 1])
+    assert len(np.unique(r)) > 300 and r.max() <= 50.0 + 0.05 and r.max() > 45.0
+    # uniform in the disc: half the points within radius 50 / sqrt(2)
+    assert 0.42 < np.mean(r < 50.0 / np.sqrt(2.0)) < 0.58
+    assert np.all(np.any(off[:, 2:] != 0, axis=1))  # no unary features asked for
+    with pytest.raises(ValueError, match="n"):
+        draw_offsets(0, 50.0, 0.0, np.random.default_rng(0))
