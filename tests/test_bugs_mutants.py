@@ -202,3 +202,57 @@ def test_draw_offsets_one_feature_and_distinct_radii():
     assert np.all(np.any(off[:, 2:] != 0, axis=1))  # no unary features asked for
     with pytest.raises(ValueError, match="n"):
         draw_offsets(0, 50.0, 0.0, np.random.default_rng(0))
+
+
+def test_draw_offsets_directions_cover_the_whole_circle():
+    from forest.features import draw_offsets
+
+    off = draw_offsets(4000, 50.0, 0.0, np.random.default_rng(3))
+    for u in (off[:, :2], off[:, 2:]):
+        angle = np.arctan2(u[:, 0], u[:, 1])
+        counts = np.histogram(angle, bins=8, range=(-np.pi, np.pi))[0]
+        assert counts.min() > 0.8 * 500 and counts.max() < 1.2 * 500, counts  # 4000 / 8 each
+
+
+def test_near_depths_below_one_metre_are_measurements():
+    """0.6 m is inside a Kinect's range: it must not read as background."""
+    from forest.features import depth_features, padded_background, pixel_depth
+
+    d = np.full((3, 4), 0.6, np.float32)
+    d[0, 0] = 0.0
+    assert np.array_equal(pixel_depth(d, np.array([[1, 1], [0, 0]])), np.array([0.6, 10.0], np.float32))
+    padded = padded_background(d)
+    assert padded.shape == (6, 6) and padded.dtype == np.float32
+    assert padded[2, 2] == np.float32(0.6) and padded[1, 1] == 10.0
+    # u = (0, 0.6) pixel-metres at 0.6 m is one column right: 0.6 - 0.6
+    assert depth_features(d, np.array([[1, 1]]), np.array([[0.0, 0.6, 0.0, 0.0]], np.float32))[0, 0] == 0.0
+
+
+def test_float64_inputs_follow_the_float32_rule():
+    from forest.features import depth_features, padded_background, pixel_depth
+
+    rng = np.random.default_rng(4)
+    d32 = rng.uniform(0.5, 4.0, (12, 16)).astype(np.float32)
+    d64 = d32.astype(np.float64)
+    pix = np.argwhere(np.ones((12, 16), bool))
+    off = rng.uniform(-40, 40, (30, 4)).round(4)  # float64 offsets not on the 1/16 grid
+    a = depth_features(d32, pix, off.astype(np.float32))
+    b = depth_features(d64, pix, off)
+    assert a.dtype == b.dtype == np.float32 and np.array_equal(a, b)
+    assert padded_background(d64).dtype == np.float32 and pixel_depth(d64, pix).dtype == np.float32
+
+
+def test_pixels_and_offsets_are_checked_with_their_names():
+    from forest.features import check_pixels, depth_features
+
+    d = np.full((6, 8), 2.0, np.float32)
+    for bad in ([[0, -1]], [[-1, 0]], [[0, 8]], [[6, 0]]):
+        with pytest.raises(ValueError, match="inside the 8x6 image"):
+            check_pixels(np.array(bad), d.shape)
+    check_pixels(np.array([[5, 7], [0, 0]]), d.shape)  # the corners are inside
+    with pytest.raises(ValueError, match="pixels: expected integer"):
+        check_pixels(np.array([[0.0, 1.0]]), d.shape)
+    with pytest.raises(ValueError, match="pixels"):
+        check_pixels(np.array([0, 1]), d.shape)
+    with pytest.raises(ValueError, match="offsets"):
+        depth_features(d, np.array([[0, 0]]), np.zeros((2, 3), np.float32))
