@@ -256,3 +256,66 @@ def test_pixels_and_offsets_are_checked_with_their_names():
         check_pixels(np.array([0, 1]), d.shape)
     with pytest.raises(ValueError, match="offsets"):
         depth_features(d, np.array([[0, 0]]), np.zeros((2, 3), np.float32))
+
+
+def _tilted_floor(tilt_x_deg, tilt_y_deg, offset, n=3000, seed=5):
+    """Points of a plane tilted about x then y and raised by ``offset`` (a calibration that is off)."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-2.0, 2.0, (n, 2)) + [0.5, 1.0]
+    ax, ay = np.radians(tilt_x_deg), np.radians(tilt_y_deg)
+    z = np.tan(ay) * xy[:, 0] - np.tan(ax) * xy[:, 1] + offset
+    return np.column_stack([xy, z])
+
+
+@pytest.mark.parametrize("tilt_x, tilt_y, offset", [(2.0, 0.0, 0.03), (0.0, -1.5, -0.04), (1.2, 2.5, 0.06)])
+def test_fit_floor_maps_a_tilted_floor_onto_z0(tilt_x, tilt_y, offset):
+    from runtime.cloud import fit_floor
+
+    floor = load(RuntimeConfig, None).floor
+    pts = _tilted_floor(tilt_x, tilt_y, offset)
+    # a person whose soles are 5 cm up (shoes on a rug): inside the band, outside the inlier distance
+    under = np.tan(np.radians(tilt_y)) * 1.0 - np.tan(np.radians(tilt_x)) * 0.5 + offset
+    person = np.column_stack([np.full(400, 1.0), np.full(400, 0.5), under + np.linspace(0.05, 1.7, 400)])
+    corr = fit_floor(np.vstack([pts, person]), floor)
+    assert corr is not None
+    rot = corr[:3, :3]
+    assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-12) and np.linalg.det(rot) == pytest.approx(1.0)
+    fixed = pts @ rot.T + corr[:3, 3]
+    assert np.abs(fixed[:, 2]).max() < 1e-9  # the floor is z = 0 again
+    # the rotation is the floor's tilt, about a horizontal axis
+    normal = np.array([-np.tan(np.radians(tilt_y)), np.tan(np.radians(tilt_x)), 1.0])
+    normal /= np.linalg.norm(normal)
+    assert np.allclose(rot @ normal, [0.0, 0.0, 1.0], atol=1e-9)
+    assert np.degrees(np.arccos((np.trace(rot) - 1) / 2)) == pytest.approx(np.degrees(np.arccos(normal[2])), abs=1e-6)
+    # the floor moves onto z = 0 without sliding: the centre of its points inside the band keeps its x, y
+    centre = pts[np.abs(pts[:, 2]) < floor.band].mean(axis=0)
+    assert np.allclose((rot @ centre + corr[:3, 3])[:2], centre[:2], atol=1e-9)
+
+
+def test_fit_floor_refuses_implausible_or_thin_floors():
+    from runtime.cloud import fit_floor
+
+    floor = load(RuntimeConfig, None).floor  # max tilt 5 deg, max offset 0.10 m, band 0.12 m, 500 points
+    assert fit_floor(_tilted_floor(0.0, 0.0, 0.095), floor) is not None
+    assert fit_floor(_tilted_floor(0.0, 0.0, 0.105), floor) is None  # too high
+    assert fit_floor(_tilted_floor(0.0, 0.0, -0.105), floor) is None  # too low
+    lenient = dataclasses.replace(floor, max_tilt_deg=30.0, band=0.5)
+    assert fit_floor(_tilted_floor(4.5, 0.0, 0.0, seed=6), lenient) is not None
+    strict = dataclasses.replace(lenient, max_tilt_deg=4.0)
+    assert fit_floor(_tilted_floor(4.5, 0.0, 0.0, seed=6), strict) is None  # tilted too much
+    assert fit_floor(_tilted_floor(0.0, 0.0, 0.02, n=499), floor) is None  # fewer than min_points
+    assert fit_floor(_tilted_floor(0.0, 0.0, 0.02, n=500), floor) is not None
+    level = fit_floor(_tilted_floor(0.0, 0.0, 0.02), floor)
+    assert np.allclose(level[:3, :3], np.eye(3)) and np.allclose(level[:3, 3], [0.0, 0.0, -0.02])
+
+
+def test_cell_components_with_negative_cells_one_cell_and_the_default_reach():
+    from runtime.cloud import cell_components
+
+    ijk = np.array([[-5, -3, 2], [-4, -3, 2], [-2, -3, 2], [-2, -2, 3], [7, 7, 7]])
+    assert cell_components(ijk).tolist() == [0, 0, 1, 1, 2]  # reach 1: the 2-cell gap separates
+    assert cell_components(ijk, 2).tolist() == [0, 0, 0, 0, 1]
+    assert cell_components(ijk + 100).tolist() == cell_components(ijk).tolist()
+    one = cell_components(np.array([[3, 4]]))
+    assert one.tolist() == [0] and one.dtype == np.int64
+    assert cell_components(np.zeros((0, 3), np.int64)).shape == (0,)
