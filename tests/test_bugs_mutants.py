@@ -319,3 +319,118 @@ def test_cell_components_with_negative_cells_one_cell_and_the_default_reach():
     one = cell_components(np.array([[3, 4]]))
     assert one.tolist() == [0] and one.dtype == np.int64
     assert cell_components(np.zeros((0, 3), np.int64)).shape == (0,)
+
+
+def _detection(camera, cloud):
+    from runtime.detect import Detection
+
+    return Detection(camera=camera, cloud=cloud, points_cam=cloud.copy(), pixels=np.zeros((len(cloud), 2), np.int64),
+                     centroid=cloud.mean(axis=0), height=float(cloud[:, 2].max()), descriptors={})
+
+
+def _body_points(seed=7):
+    """A person-sized block of surface points (0.4 x 0.3 x 1.7 m), 1 cm apart in height, no floor spill."""
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-0.2, 0.2, 6000), rng.uniform(-0.15, 0.15, 6000), rng.uniform(0.1, 1.7, 6000)])
+
+
+def test_fuse_group_aligns_the_other_camera_to_the_reference_with_icp():
+    from runtime.fuse import fuse_group
+
+    fuse_cfg = load(RuntimeConfig, None).fuse
+    body = _body_points()
+    shifted = body + [0.03, -0.02, 0.0]  # cam1's calibration is 3.6 cm off
+    group = [_detection("cam1", shifted), _detection("cam0", body)]
+    icp = dataclasses.replace(fuse_cfg, icp=True, icp_iterations=30, icp_max_distance=0.1)
+    fused = fuse_group(group, icp, reference="cam0")
+    assert set(fused.corrections) == {"cam0", "cam1"} and fused.cameras == ["cam1", "cam0"]
+    assert np.array_equal(fused.corrections["cam0"], np.eye(4))  # the reference does not move
+    assert np.allclose(fused.corrections["cam1"][:3, 3], [-0.03, 0.02, 0.0], atol=2e-3)
+    # the fused cloud lies where the reference camera saw the person
+    assert np.allclose(fused.floor_xy, body[:, :2].mean(axis=0), atol=3e-3)
+    # without ICP, or with a correction larger than allowed, the calibration is kept
+    plain = fuse_group(group, fuse_cfg, reference="cam0")
+    assert all(np.array_equal(c, np.eye(4)) for c in plain.corrections.values())
+    capped = fuse_group(group, dataclasses.replace(icp, icp_max_translation=0.02), reference="cam0")
+    assert np.array_equal(capped.corrections["cam1"], np.eye(4))
+    assert np.allclose(capped.floor_xy, plain.floor_xy)
+    # no reference named: the group's first detection is the reference
+    first = fuse_group(group, icp)
+    assert np.array_equal(first.corrections["cam1"], np.eye(4))
+    assert np.allclose(first.corrections["cam0"][:3, 3], [0.03, -0.02, 0.0], atol=2e-3)
+
+
+def test_fuse_uses_the_first_camera_of_the_order_as_reference():
+    from runtime.fuse import fuse
+
+    fuse_cfg = dataclasses.replace(load(RuntimeConfig, None).fuse, icp=True, icp_iterations=30, icp_max_distance=0.1)
+    body = _body_points()
+    dets = {"cam0": [_detection("cam0", body)], "cam1": [_detection("cam1", body + [0.03, -0.02, 0.0])]}
+    (person,) = fuse(dets, ["cam0", "cam1"], fuse_cfg)
+    assert np.array_equal(person.corrections["cam0"], np.eye(4))
+    (person,) = fuse(dets, ["cam1", "cam0"], fuse_cfg)
+    assert np.array_equal(person.corrections["cam1"], np.eye(4))
+
+
+def test_associate_gate_is_inclusive_and_cameras_without_detections_are_skipped():
+    from runtime.fuse import associate
+
+    a = _detection("cam0", _body_points())
+    b = _detection("cam1", _body_points() + [0.5, 0.0, 0.0])
+    gate = float(np.linalg.norm(a.floor_xy - b.floor_xy))  # exactly the distance: still one person
+    groups = associate({"cam0": [a], "cam1": [b], "cam2": []}, ["cam2", "cam0", "cam1", "cam3"], gate)
+    assert len(groups) == 1 and [d.camera for d in groups[0]] == ["cam0", "cam1"]
+    assert len(associate({"cam0": [a], "cam1": [b]}, ["cam0", "cam1"], gate * 0.999)) == 2
+
+
+def test_splat_clips_at_every_border_and_draws_centred_squares():
+    from runtime.virtual import splat
+
+    # half side rint(2 / 2) = 1 at 2 m: 3 x 3 squares, at the corners of a 5 x 6 image
+    uv = np.array([[0, 0], [5, 4], [2, 2]])
+    out, z = splat(uv, np.array([2.0, 2.0, 4.0]), 2.0, (5, 6))
+    got = {(int(c), int(r), float(d)) for (c, r), d in zip(out, z, strict=True)}
+    want = {(c, r, 2.0) for c in (0, 1) for r in (0, 1)}  # top-left corner: 4 of 9 inside
+    want |= {(c, r, 2.0) for c in (4, 5) for r in (3, 4)}  # bottom-right corner
+    want |= {(2, 2, 4.0)}  # rint(2 / 4) = rint(0.5) = 0: a single pixel at 4 m
+    assert got == want and len(out) == len(want) and z.dtype == np.float64
+
+
+def test_voxel_downsample_means_and_empty_input():
+    from runtime.cloud import voxel_downsample
+
+    pts = np.array([[0.001, 0.001, 0.001], [0.009, 0.003, 0.005], [0.031, 0.0, 0.0]])
+    cent, inv = voxel_downsample(pts, 0.02)
+    assert np.allclose(cent, [[0.005, 0.002, 0.003], [0.031, 0.0, 0.0]]) and inv.tolist() == [0, 0, 1]
+    one, inv1 = voxel_downsample(pts[:1], 0.02)
+    assert np.array_equal(one, pts[:1]) and inv1.tolist() == [0]
+    empty, inv0 = voxel_downsample(np.zeros((0, 3)), 0.02)
+    assert empty.shape == (0, 3) and inv0.shape == (0,) and inv0.dtype == np.int64
+
+
+def test_fill_holes_fills_near_pixels_of_any_depth():
+    from runtime.virtual import fill_holes
+
+    d = np.zeros((3, 5), np.float32)
+    d[1, 1] = 0.7  # a near pixel (below 1 m) is data, not a hole
+    d[1, 3] = 2.0
+    out = fill_holes(d, 1.0)
+    assert out.dtype == np.float32
+    assert out[1, 2] in (np.float32(0.7), np.float32(2.0)) and out[0, 1] == np.float32(0.7)
+    assert out[1, 1] == np.float32(0.7) and out[0, 0] == 0.0  # diagonal: sqrt(2) > 1
+    assert np.array_equal(fill_holes(d, 0.0), d)
+    full = np.ones((2, 2), np.float32)
+    assert np.array_equal(fill_holes(full, 3.0), full)
+    assert np.array_equal(fill_holes(np.zeros((2, 2), np.float32), 3.0), np.zeros((2, 2)))
+
+
+def test_strided_points_keep_depths_at_the_limits():
+    from runtime.cloud import points_from_depth_strided
+
+    intr = Intrinsics(width=4, height=2, fx=500.0, fy=480.0, cx=1.5, cy=0.5)
+    d = np.array([[0.5, 1.0, 2.0, 0.0], [np.nan, 4.0, 0.8, 3.0]], np.float32)
+    pts, px = points_from_depth_strided(d, intr, 1, min_depth=0.5, max_depth=3.0)
+    # 0.5 is not above min_depth; 3.0 is within max_depth; 4.0, 0 and NaN are dropped
+    assert sorted(map(tuple, px.tolist())) == [(0, 1), (0, 2), (1, 2), (1, 3)]
+    pts_all, _ = points_from_depth_strided(d, intr)  # defaults: every pixel, any positive depth
+    assert len(pts_all) == 6
