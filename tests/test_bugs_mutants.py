@@ -434,3 +434,25 @@ def test_strided_points_keep_depths_at_the_limits():
     assert sorted(map(tuple, px.tolist())) == [(0, 1), (0, 2), (1, 2), (1, 3)]
     pts_all, _ = points_from_depth_strided(d, intr)  # defaults: every pixel, any positive depth
     assert len(pts_all) == 6
+
+
+def test_render_virtual_keeps_points_on_the_first_and_last_pixels():
+    corners = np.array([_at_pixel(0, 0, 2.0), _at_pixel(39, 29, 2.0), _at_pixel(0, 29, 0.9)])
+    view = render_virtual(corners, np.eye(4), SMALL, _virtual_config(margin_px=0))
+    want = np.zeros((30, 40), np.float32)
+    want[0, 0] = want[29, 39] = 2.0
+    want[29, 0] = 0.9  # a near point (below 1 m) is rendered like any other
+    assert np.array_equal(view.depth, want)
+    assert view.box == (0, 30, 0, 40)
+
+
+def test_see_through_test_and_gate_with_near_depths_and_exact_limits():
+    d = np.zeros((1, 3), np.float32)
+    d[0] = [0.6, 0.7, 0.0]  # 0.1 m behind its neighbour exactly: not "more than" the margin
+    assert np.array_equal(remove_see_through(d, 3, np.float32(0.7) - np.float32(0.6)), d)
+    d[0, 1] = 0.9
+    assert remove_see_through(d, 3, 0.1)[0].tolist() == pytest.approx([0.6, 0.0, 0.0])
+    f = AlphaBetaFilter([1.0], [0.0], gate=0.5)
+    f.update(np.zeros((1, 3)), None, 0.1)
+    x, _ = f.update(np.array([[0.5, 0.0, 0.0]]), None, 0.1)  # exactly at the gate: accepted
+    assert x[0, 0] == 0.5
