@@ -2,7 +2,8 @@
 
 Each test pins an exact, hand-solved answer of a function whose earlier tests
 only checked part of its output (the image size, a count, one pixel). The
-mutmut pass and the list of survivors are in ARCHITECTURE.md ("Checks").
+mutmut passes and the survivors left, with the reason for each kind, are in
+tests/MUTATION.md.
 """
 
 import dataclasses
