@@ -12,7 +12,7 @@ export PYOPENGL_PLATFORM ?= egl
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: all setup system-deps demo test test-py310 model eval bench clean-venv
+.PHONY: all setup system-deps demo lint test test-py310 mutate model eval bench clean-venv
 
 all: demo
 
@@ -38,8 +38,19 @@ demo: setup
 	$(BIN)/runtime track $(DEMO)/recording --out $(DEMO)/track --video
 	@echo "demo: recording in $(DEMO)/recording, skeletons in $(DEMO)/track/skeletons.jsonl, video in $(DEMO)/track/"
 
-test: setup
+# Packages held to the [tool.ruff] rules of pyproject.toml (runtime/ and depthskel/
+# join when their remaining findings are fixed: then this becomes `.`).
+LINT_PATHS ?= forest synth benchmarks tests
+lint: setup
+	$(BIN)/ruff check $(LINT_PATHS)
+
+# Doctests of the small pure functions: modules that import no EGL/pyrender at
+# import time (pytest imports every module it collects).
+DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py \
+	synth/body.py synth/generate.py synth/bvh.py
+test: setup lint
 	$(PY) -m pytest tests
+	$(PY) -m pytest --doctest-modules $(DOCTEST_MODULES)
 
 # The suite on Python 3.10 (the oldest requires-python allows), in its own venv.
 PYTHON310 ?= $(firstword $(wildcard /root/.pyenv/versions/3.10*/bin/python) $(shell command -v python3.10))
@@ -64,3 +75,9 @@ bench: setup
 
 clean-venv:
 	rm -rf $(VENV)
+
+# Mutation testing of the pipeline's pure modules and the forest features
+# ([tool.mutmut] in pyproject.toml says which); one worker, about 25 min here.
+mutate: setup
+	$(BIN)/mutmut run --max-children 1
+	$(BIN)/mutmut results

@@ -23,7 +23,7 @@ from forest import sampling
 from forest.classifier import PartClassifier
 from forest.config import ForestConfig
 
-YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:]))
+YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:], strict=True))
 """|yaw| bins, degrees: 0 = facing the camera, 180 = back to it."""
 
 DISTANCE_BINS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 4.0), (4.0, 5.0), (5.0, float("inf")))
@@ -58,7 +58,17 @@ def confusion_matrix(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
 
 
 def confusion_figures(confusion: np.ndarray) -> dict:
-    """Accuracy figures of a (24, 24) confusion matrix (rows true part 1..24, columns predicted)."""
+    """Accuracy figures of a (24, 24) confusion matrix (rows true part 1..24, columns predicted).
+
+    Three head pixels (two right), one neck pixel (wrong): pixel accuracy 2/4, mean
+    class accuracy (2/3 + 0) / 2; parts without pixels are None.
+
+    >>> f = confusion_figures(confusion_matrix([1, 1, 1, 2], [1, 1, 2, 1]))
+    >>> f["pixels"], f["pixel_accuracy"], round(f["mean_class_accuracy"], 4)
+    (4, 0.5, 0.3333)
+    >>> f["per_part"]["neck"], f["per_part"]["hand_left"]
+    (0.0, None)
+    """
     total = confusion.sum()
     rows = confusion.sum(axis=1)
     per_part = {
@@ -233,7 +243,10 @@ def plots(result: dict, out_dir: Path, prefix: str) -> dict[str, str]:
     fig.colorbar(im, ax=ax, fraction=0.046)
     _save_figure(fig, out_dir / files["confusion"])
     plt.close(fig)
-    for kind, key, xlabel in (("yaw", "by_yaw", "|yaw| relative to the camera"), ("distance", "by_distance", "distance")):
+    for kind, key, xlabel in (
+        ("yaw", "by_yaw", "|yaw| relative to the camera"),
+        ("distance", "by_distance", "distance"),
+    ):
         bins = result[key]
         fig, ax = plt.subplots(figsize=(6, 4))
         x = np.arange(len(bins))
