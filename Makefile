@@ -40,7 +40,7 @@ demo: setup
 
 # Packages held to the [tool.ruff] rules of pyproject.toml (runtime/ and depthskel/
 # join when their remaining findings are fixed: then this becomes `.`).
-LINT_PATHS ?= forest synth benchmarks tests
+LINT_PATHS ?= .
 lint: setup
 	$(BIN)/ruff check $(LINT_PATHS)
 

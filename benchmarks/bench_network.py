@@ -41,7 +41,7 @@ from runtime.net.config import MasterConfig
 from runtime.tracker import Tracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_runtime import make_recording  # noqa: E402
+from bench_runtime import make_recording
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))

@@ -117,9 +117,12 @@ def line(name: str, n: int, result: dict) -> str:
     med = times.median_ms()
     total = float(np.median(times.total_ms()))
     stages = "  ".join(f"{k} {v:.1f}" for k, v in med.items())
-    return (f"{name}, {n} camera(s): {stages}  | frame {total:.1f} ms (median); detect/cam {result['detect_per_camera']:.1f}"
-            f" ms (CPU {result['detect_cpu_per_camera']:.1f}); end to end {result['fps']:.1f} fps; CPU of all threads "
-            f"{result['cpu_ms']:.1f} ms/frame")
+    return (
+        f"{name}, {n} camera(s): {stages}  | frame {total:.1f} ms (median); "
+        f"detect/cam {result['detect_per_camera']:.1f}"
+        f" ms (CPU {result['detect_cpu_per_camera']:.1f}); end to end {result['fps']:.1f} fps; CPU of all threads "
+        f"{result['cpu_ms']:.1f} ms/frame"
+    )
 
 
 def main(argv=None) -> None:

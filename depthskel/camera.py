@@ -46,7 +46,7 @@ class Intrinsics:
             [[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]]
         )
 
-    def scaled(self, factor: float) -> "Intrinsics":
+    def scaled(self, factor: float) -> Intrinsics:
         """The same camera at ``factor`` times the resolution."""
         return Intrinsics(
             width=int(round(self.width * factor)),

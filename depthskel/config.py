@@ -22,14 +22,16 @@ import dataclasses
 import math
 import os
 import re
+
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # Python 3.10: the same parser, published as tomli
     import tomli as tomllib
 import typing
+from collections.abc import Sequence
 from dataclasses import MISSING, dataclass, fields, is_dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from depthskel.errors import ConfigError, bad_value
 from depthskel.io import atomic_write_text

@@ -6,7 +6,7 @@ the value and what was expected, so a user can fix it without reading code.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -79,7 +79,7 @@ def check_shape(name: str, array, expected: Sequence[int | None]) -> None:
     """
     shape = np.shape(array)
     ok = len(shape) == len(expected) and all(
-        e is None or e == s for s, e in zip(shape, expected)
+        e is None or e == s for s, e in zip(shape, expected, strict=True)
     )
     if not ok:
         want = "(" + ", ".join("n" if e is None else str(e) for e in expected) + ")"

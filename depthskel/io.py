@@ -18,7 +18,6 @@ import numpy as np
 
 from depthskel.errors import DataError
 
-
 FIXED_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 """Timestamp of every entry of an ``.npz`` written here (the earliest zip
 allows), so the file's bytes depend only on the arrays, not on when."""

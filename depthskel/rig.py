@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from depthskel import tolerances
+from depthskel import tolerances, validate
 from depthskel.camera import Intrinsics, rigidity_error
-from depthskel import validate
 from depthskel.errors import DataError, bad_value
 from depthskel.io import atomic_write_json, read_depth_png, write_depth_png
 from depthskel.validate import FRAME_DIGITS, JsonSource
@@ -99,7 +98,7 @@ class Rig:
     def reference_camera(self) -> CameraSpec:
         return self.camera(self.reference)
 
-    def subset(self, names: list[str]) -> "Rig":
+    def subset(self, names: list[str]) -> Rig:
         """The rig restricted to ``names`` (the reference stays if kept)."""
         cams = tuple(self.camera(n) for n in names)
         ref = self.reference if self.reference in names else cams[0].name

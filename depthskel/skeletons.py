@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, TextIO
+from typing import TextIO
 
 import numpy as np
 
@@ -50,7 +51,7 @@ class Person:
     def to_json(self) -> dict:
         joints = []
         conf = []
-        for j, c in zip(self.joints, self.confidence):
+        for j, c in zip(self.joints, self.confidence, strict=True):
             if np.all(np.isfinite(j)):
                 joints.append([round(float(v), 5) for v in j])
                 conf.append(round(float(np.clip(c, 0.0, 1.0)), 4))

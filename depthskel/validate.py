@@ -459,7 +459,7 @@ class JsonSource:
         self.file, self.text, self.path, self.label = file, text, path, label
         self._lines = _lines if _lines is not None else {}
 
-    def child(self, key, label: str | None = None) -> "JsonSource":
+    def child(self, key, label: str | None = None) -> JsonSource:
         return JsonSource(self.file, self.text, self.path + (key,), self.label if label is None else label,
                           self._lines)
 

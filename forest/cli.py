@@ -6,8 +6,8 @@ import argparse
 import json
 import sys
 
-from depthskel import version_text
 from depthskel import config as dsconfig
+from depthskel import version_text
 from depthskel.errors import ProjectError
 from forest.config import ForestConfig
 

@@ -124,9 +124,11 @@ def build_model(tables: ForestTables, offsets: np.ndarray, metadata: dict[str, s
     centre = g.op("Gather", [g.op("Reshape", ["depth", flat_shape]), g.op("Add", [g.op("Mul", [rows, width]), cols])])
     d = g.op("Where", [g.op("Greater", [centre, zero_f]), centre, background])  # (n,)
     nt_shape = g.op("Concat", [g.op("Shape", ["pixels"], end=1), g.const("n_trees_1", np.array([n_trees]))], axis=0)
-    d = g.op("Reshape", [g.op("Expand", [g.op("Unsqueeze", [d, g.const("axes_1", np.array([1]))]), nt_shape]), row_shape])
+    d = g.op("Unsqueeze", [d, g.const("axes_1", np.array([1]))])
+    d = g.op("Reshape", [g.op("Expand", [d, nt_shape]), row_shape])
     # + 1 for the padding, + 0.5 for rounding half up (features.PROBE_RULE)
-    pix_f = g.op("Add", [g.op("Cast", ["pixels"], to=TensorProto.FLOAT), g.const("one_half", np.array(1.5, dtype=np.float32))])
+    pix_f = g.op("Add", [g.op("Cast", ["pixels"], to=TensorProto.FLOAT),
+                         g.const("one_half", np.array(1.5, dtype=np.float32))])
     pix_t = g.op("Transpose", [pix_f], perm=[1, 0])  # (2, n)
     two_nt = g.op("Concat", [g.const("two_1", np.array([2])), nt_shape], axis=0)
     pix_t = g.op("Expand", [g.op("Unsqueeze", [pix_t, g.const("axes_2", np.array([2]))]), two_nt])  # (2, n, T)

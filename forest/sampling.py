@@ -27,12 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel.rig import metres_from_units
-
 from depthskel.dataset import Dataset
 from depthskel.errors import DataError, check_shape
 from depthskel.parts import N_PARTS
 from depthskel.progress import bar
+from depthskel.rig import metres_from_units
 from forest import features
 
 PARALLEL_MIN_IMAGES = 256

@@ -117,7 +117,9 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tupl
         close = np.linalg.norm(o - mean[lf], axis=1) <= MODE_RADIUS
         lf, o = lf[close], o[close]
         m = np.bincount(lf, minlength=n_leaves).astype(np.float64)
-        mode[:, j] = np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(m, 1)[:, None]
+        mode[:, j] = (
+            np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(m, 1)[:, None]
+        )
         weight[:, j] = m / np.maximum(count, 1)
     k = VOTES_PER_LEAF
     top = np.argsort(-weight, axis=1)[:, :k]  # (L, K)

@@ -8,7 +8,8 @@ for people. The rules, per pixel, on each frame:
 
 - A pixel is learned (*known*) once it has been seen with no detected person
   on it in ``learn_frames`` frames (with ``first_frame``, at once in the
-  model's first frame), its background being the depth it read then. Pixels under a person found by the geometric test (plus
+  model's first frame), its background being the depth it read then.
+  Pixels under a person found by the geometric test (plus
   ``person_margin_px``) are not learned, and each such frame takes
   ``person_penalty`` frames of evidence back, so a person standing still
   from the first frame is never learned: their pixels stay unknown, unknown
@@ -47,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel.camera import depth_noise_sigma, Intrinsics
+from depthskel.camera import Intrinsics, depth_noise_sigma
 from depthskel.errors import DataError, bad_value, check_shape
 from depthskel.io import atomic_write_bytes
 from runtime.config import BackgroundConfig
@@ -564,7 +565,9 @@ def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: i
     for name, shape in cameras.items():
         info = meta["cameras"].get(name)
         if info is None:
-            raise DataError(bad_value(str(path), "cameras", sorted(meta["cameras"]), f"a background for camera '{name}'"))
+            raise DataError(
+                bad_value(str(path), "cameras", sorted(meta["cameras"]), f"a background for camera '{name}'")
+            )
         if tuple(info["image_shape"]) != tuple(shape):
             raise DataError(bad_value(str(path), f"cameras.{name}.image_shape", info["image_shape"],
                                       f"{list(shape)} as the rig says"))

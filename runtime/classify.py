@@ -14,8 +14,8 @@ import numpy as np
 
 from depthskel.camera import Intrinsics
 from depthskel.errors import DataError, bad_value, check_shape
-from depthskel.resources import shipped
 from depthskel.parts import N_PARTS
+from depthskel.resources import shipped
 
 DEFAULT_MODEL = shipped("models/forest.onnx")
 """The shipped forest (the checkout's, or the installed package's), used when no model is named."""

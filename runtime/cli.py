@@ -189,8 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--max-frames", type=int, help="stop after this many frames")
     t.add_argument("--max-gap", type=int, help="longest run of frames missing from every camera accepted (default 30)")
     t.add_argument("--rerun", metavar="FILE.rrd", help="also log clouds, views and skeletons to a rerun file")
-    t.add_argument("--no-background", action="store_true",
-                   help="no background model: every pixel goes to detection (fixed cameras learn their room by default)")
+    t.add_argument(
+        "--no-background",
+        action="store_true",
+        help="no background model: every pixel goes to detection (fixed cameras learn their room by default)",
+    )
     t.add_argument("--background", metavar="FILE",
                    help="start from this saved background (background.npz written by an earlier run)")
     t.set_defaults(handler=_track)

@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from depthskel.config import option
-from depthskel.joints import JOINT_NAMES
 from depthskel.errors import ConfigError, bad_value
+from depthskel.joints import JOINT_NAMES
 
 
 @dataclass
@@ -96,8 +96,11 @@ class DetectConfig:
     """Stage 2b: depth-only people detection on each camera's cloud."""
 
     floor_clearance: float = option(0.03, "metres: points lower than this above the floor are floor", lo=0.0, hi=0.3)
-    voxel: float = option(0.02, "metres: leaf of the voxel grid of each detection's cloud (paper: 2 cm)", lo=0.005, hi=0.1)
-    cluster_cell: float = option(0.06, "metres: cell of the occupancy grid that clusters are connected on", lo=0.02, hi=0.3)
+    voxel: float = option(
+        0.02, "metres: leaf of the voxel grid of each detection's cloud (paper: 2 cm)", lo=0.005, hi=0.1
+    )
+    cluster_cell: float = option(0.06, "metres: cell of the occupancy grid that clusters are connected on",
+                                 lo=0.02, hi=0.3)
     min_cluster_points: int = option(60, "fewest voxels of a cluster (smaller ones are noise)", lo=1)
     attach_distance: float = option(
         0.15, "metres: a small cluster this close to a person (an arm cut off by occlusion) joins it", lo=0.0, hi=1.0
@@ -171,11 +174,13 @@ class DetectConfig:
     max_flat_fraction: float = option(
         0.7, "fraction of torso slices lying on one straight line above this is a flat face", lo=0.0, hi=1.0
     )
-    flat_tolerance: float = option(0.008, "metres: RMS distance from a line for a slice to count as flat", lo=0.0, hi=0.1)
+    flat_tolerance: float = option(0.008, "metres: RMS distance from a line for a slice to count as flat",
+                                   lo=0.0, hi=0.1)
 
     def validate(self, where: str) -> None:
         if self.min_height >= self.max_height:
-            raise ConfigError(bad_value(where, "detect.min_height", self.min_height, f"< max_height ({self.max_height})"))
+            raise ConfigError(bad_value(where, "detect.min_height", self.min_height,
+                                        f"< max_height ({self.max_height})"))
         if self.min_width >= self.max_width:
             raise ConfigError(bad_value(where, "detect.min_width", self.min_width, f"< max_width ({self.max_width})"))
         for key in ("head_slice", "shoulder_slice", "torso_band"):
@@ -302,9 +307,11 @@ class JointsConfig:
     full_confidence_points: int = option(40, "labelled points at which a blob's size no longer lowers confidence", lo=1)
     limb_tolerance: float = option(0.5, "relative: a blob farther than (1 + this) x the expected length is rejected",
                                    lo=0.05, hi=5.0)
-    shoulder_band: float = option(0.10, "metres: shoulders from the top of the chest blob within this (fallback)",
-                                  lo=0.01, hi=0.5)
-    hip_band: float = option(0.08, "metres: hips from the slice of the hip blob within this of its median height", lo=0.01, hi=0.5)
+    shoulder_band: float = option(
+        0.10, "metres: shoulders from the top of the chest blob within this (fallback)", lo=0.01, hi=0.5
+    )
+    hip_band: float = option(0.08, "metres: hips from the slice of the hip blob within this of its median height",
+                             lo=0.01, hi=0.5)
     end_fraction: float = option(0.2, "fraction of a hand/foot blob nearest the forearm/shin taken as its end",
                                  lo=0.01, hi=1.0)
     push_inside: bool = option(True, "push surface centroids along the view ray to joint centres")

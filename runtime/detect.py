@@ -404,7 +404,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         if not len(heads):
             continue
         groups, descs = _split_until_people(vox, heads, config, top_head)
-        people.extend((members[g], d) for g, d in zip(groups, descs))
+        people.extend((members[g], d) for g, d in zip(groups, descs, strict=True))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     out: list[Detection] = []
     origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)

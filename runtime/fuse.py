@@ -25,7 +25,6 @@ from runtime.cloud import voxel_downsample
 from runtime.config import FuseConfig
 from runtime.detect import Detection
 
-
 SPILL_HEIGHT = 0.12
 """metres: points lower than this are feet or floor (ankles are 8-13 cm high)."""
 SHIN_BAND = (0.12, 0.4)
@@ -143,7 +142,7 @@ def associate(detections: dict[str, list[Detection]], order: list[str], gate: fl
         cost = np.linalg.norm(centres[:, None, :] - np.array([d.floor_xy for d in dets])[None], axis=2)
         rows, cols = linear_sum_assignment(cost)
         matched = set()
-        for r, c in zip(rows, cols):
+        for r, c in zip(rows, cols, strict=True):
             if cost[r, c] <= gate:
                 groups[r].append(dets[c])
                 matched.add(c)

@@ -11,7 +11,6 @@ after ``birth_hits`` consecutive hits, death after ``death_misses`` misses.
 from __future__ import annotations
 
 import dataclasses
-
 import logging
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -22,7 +21,7 @@ from time import perf_counter, thread_time
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from depthskel.camera import depth_noise_sigma, Intrinsics, points_from_pixels, transform_points
+from depthskel.camera import Intrinsics, depth_noise_sigma, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
@@ -38,9 +37,9 @@ from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
 from runtime.skeleton import TrackSkeleton
-from runtime.votes import joints_from_votes
 from runtime.timing import StageTimes
 from runtime.virtual import SurfacePatch, VirtualView, grid_triangles, render_surfaces, render_virtual
+from runtime.votes import joints_from_votes
 
 log = logging.getLogger(__name__)
 
@@ -140,7 +139,7 @@ class TrackSet:
         if self.tracks and len(positions):
             pred = np.array([t.position.predict(dt)[0] if t.position.live[0] else t.xy for t in self.tracks])
             cost = np.linalg.norm(pred[:, None] - positions[None], axis=2)
-            for r, c in zip(*linear_sum_assignment(cost)):
+            for r, c in zip(*linear_sum_assignment(cost), strict=True):
                 if cost[r, c] <= self.config.gate:
                     out[c] = self.tracks[r]
         matched = {id(t) for t in out if t is not None}
@@ -352,13 +351,15 @@ class Tracker:
         else:
             results = [self._camera_stages(n, depth_by_camera[n], people) for n in names]
         wall = (perf_counter() - start) * 1e3
-        self.camera_times.extend((n, r[2], r[3], self._detect_cpu_ms.get(n, np.nan)) for n, r in zip(names, results))
+        self.camera_times.extend(
+            (n, r[2], r[3], self._detect_cpu_ms.get(n, np.nan)) for n, r in zip(names, results, strict=True)
+        )
         cloud_ms = sum(r[2] for r in results)
         busy = cloud_ms + sum(r[3] for r in results)
         share = cloud_ms / busy if busy > 0 else 0.0
         self.times.add("cloud", wall * share)
         self.times.add("detect", wall * (1.0 - share))
-        return {n: r[1] for n, r in zip(names, results)}
+        return {n: r[1] for n, r in zip(names, results, strict=True)}
 
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True):
         with self.times("frontalize"):
@@ -456,7 +457,8 @@ class Tracker:
         heading = None if track is None else track.heading
         with self.times("frontalize"):
             decision = decide_facing(
-                person.cloud, len(person.detections), person.floor_xy, self.rig.reference_camera.world_from_camera[:2, 3],
+                person.cloud, len(person.detections), person.floor_xy,
+                self.rig.reference_camera.world_from_camera[:2, 3],
                 heading, 0.0 if track is None else track.against_s,
                 np.zeros(2) if track is None else track.velocity, 0 if track is None else track.hits,
                 person.height if track is None else track.standing_height, dt, fcfg, forest_scores, recheck)
@@ -545,7 +547,7 @@ class Tracker:
         with self.times("track"):
             tracks = self.tracks.step(np.array([p.floor_xy for p in people]).reshape(-1, 2), dt)
         persons = []
-        for person, track in zip(people, tracks):
+        for person, track in zip(people, tracks, strict=True):
             facing, done = self._facing(person, track, dt)
             track.heading = facing
             frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)

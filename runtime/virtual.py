@@ -105,7 +105,11 @@ def splat(uv: np.ndarray, z: np.ndarray, half_width_px_m: float, shape: tuple[in
     uv : (k, 2) int64, z : (k,) float64
     """
     check_shape("uv", uv, (None, 2))
-    half = np.rint(half_width_px_m / np.maximum(z, 1e-6)).astype(np.int64) if half_width_px_m > 0 else np.zeros(len(z), np.int64)
+    half = (
+        np.rint(half_width_px_m / np.maximum(z, 1e-6)).astype(np.int64)
+        if half_width_px_m > 0
+        else np.zeros(len(z), np.int64)
+    )
     top = int(half.max()) if len(half) else 0
     if top == 0:
         return uv, np.asarray(z, dtype=np.float64)

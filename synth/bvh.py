@@ -153,7 +153,7 @@ class _Tokens:
 
     def integer(self, what: str) -> int:
         tok = self.peek()
-        if tok is None or not re.fullmatch(r"\d{1,%d}" % MAX_COUNT_DIGITS, tok):
+        if tok is None or not re.fullmatch(rf"\d{{1,{MAX_COUNT_DIGITS}}}", tok):
             self.fail(f"{what} (an integer of at most {MAX_COUNT_DIGITS} digits)")
         self.i += 1
         return int(tok)

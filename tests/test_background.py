@@ -11,14 +11,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from support.mannequin import (
-    Box,
-    Mannequin,
-    Scene,
-    SilhouetteClassifier,
-    render,
-    ring_rig,
-)
 
 from depthskel.camera import points_from_pixels, transform_points
 from depthskel.config import load
@@ -36,6 +28,14 @@ from runtime.background import (
 )
 from runtime.config import BackgroundConfig, RuntimeConfig
 from runtime.tracker import Tracker
+from support.mannequin import (
+    Box,
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    render,
+    ring_rig,
+)
 
 CFG = BackgroundConfig()
 STRIDE = 3
@@ -109,7 +109,7 @@ def test_what_was_in_front_and_left_is_replaced_by_the_farther_depth():
     depth = _wall(3.0)
     depth[50:100, 50:100] = 2.0  # a box at learning time
     state = _learned(depth)
-    for k in range(CFG.far_confirm_frames):
+    for _ in range(CFG.far_confirm_frames):
         assert np.all(state.depth[60, 60] == pytest.approx(2.0))
         update_state(state, _wall(3.0), np.zeros(depth.shape, bool), CFG, absorb_frames=10)
     assert state.depth[60, 60] == pytest.approx(3.0)

@@ -187,5 +187,7 @@ def test_skeletons_errors_name_line(tmp_path):
     with pytest.raises(DataError, match=r"bad.jsonl:2: key 'frame' is 0; expected a frame after frame 0"):
         skeletons.read_skeletons(path)
     path.write_text('{"frame": 0, "persons": [{"id": 1, "joints": [[0,0,0]]}]}\n')
-    with pytest.raises(DataError, match=r"bad.jsonl:1 persons\[0\]: key 'joints' is \[\[0, 0, 0\]\]; expected a list of 15 joints"):
+    with pytest.raises(
+        DataError, match=r"bad.jsonl:1 persons\[0\]: key 'joints' is \[\[0, 0, 0\]\]; expected a list of 15 joints"
+    ):
         skeletons.read_skeletons(path)

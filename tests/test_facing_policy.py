@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from support.mannequin import Mannequin, Scene, render, ring_rig
 
 from depthskel.config import load
 from runtime.cloud import camera_cloud
 from runtime.config import RuntimeConfig
 from runtime.detect import detect_people
 from runtime.frontalize import UPRIGHT_FRACTION, decide_facing
+from support.mannequin import Mannequin, Scene, render, ring_rig
 
 FPS = 30.0
 

@@ -6,7 +6,6 @@ import csv
 
 import numpy as np
 import pytest
-from support.mannequin import Mannequin
 
 from depthskel.config import load
 from depthskel.errors import DataError
@@ -14,6 +13,7 @@ from depthskel.joints import JOINT_NAMES, N_JOINTS
 from depthskel.skeletons import Frame, Person, write_skeletons
 from runtime.formats.export import BVH_FROM_WORLD, CM, ExportConfig, kabsch
 from runtime.formats.export import main as export_main
+from support.mannequin import Mannequin
 
 FPS = 30.0
 

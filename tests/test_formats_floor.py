@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from support.mannequin import Box, Mannequin, Scene, ring_rig, write_recording
 
 from depthskel.camera import Intrinsics
 from depthskel.config import load
@@ -14,6 +13,7 @@ from depthskel.errors import DataError
 from depthskel.rig import CameraSpec, Rig, read_rig, write_rig
 from runtime.formats.floor import FloorCalibrationConfig, rotation_between
 from runtime.formats.floor import main as floor_main
+from support.mannequin import Box, Mannequin, Scene, ring_rig, write_recording
 
 INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
 

@@ -12,13 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.mannequin import (
-    Mannequin,
-    Scene,
-    SilhouetteClassifier,
-    ring_rig,
-    write_recording,
-)
 
 from depthskel.camera import Intrinsics, invert_rigid
 from depthskel.config import load
@@ -28,6 +21,13 @@ from depthskel.rig import Recording, frame_path
 from depthskel.skeletons import read_skeletons
 from runtime.formats.importing import ImportConfig, pair_frames
 from runtime.formats.importing import main as import_main
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    ring_rig,
+    write_recording,
+)
 
 INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
 """Kinect v1 size, fx != fy and an off-centre principal point, so that swapped K entries show."""

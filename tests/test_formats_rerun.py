@@ -4,13 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support.mannequin import (
-    Mannequin,
-    Scene,
-    SilhouetteClassifier,
-    ring_rig,
-    write_recording,
-)
 
 from depthskel.camera import Intrinsics
 from depthskel.config import load
@@ -18,6 +11,13 @@ from depthskel.skeletons import read_skeletons
 from runtime.config import RuntimeConfig
 from runtime.track import main as track_main
 from runtime.video import PANEL_WIDTH, frame_size
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    ring_rig,
+    write_recording,
+)
 
 INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
 N_FRAMES = 4

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 from depthskel.camera import Intrinsics
 from depthskel.config import load
@@ -19,6 +18,7 @@ from runtime.net.config import MasterConfig, NodeConfig
 from runtime.net.sources import RealSenseSource, import_pyrealsense2
 from runtime.net.sync import FrameSync
 from runtime.tracker import Tracker
+from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 HALF_KINECT = Intrinsics(width=320, height=240, fx=262.5, fy=261.0, cx=159.5, cy=119.5)
 """A Kinect v1 at half resolution (fx != fy, as a real calibration gives)."""
@@ -278,7 +278,8 @@ def test_sync_rules_by_hand():
 class FakeRealSense:
     """A stand-in for the pyrealsense2 module at its API boundary: one device giving fixed depth frames.
 
-    Frames are given at ``fps`` (on a fixed schedule from the first), stamped with the host's clock + ``shift`` in milliseconds in the
+    Frames are given at ``fps`` (on a fixed schedule from the first), stamped with the host's clock + ``shift``
+    in milliseconds in the
     ``domain`` timestamp domain; after the last frame ``wait_for_frames`` times out as the SDK does
     (RuntimeError) and ``exhausted`` is set.
     """

@@ -19,14 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.mannequin import (
-    Mannequin,
-    Scene,
-    SilhouetteClassifier,
-    render,
-    ring_rig,
-    write_recording,
-)
 from test_net import HALF_KINECT, FakeRealSense
 
 from depthskel.config import load
@@ -38,6 +30,14 @@ from runtime.config import RuntimeConfig
 from runtime.net import master, node, wire
 from runtime.net.config import MasterConfig, NodeConfig
 from runtime.net.sources import RealSenseSource
+from support.mannequin import (
+    Mannequin,
+    Scene,
+    SilhouetteClassifier,
+    render,
+    ring_rig,
+    write_recording,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 FPS = 10.0

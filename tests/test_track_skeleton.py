@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from support.mannequin import Mannequin
 
 from depthskel.joints import JOINT_IDS, MIRROR
 from runtime.skeleton import TrackSkeleton, bone_lengths, plausible, swap_limbs
+from support.mannequin import Mannequin
 
 FPS = 30.0
 

@@ -11,7 +11,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from support.mannequin import Ellipsoid, Mannequin, Scene, render, ring_rig
 
 from depthskel.camera import KINECT_V1, world_from_camera_look_at
 from depthskel.config import load
@@ -27,6 +26,7 @@ from runtime.virtual import (
     rasterize_triangles,
     render_surfaces,
 )
+from support.mannequin import Ellipsoid, Mannequin, Scene, render, ring_rig
 
 
 @pytest.fixture

@@ -8,12 +8,12 @@ import json
 import numpy as np
 import onnx
 import pytest
-from support.mannequin import Mannequin, Scene, render, ring_rig
 
 from depthskel.camera import points_from_pixels, transform_points
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from forest import classifier, features, model, onnx_export, testdata, votes
 from runtime.votes import joints_from_votes, strongest_mode
+from support.mannequin import Mannequin, Scene, render, ring_rig
 
 
 def test_leaf_mode_ignores_outliers_and_far_offsets():

@@ -48,13 +48,13 @@ from depthskel.provenance import git_commit
 from depthskel.resources import shipped
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, read_skeletons, write_skeletons
-from runtime.evaluation import methods
 from runtime.classify import DEFAULT_MODEL, PartClassifierLike, load_classifier
-from runtime.reader import FrameReader
 from runtime.config import RuntimeConfig
+from runtime.evaluation import methods
 from runtime.evaluation.report import REPORT_JSON, REPORT_MD, SUMMARY_JSON, SUMMARY_MD, write_report, write_summary
 from runtime.evaluation.scoring import ScoreConfig, score, score_files, yaw_rig
 from runtime.evaluation.skeleton_fusion import SkeletonFusionConfig, SkeletonFusionTracker, describe
+from runtime.reader import FrameReader
 
 METHOD_NAMES = ("single-raw", "single-detect", "multi-skeleton", "multi-fused", "multi-no-frontalize", "multi-icp")
 """Methods ``runtime eval`` knows, in report order: those of
@@ -399,7 +399,9 @@ class SuiteConfig:
     """``runtime eval-suite``: render the suite's recordings, evaluate each, summarise."""
 
     out: str = option("reports/eval", "report folder: <recording>/report.md ... and summary.md")
-    work: str = option("data/eval", "folder of the rendered recordings, <name>-<config hash>/ (git-ignored; reused when complete)")
+    work: str = option(
+        "data/eval", "folder of the rendered recordings, <name>-<config hash>/ (git-ignored; reused when complete)"
+    )
     record_configs: str = option("configs/record", "folder of the recordings' synth record configs")
     recordings: list[str] = option(list(SUITE_RECORDINGS), "recording configs of the suite (file names without .toml)")
     frames: int = option(0, "frames of every recording (0: as in each record config)", lo=0, hi=100_000)
@@ -502,7 +504,8 @@ def _record_config(suite: SuiteConfig, name: str):
 
 def _complete(folder: Path, cfg) -> bool:
     """Whether ``folder`` already holds the whole recording of ``cfg`` (then it is reused as is)."""
-    from synth.record import CONFIG_FILE as RECORD_CONFIG, RecordConfig
+    from synth.record import CONFIG_FILE as RECORD_CONFIG
+    from synth.record import RecordConfig
 
     if not ((folder / "gt.jsonl").is_file() and (folder / RECORD_CONFIG).is_file()):
         return False
@@ -603,7 +606,8 @@ def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None
         raise
     seconds = elapsed()
     met = sum(1 for t in targets if t["met"])
-    summary(f"runtime eval-suite: {len(reports)} recordings in {seconds / 60:.1f} min; targets met: {met}/{len(targets)} "
+    summary(f"runtime eval-suite: {len(reports)} recordings in {seconds / 60:.1f} min; "
+            f"targets met: {met}/{len(targets)} "
             + "; ".join(f"{t['name']}: {target_sentence(t).split(':')[0]}" for t in targets) + f" -> {path}")
     return {"summary": path, "reports": reports, "targets": targets, "seconds": seconds}
 

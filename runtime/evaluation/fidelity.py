@@ -194,10 +194,15 @@ def run_one(rec: Recording, bodies_of_frame, classifier, config: RuntimeConfig, 
 
 
 def _table(results: list[dict]) -> str:
-    lines = ["| renderer | cameras | views (unmatched) | IoU | depth err (mm) | see-through | forest acc built | forest acc ideal "
-             "| virtual ms |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| renderer | cameras | views (unmatched) | IoU | depth err (mm) | see-through | forest acc built "
+        "| forest acc ideal "
+        "| virtual ms |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in results:
-        lines.append(f"| {r['renderer']} | {r['cameras']} | {r['views']} ({r['unmatched_views']}) | {r['iou']:.3f} | {r['depth_err_mm']:.1f} "
+        lines.append(f"| {r['renderer']} | {r['cameras']} | {r['views']} ({r['unmatched_views']}) | {r['iou']:.3f} "
+                     f"| {r['depth_err_mm']:.1f} "
                      f"| {r['see_through']:.3f} | {r['acc_built']:.3f} | {r['acc_ideal']:.3f} | "
                      f"{r['virtual_ms']:.1f} |")
     return "\n".join(lines) + "\n"
@@ -228,7 +233,9 @@ def main(config: FidelityConfig, classifier=None, progress: bool = True) -> dict
     model = config.model or str(DEFAULT_MODEL)
     classifier = classifier if classifier is not None else load_classifier(model, config.runtime.classify.threads)
     n_frames = rec.n_frames if config.max_frames == 0 else min(config.max_frames, rec.n_frames)
-    picture_frames = set(np.linspace(0, n_frames - 1, config.pictures).astype(int).tolist()) if config.pictures else set()
+    picture_frames = set()
+    if config.pictures:
+        picture_frames = set(np.linspace(0, n_frames - 1, config.pictures).astype(int).tolist())
     order = [rec.rig.reference] + [n for n in rec.rig.names if n != rec.rig.reference]
     results = []
     for renderer in config.renderers:

@@ -114,7 +114,10 @@ class OracleClassifier:
         check_shape("depth", depth, (None, None))
         check_shape("pixels", pixels, (None, 2))
         if self._tree is None or self.world_from_view is None:
-            raise DataError("oracle: predict before set_bodies and set_view (runtime.evaluation.oracle.attach and the tracker call them)")
+            raise DataError(
+                "oracle: predict before set_bodies and set_view "
+                "(runtime.evaluation.oracle.attach and the tracker call them)"
+            )
         cam = points_from_pixels(depth, pixels, self.intrinsics)
         dist, idx = self._tree.query(transform_points(self.world_from_view, cam))
         labels = self._parts[idx]

@@ -234,7 +234,10 @@ def write_report(scores_by_method: dict[str, dict], out_dir: str | os.PathLike, 
 
 def per_joint_markdown(scores_by_method: dict[str, dict]) -> str:
     """All 15 joints (not pooled left/right), one row per method."""
-    lines = ["| method | " + " | ".join(JOINT_NAMES) + " |", "|" + "|".join(["---"] + ["---:"] * len(JOINT_NAMES)) + "|"]
+    lines = [
+        "| method | " + " | ".join(JOINT_NAMES) + " |",
+        "|" + "|".join(["---"] + ["---:"] * len(JOINT_NAMES)) + "|",
+    ]
     for method, s in scores_by_method.items():
         lines.append("| " + " | ".join([method] + [_fmt(s["joint_error_mm"].get(j)) for j in JOINT_NAMES]) + " |")
     return "\n".join(lines)

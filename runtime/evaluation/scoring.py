@@ -31,12 +31,12 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from depthskel import tolerances
-from depthskel.tolerances import YAW_BIN_EDGES_DEG
 from depthskel.config import option
 from depthskel.errors import ConfigError, DataError, bad_value, check_shape
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS, TABLE1_GROUPS
 from depthskel.rig import Rig, read_rig
 from depthskel.skeletons import Frame, Person, read_skeletons
+from depthskel.tolerances import YAW_BIN_EDGES_DEG
 
 MATCH_GATE_M = 0.5
 """metres: largest floor-plane torso distance at which a prediction can match a ground-truth person."""
@@ -77,13 +77,13 @@ class ScoreConfig:
 
     def validate(self, where: str = "<config>"):
         e = list(self.yaw_bin_edges_deg)
-        if len(e) < 2 or e[0] != 0.0 or e[-1] != 180.0 or any(b <= a for a, b in zip(e, e[1:])):
+        if len(e) < 2 or e[0] != 0.0 or e[-1] != 180.0 or any(b <= a for a, b in zip(e, e[1:], strict=False)):
             raise ConfigError(bad_value(where, "yaw_bin_edges_deg", e, "increasing numbers from 0 to 180"))
 
 
 def yaw_bin_labels(edges) -> list[str]:
     """Names of the yaw bins, e.g. ``"0-30"``."""
-    return [f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:])]
+    return [f"{a:g}-{b:g}" for a, b in zip(edges, edges[1:], strict=False)]
 
 
 def person_floor_position(joints: np.ndarray) -> np.ndarray:
@@ -182,7 +182,7 @@ def match_persons(pred: list[Person], gt: list[Person], gate_m: float) -> list[t
     big = gate_m * (len(pred) + len(gt) + 1) + 1.0
     cost = np.where(allowed, np.nan_to_num(dist, nan=big), big)
     rows, cols = linear_sum_assignment(cost)
-    return [(int(r), int(c)) for r, c in zip(rows, cols) if allowed[r, c]]
+    return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed[r, c]]
 
 
 class _Tally:
@@ -217,7 +217,7 @@ class _Tally:
         n_gt = n_est + int(self.missing.sum())
         n_persons = self.matched + self.missed
         return {
-            "joint_error_mm": {n: _num(v) for n, v in zip(JOINT_NAMES, per_joint_mm)},
+            "joint_error_mm": {n: _num(v) for n, v in zip(JOINT_NAMES, per_joint_mm, strict=True)},
             "group_error_mm": groups,
             # Equation 12: the mean over joints of the per-joint mean errors.
             "overall_error_mm": _num(per_joint_mm[known].mean()) if known.any() else None,

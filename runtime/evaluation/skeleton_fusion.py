@@ -33,13 +33,13 @@ from depthskel.errors import check_shape
 from depthskel.joints import N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
-from runtime.evaluation import methods
 from runtime.classify import PartClassifierLike
 from runtime.config import RuntimeConfig
-from runtime.fuse import associate
+from runtime.evaluation import methods
 from runtime.evaluation.scoring import person_floor_position
+from runtime.fuse import associate
 from runtime.timing import StageTimes
-from runtime.tracker import TrackSet, Tracker
+from runtime.tracker import Tracker, TrackSet
 
 ASSOCIATION_GATE_M = 0.6
 """metres: farthest floor distance between two cameras' skeletons of one person
@@ -279,7 +279,7 @@ class SkeletonFusionTracker:
         with self.times("track"):
             positions = np.array([person_floor_position(j) for j, _, _ in self.last_fused]).reshape(-1, 2)
             tracks = self.tracks.step(positions, dt)
-            for track, (joints, conf, _) in zip(tracks, self.last_fused):
+            for track, (joints, conf, _) in zip(tracks, self.last_fused, strict=True):
                 smooth, sconf = track.joints.update(joints, conf, dt)
                 if track.confirmed:
                     persons.append(Person(id=track.id, joints=smooth, confidence=sconf))

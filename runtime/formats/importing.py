@@ -256,7 +256,7 @@ def open_source(config: ImportConfig) -> Source:
     raise ConfigError(bad_value("command line", "format", config.format, "one of " + ", ".join(FORMATS)))
 
 
-def main(config: ImportConfig, progress: bool = True) -> dict:
+def main(config: ImportConfig, progress: bool = True) -> dict:  # noqa: C901 (one check per import option; split in a later round)
     """Import ``config.sources`` into a new recording ``config.out``.
 
     Returns

@@ -217,7 +217,7 @@ class BagSource:
             reader.close()
 
     # pass 1: topics, camera infos, transforms
-    def _scan(self, reader) -> None:
+    def _scan(self, reader) -> None:  # noqa: C901 (a flat list of message checks; split in a later round)
         cfg = self.config
         by_topic: dict[str, list] = {}
         for c in reader.connections:

@@ -173,9 +173,11 @@ def main(config: NodeConfig, stop: threading.Event | None = None, open_source=No
         sock.close()
         ctx.term()
     stats["skipped"] = getattr(source, "skipped", 0)
-    summary(f"runtime node {config.camera}: {stats['frames']} frames sent ({stats['bytes'] / max(stats['frames'], 1):.0f} "
-            f"bytes each), {stats['dropped']} dropped (queue full), {stats['skipped']} skipped (behind); "
-            f"{stats['reason']}")
+    summary(
+        f"runtime node {config.camera}: {stats['frames']} frames sent ({stats['bytes'] / max(stats['frames'], 1):.0f} "
+        f"bytes each), {stats['dropped']} dropped (queue full), {stats['skipped']} skipped (behind); "
+        f"{stats['reason']}"
+    )
     return stats
 
 

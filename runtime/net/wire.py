@@ -169,7 +169,7 @@ def encode(header: dict, arrays: list[np.ndarray] = (), codec: str = "auto") -> 
     return [json.dumps(head, separators=(",", ":"), allow_nan=True).encode("utf-8")] + parts
 
 
-def decode(parts: list[bytes]) -> tuple[dict, list[np.ndarray]]:
+def decode(parts: list[bytes]) -> tuple[dict, list[np.ndarray]]:  # noqa: C901 (a flat list of message checks; split in a later round)
     """Header and arrays of a message, checked (:data:`MESSAGE_KEYS`).
 
     Raises
@@ -279,7 +279,7 @@ def detections_to_wire(detections: list[Detection]) -> tuple[list[dict], list[np
     return entries, arrays
 
 
-def _check_scalar(value, hint, where: str):
+def _check_scalar(value, hint, where: str):  # noqa: C901 (a flat list of message checks; split in a later round)
     """The JSON value of a non-array field, checked against the field's type hint."""
     origin = typing.get_origin(hint)
     args = typing.get_args(hint)
@@ -314,7 +314,7 @@ def _check_scalar(value, hint, where: str):
     raise MessageError(f"{where}: field of type {hint} cannot travel")
 
 
-def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: str) -> list[Detection]:
+def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: str) -> list[Detection]:  # noqa: C901 (a flat list of message checks; split in a later round)
     """The detections a frame message carries, each field checked.
 
     Field names must be exactly those of :class:`Detection` (those with a
