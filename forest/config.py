@@ -80,6 +80,14 @@ class DataConfig:
     heldout_images: int = option(600, "held-out images make-model generates (other bodies and poses)", lo=1)
     heldout_seed: int = option(HELDOUT_SEED_MIN, "root seed of the held-out images (disjoint from train_seed; synth "
                                f"accepts 0..{TRAINING_SEED_LIMIT - 1})", lo=0)
+    leftout_images: int = option(600, "left-out images make-model generates: the body family and motions kept out of "
+                                 "training (0 = none)", lo=0)
+    leftout_seed: int = option(HELDOUT_SEED_MIN + 100_000, "root seed of the left-out images (disjoint from the "
+                               "other two)", lo=0)
+    leftout_pose_set: str = option("synth/data/cmu131_poses.npz", "pose set of the left-out motions (synth derive-poses; relative to the "
+                                   "working directory); empty = synth's own pose sources")
+    leftout_pose_set_fraction: float = option(1.0, "share of left-out poses taken from leftout_pose_set", lo=0.0,
+                                              hi=1.0)
     workers: int = option(2, "parallel synth workers", lo=1, hi=256)
 
 
@@ -101,6 +109,9 @@ class ForestConfig:
                     f"at most features.pool_size ({self.features.pool_size})",
                 )
             )
+        if self.data.leftout_images and self.data.leftout_seed in (self.data.train_seed, self.data.heldout_seed):
+            raise ConfigError(bad_value(where, "data.leftout_seed", self.data.leftout_seed,
+                                        "a seed different from data.train_seed and data.heldout_seed"))
         if self.data.train_seed == self.data.heldout_seed:
             raise ConfigError(
                 bad_value(where, "data.heldout_seed", self.data.heldout_seed, "a seed different from data.train_seed")

@@ -190,9 +190,10 @@ def markdown(result: dict, files: dict[str, str]) -> str:
         lines.append(f"| {b['bin']} | {b['images']} | {b['pixels']:,} | {_fmt(b['pixel_accuracy'])} | "
                      f"{_fmt(b['mean_class_accuracy'])} |")
     lines += ["", f"![accuracy by distance]({files['distance']})", "", "## Per part", "",
-              "| part | accuracy |", "|---|---|"]
+              "| part | accuracy | frontal (abs yaw < 30 deg) |", "|---|---|---|"]
+    frontal_parts = result["by_yaw"][0]["per_part"]
     for name, v in o["per_part"].items():
-        lines.append(f"| {name} | {_fmt(v)} |")
+        lines.append(f"| {name} | {_fmt(v)} | {_fmt(frontal_parts.get(name))} |")
     lines += ["", f"![per-part accuracy]({files['parts']})", "", "## Confusion matrix (rows normalised)", "",
               f"![confusion]({files['confusion']})", ""]
     return "\n".join(lines)

@@ -4,15 +4,21 @@ Steps, each resumable (a rerun skips finished work):
 
 1. ``synth`` generates ``WORK/train`` (seed ``data.train_seed``, views
    ``data.train_frontal_fraction`` frontal) and ``WORK/heldout`` (seed
-   ``data.heldout_seed``, the synth config unchanged); synth resumes a
+   ``data.heldout_seed``, the synth config unchanged) and, when
+   ``data.leftout_images`` > 0, ``WORK/leftout``: seed ``data.leftout_seed``,
+   only the body family the synth config's ``[shapes]`` keeps out of training
+   (``shapes.family = "leftout"``) posed with the left-out motions
+   (``data.leftout_pose_set``, e.g. CMU subject 131); synth resumes a
    partly written dataset shard by shard. Different root seeds give
    disjoint per-image SeedSequences, so held-out bodies and poses are new.
 2. ``forest train`` writes the model ``OUT`` and ``OUT.report.json``; it is
    skipped when both exist and the report names the same datasets (shard
    hashes) and config.
 3. ``forest eval`` on the held-out set writes ``OUT.report.md``,
-   ``OUT.eval.json`` and the PNG plots beside the model; its key figures and
-   every step's time are added to ``OUT.report.json``.
+   ``OUT.eval.json`` and the PNG plots beside the model, on the left-out set
+   ``OUT.leftout.report.md`` / ``OUT.leftout.eval.json`` / plots; their key
+   figures (frontal accuracy, knees and feet per part) and every step's time
+   are added to ``OUT.report.json``.
 """
 
 from __future__ import annotations
@@ -36,6 +42,29 @@ def _generate(synth_cfg, folder: Path, images: int, seed: int, workers: int) -> 
     start = time.perf_counter()
     synth.generate.main(synth_cfg, folder, images=images, seed=seed, workers=workers)
     return time.perf_counter() - start
+
+
+CALLED_OUT_PARTS = ("thigh_left", "knee_left", "shin_left", "foot_left", "thigh_right", "knee_right",
+                    "shin_right", "foot_right")
+"""Parts whose frontal accuracy the report lists on its own (the legs: where unseen bodies fail most)."""
+
+
+def eval_summary(result: dict, folder: Path, seed: int, report_name: str) -> dict:
+    """The key figures of one evaluation for the training report: overall, by yaw and distance,
+    frontal target, and the frontal (|yaw| < 30 deg) accuracy of the leg parts."""
+    keys = ("bin", "images", "pixels", "pixel_accuracy", "mean_class_accuracy")
+    frontal_parts = result["by_yaw"][0]["per_part"]
+    return {
+        "dataset": str(folder),
+        "seed": seed,
+        "images": result["images"],
+        "overall": {k: result["overall"][k] for k in ("pixels", "pixel_accuracy", "mean_class_accuracy")},
+        "by_yaw": [{k: b[k] for k in keys} for b in result["by_yaw"]],
+        "by_distance": [{k: b[k] for k in keys} for b in result["by_distance"]],
+        "frontal_target": result["frontal_target"],
+        "frontal_legs": {p: frontal_parts.get(p) for p in CALLED_OUT_PARTS},
+        "report": report_name,
+    }
 
 
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
@@ -70,11 +99,27 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     train_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path,
                               {"views.frontal_fraction": config.data.train_frontal_fraction})
     dc = config.data
+    if dc.leftout_images:
+        if dc.leftout_pose_set and not Path(dc.leftout_pose_set).is_file():
+            raise ConfigError(f"data.leftout_pose_set: {dc.leftout_pose_set} not found (paths are relative to the "
+                              "working directory)")
+        if synth_cfg.shapes.family != "train":
+            raise ConfigError(f"data.leftout_images: {synth_path} has shapes.family = {synth_cfg.shapes.family!r}; "
+                              "expected 'train' so the left-out family stays out of training")
+        overrides = {"shapes.family": "leftout"}
+        if dc.leftout_pose_set:
+            overrides.update({"poses.pose_set": dc.leftout_pose_set,
+                              "poses.pose_set_fraction": dc.leftout_pose_set_fraction})
+        left_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path, overrides)
     t0 = time.perf_counter()
     times = {}
     train_dir, held_dir = work / "train", work / "heldout"
     times["generate_train"] = round(_generate(train_cfg, train_dir, dc.train_images, dc.train_seed, dc.workers), 1)
     times["generate_heldout"] = round(_generate(synth_cfg, held_dir, dc.heldout_images, dc.heldout_seed, dc.workers), 1)
+    left_dir = work / "leftout"
+    if dc.leftout_images:
+        times["generate_leftout"] = round(_generate(left_cfg, left_dir, dc.leftout_images, dc.leftout_seed,
+                                                    dc.workers), 1)
     start = time.perf_counter()
     report = _trained(out, config, [train_dir])
     if report is not None:
@@ -85,26 +130,25 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     start = time.perf_counter()
     prefix = out.stem + "."
     result = evaluate.main(config, out, [held_dir], out.parent, prefix=prefix, progress=progress)
+    report["heldout_eval"] = eval_summary(result, held_dir, dc.heldout_seed, f"{prefix}report.md")
+    left = None
+    if dc.leftout_images:
+        left = evaluate.main(config, out, [left_dir], out.parent, prefix=f"{prefix}leftout.", progress=progress)
+        report["leftout_eval"] = eval_summary(left, left_dir, dc.leftout_seed, f"{prefix}leftout.report.md")
+        report["leftout_eval"]["family"] = {"garments": synth_cfg.shapes.leftout_garments,
+                                            "min_stature_m": synth_cfg.shapes.leftout_min_stature_m,
+                                            "pose_set": dc.leftout_pose_set}
     times["evaluate"] = round(time.perf_counter() - start, 1)
     times["total"] = round(time.perf_counter() - t0, 1)
-    report["heldout_eval"] = {
-        "dataset": str(held_dir),
-        "seed": dc.heldout_seed,
-        "images": result["images"],
-        "overall": {k: result["overall"][k] for k in ("pixels", "pixel_accuracy", "mean_class_accuracy")},
-        "by_yaw": [{k: b[k] for k in ("bin", "images", "pixels", "pixel_accuracy", "mean_class_accuracy")}
-                   for b in result["by_yaw"]],
-        "by_distance": [{k: b[k] for k in ("bin", "images", "pixels", "pixel_accuracy", "mean_class_accuracy")}
-                        for b in result["by_distance"]],
-        "frontal_target": result["frontal_target"],
-        "report": f"{prefix}report.md",
-    }
     report["make_model_time_s"] = times
     report["peak_memory_mb"] = peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
+    data_s = times["generate_train"] + times["generate_heldout"] + times.get("generate_leftout", 0.0)
+    left_txt = "" if left is None else (
+        f", left-out {evaluate._fmt(left['frontal_target']['frontal_pixel_accuracy'])}")
     summary(
-        f"forest make-model: {out} in {times['total'] / 60:.1f} min (data {(times['generate_train'] + times['generate_heldout']) / 60:.1f}, "
-        f"train {times['train'] / 60:.1f}, eval {times['evaluate'] / 60:.1f}); held-out frontal accuracy "
-        f"{evaluate._fmt(result['frontal_target']['frontal_pixel_accuracy'])}"
+        f"forest make-model: {out} in {times['total'] / 60:.1f} min (data {data_s / 60:.1f}, "
+        f"train {times['train'] / 60:.1f}, eval {times['evaluate'] / 60:.1f}); frontal accuracy held-out "
+        f"{evaluate._fmt(result['frontal_target']['frontal_pixel_accuracy'])}{left_txt}"
     )
     return report

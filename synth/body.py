@@ -423,6 +423,95 @@ def _primitives(shape: BodyShape, skel: sk.Skeleton) -> list[_Primitive]:
 
 
 # ------------------------------------------------------------ grid + mesh
+SHOE_SOLE_M = 0.012
+"""metres: sole thickness of a shoe or boot (the body is grounded on it)."""
+BOOT_SHAFT_BULK_M = 0.006
+"""metres: a boot shaft stands this far off the skin of the shin."""
+TROUSER_FLARE_MAX = 0.035
+"""fraction of stature: extra trouser radius at the ankle of full bell bottoms."""
+KNEE_BULK_HALF_HEIGHT = 0.035
+"""fraction of stature: half height of the fabric gathered around the knee."""
+
+
+def _grown(prims: list[_Primitive], tag: str, group: str, amount) -> tuple[Callable, np.ndarray, np.ndarray]:
+    """The union of the solids with ``tag`` and ``group`` grown by ``amount`` (metres, a number or a
+    function of the points): its distance function and bounding box."""
+    chosen = [p for p in prims if p.tag == tag and p.group == group]
+    if not chosen:
+        raise ValueError(f"no solid tagged {tag!r} in group {group!r} to grow")
+    grow = amount if callable(amount) else (lambda p, a=float(amount): a)
+
+    def sdf(p, chosen=chosen):
+        return np.min([c.sdf(p) for c in chosen], axis=0) - grow(p)
+
+    lo = np.min([c.lo for c in chosen], axis=0)
+    hi = np.max([c.hi for c in chosen], axis=0)
+    return sdf, lo, hi
+
+
+def _variety_primitives(shape: BodyShape, skel: sk.Skeleton, prims: list[_Primitive]) -> list[_Primitive]:
+    """Footwear and trouser shapes around the knee, built on the solids of :func:`_primitives`.
+
+    - shoe / boot: the foot solid grown by ``shape.shoe_bulk_m`` plus a sole (tagged as the foot,
+      so it is labelled foot and skinned to the ankle); a boot adds a shaft around the shin up to
+      ``shape.boot_height`` of the ankle-to-knee distance (a garment shell: labels from the shin);
+    - trousers: ``trouser_flare`` widens the lower trouser leg linearly from the knee to the ankle,
+      ``knee_bulk_m`` gathers fabric around the knee (garment shells over the trouser leg).
+    """
+    H = shape.stature_m
+    out: list[_Primitive] = []
+    for t in ("l", "r"):
+        grp = f"leg_{t}"
+        kn, an = skel.position(f"knee_{t}"), skel.position(f"ankle_{t}")
+        if shape.shoe != "none":
+            bulk = shape.shoe_bulk_m
+
+            def below_sole(p, bulk=bulk):
+                # grow more under the foot: the sole
+                return bulk + SHOE_SOLE_M * np.clip(-p[:, 2] / 0.02 + 1.0, 0.0, 1.0)
+
+            sdf, lo, hi = _grown(prims, f"foot_{t}", grp, below_sole)
+            out.append(_Primitive(f"foot_{t}", grp, sdf, lo - bulk - SHOE_SOLE_M, hi + bulk, BLEND_LIMB_M))
+        if shape.shoe == "boot":
+            top_z = an[2] + shape.boot_height * (kn[2] - an[2])
+            shin_sdf, lo, hi = _grown(prims, f"shin_{t}", grp, BOOT_SHAFT_BULK_M + shape.shoe_bulk_m * 0.5)
+
+            def shaft(p, shin_sdf=shin_sdf, top_z=top_z):
+                return smooth_max(shin_sdf(p), p[:, 2] - top_z, 0.004)
+
+            hi = hi.copy()
+            hi[2] = top_z
+            out.append(_Primitive("garment", grp, shaft, lo - 0.02, hi + 0.02, BLEND_GARMENT_M))
+        trouser_legs = [p for p in prims if p.tag == "garment" and p.group == grp]
+        if shape.lower_garment == "trousers" and trouser_legs:
+            low = min(trouser_legs, key=lambda p: p.lo[2])  # the knee-to-ankle shell
+            if shape.trouser_flare > 0:
+                amount = shape.trouser_flare * TROUSER_FLARE_MAX * H
+
+                def flare(p, amount=amount, kz=kn[2], az=an[2]):
+                    return amount * np.clip((kz - p[:, 2]) / (kz - az), 0.0, 1.0)
+
+                # the widened hem stays at the height of the straight one (not below the soles)
+                cut = max(float(low.lo[2]), SHOE_SOLE_M)
+
+                def flared(p, low=low, flare=flare, cut=cut):
+                    return smooth_max(low.sdf(p) - flare(p), cut - p[:, 2], 0.004)
+
+                lo = low.lo - amount
+                lo[2] = cut
+                out.append(_Primitive("garment", grp, flared, lo, low.hi + amount, BLEND_GARMENT_M))
+            if shape.knee_bulk_m > 0:
+                bulk = shape.knee_bulk_m
+                half = KNEE_BULK_HALF_HEIGHT * H
+
+                def gathered(p, bulk=bulk, kz=kn[2], half=half):
+                    return bulk * np.exp(-(((p[:, 2] - kz) / half) ** 2))
+
+                sdf, lo, hi = _grown(prims, "garment", grp, gathered)
+                out.append(_Primitive("garment", grp, sdf, lo - bulk, hi + bulk, BLEND_GARMENT_M))
+    return out
+
+
 def _evaluate_grid(prims: list[_Primitive], origin: np.ndarray, shape3: tuple[int, int, int], h: float):
     """Narrow-band distance field on a grid: each solid only inside its box."""
     groups = {g: np.full(shape3, BAND_M, dtype=np.float64) for g in ("core", "leg_l", "leg_r", "garment", "hair")}
@@ -704,6 +793,7 @@ class BodyModel:
         self.shape = shape
         self.skeleton = sk.rest_skeleton(shape)
         prims = _primitives(shape, self.skeleton)
+        prims = prims + _variety_primitives(shape, self.skeleton, prims)
         lo = np.min([p.lo for p in prims], axis=0) - 3 * voxel_m
         hi = np.max([p.hi for p in prims], axis=0) + 3 * voxel_m
         dims = tuple(int(np.ceil((hi[i] - lo[i]) / voxel_m)) + 1 for i in range(3))

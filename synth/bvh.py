@@ -57,6 +57,8 @@ _SIDED = {"clavicle", "shoulder", "elbow", "wrist", "hip", "knee", "ankle", "toe
 
 def _normalise(name: str) -> str:
     name = name.split(":")[-1]  # "mixamorig:LeftArm" -> "LeftArm"
+    if name.lower().startswith("cc_base_"):  # Character Creator / iClone rig: CC_Base_L_Thigh -> L_Thigh
+        name = name[len("cc_base_"):]
     return re.sub(r"[^a-z0-9]", "", name.lower())
 
 

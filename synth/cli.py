@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 
 from depthskel.errors import ProjectError
 
@@ -102,7 +103,31 @@ def _add_record(sub) -> None:
     p.set_defaults(handler=handler)
 
 
-SUBCOMMANDS = [_add_generate, _add_preview, _add_demo, _add_record]
+def _add_derive_poses(sub) -> None:
+    p = sub.add_parser("derive-poses", help="pose set (.npz of joint rotations) from a folder of BVH motions")
+    p.add_argument("bvh_dir", help="folder of .bvh files (searched recursively)")
+    p.add_argument("--out", required=True, help="pose-set .npz to write")
+    p.add_argument("--step", type=int, default=4, help="every step-th frame of each file (default 4)")
+    p.add_argument("--exclude-subject", type=int, action="append", default=[],
+                   help="CMU subject number left out (repeatable; files named <subject>_<trial>.bvh)")
+    p.add_argument("--only-subject", type=int, action="append", default=[], help="keep only these subjects")
+    p.add_argument("--max-poses", type=int, default=0, help="at most this many source frames (0 = all)")
+    p.add_argument("--no-mirror", action="store_true", help="do not add the left-right mirror of each pose")
+
+    def handler(args) -> int:
+        from synth import poseset
+
+        if args.step < 1 or args.max_poses < 0:
+            raise ProjectError(f"arguments: step {args.step} / max-poses {args.max_poses}; expected step >= 1, "
+                               "max-poses >= 0")
+        files = poseset.select_files(args.bvh_dir, args.exclude_subject, args.only_subject)
+        poseset.derive(files, Path(args.out), step=args.step, mirror=not args.no_mirror, max_poses=args.max_poses)
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+SUBCOMMANDS = [_add_generate, _add_preview, _add_demo, _add_record, _add_derive_poses]
 """Functions that each add one subcommand to the parser."""
 
 

@@ -101,6 +101,26 @@ class PosesConfig:
     kinds: list[str] = option([], "pose kinds to sample (synth.pose.POSE_KINDS); empty = the sampler's default mix")
     kind_weights: list[float] = option([], "relative weight of each entry of kinds; empty = equal", lo=0.0)
     bvh_fraction: float = option(0.5, "share of poses taken from BVH motion frames when --bvh is given", lo=0.0, hi=1.0)
+    pose_set: str = option("synth/data/cmu_poses.npz", "pose-set .npz of motion-capture poses (synth derive-poses; relative to the working "
+                           "directory); empty = none")
+    pose_set_fraction: float = option(0.5, "share of the poses not taken from --bvh motions that come from pose_set (the rest: the sampler)",
+                                      lo=0.0, hi=1.0)
+
+
+SHAPE_FAMILIES = ("all", "train", "leftout")
+"""Which bodies synth draws: every shape, all but the left-out family, or only the left-out family."""
+
+
+@dataclass
+class ShapesConfig:
+    """Which body shapes are drawn: a left-out family kept away from training to measure generalization."""
+
+    family: str = option("train", "all shapes, 'train' = the left-out family excluded, 'leftout' = only that family",
+                         choices=SHAPE_FAMILIES)
+    leftout_garments: list[str] = option(["dress"], "lower garments (synth.shape.LOWER_GARMENTS) that make a body "
+                                         "left-out")
+    leftout_min_stature_m: float = option(1.85, "bodies at least this tall are left-out, metres (0 = no stature "
+                                          "band)", lo=0.0, hi=3.0)
 
 
 @dataclass
@@ -120,6 +140,7 @@ class SynthConfig:
     noise: NoiseConfig = option(NoiseConfig(), "sensor noise")
     bodies: BodiesConfig = option(BodiesConfig(), "body reuse")
     poses: PosesConfig = option(PosesConfig(), "pose sources")
+    shapes: ShapesConfig = option(ShapesConfig(), "body shape family")
     output: OutputConfig = option(OutputConfig(), "shards")
 
     def validate(self, where: str) -> None:
@@ -134,6 +155,24 @@ class SynthConfig:
         unknown = [k for k in self.poses.kinds if k not in POSE_KINDS]
         if unknown:
             raise ConfigError(bad_value(where, "poses.kinds", self.poses.kinds, "pose kinds among " + ", ".join(POSE_KINDS)))
+        from synth.shape import LOWER_GARMENTS
+
+        bad_garments = [g for g in self.shapes.leftout_garments if g not in LOWER_GARMENTS]
+        if bad_garments:
+            raise ConfigError(bad_value(where, "shapes.leftout_garments", self.shapes.leftout_garments,
+                                        "garments among " + ", ".join(LOWER_GARMENTS)))
+        if self.shapes.family != "all" and not (self.shapes.leftout_garments or self.shapes.leftout_min_stature_m):
+            raise ConfigError(bad_value(where, "shapes.family", self.shapes.family,
+                                        "'all' unless shapes.leftout_garments or shapes.leftout_min_stature_m "
+                                        "defines the left-out family"))
+        if self.poses.pose_set:
+            from synth.poseset import load_pose_set
+
+            try:
+                load_pose_set(self.poses.pose_set)
+            except DataError as exc:
+                raise ConfigError(bad_value(where, "poses.pose_set", self.poses.pose_set,
+                                            f"a readable pose set ({exc})")) from None
         if self.camera.znear_m >= self.camera.zfar_m:
             raise ConfigError(bad_value(where, "camera.znear_m", self.camera.znear_m, f"less than camera.zfar_m ({self.camera.zfar_m})"))
 
@@ -199,9 +238,35 @@ def _motions_for(bvh_dir: str | None):
 # ---------------------------------------------------------------------------
 
 
+SHAPE_TRIES = 1000
+"""Shape draws before giving up on finding one in the requested family (the left-out
+family of the default config is ~10 % of the shapes, so 1000 draws never all miss)."""
+
+POSE_SET_TRIES = 8
+"""Pose-set draws before falling back to the sampler when arms land in the trunk."""
+
+
+def in_leftout_family(shape, shapes: ShapesConfig) -> bool:
+    """Whether a body shape belongs to the left-out family of ``shapes``."""
+    return shape.lower_garment in shapes.leftout_garments or (
+        shapes.leftout_min_stature_m > 0 and shape.stature_m >= shapes.leftout_min_stature_m)
+
+
+def _sample_shape(cfg: SynthConfig, rng: np.random.Generator):
+    """A body shape of the configured family (rejection sampling of ``sample_shape``)."""
+    from synth.shape import sample_shape
+
+    for _ in range(SHAPE_TRIES):
+        shape = sample_shape(rng)
+        if cfg.shapes.family == "all" or in_leftout_family(shape, cfg.shapes) == (cfg.shapes.family == "leftout"):
+            return shape
+    raise ConfigError(f"shapes.family: no {cfg.shapes.family!r} shape in {SHAPE_TRIES} draws; widen the family")
+
+
 def _sample_pose(cfg: SynthConfig, motions: list, rng: np.random.Generator):
-    """One pose from the sampler or a random BVH frame; (pose, source text)."""
-    from synth.pose import sample_pose
+    """One pose: a random frame of the --bvh motions (share poses.bvh_fraction), else one of the
+    pose set (share poses.pose_set_fraction), else the sampler's; (pose, source text)."""
+    from synth.pose import arms_clear_of_body, sample_pose
 
     if motions and rng.random() < cfg.poses.bvh_fraction:
         lengths = np.array([max(m.n_frames, 0) for m in motions], dtype=np.float64)
@@ -214,6 +279,17 @@ def _sample_pose(cfg: SynthConfig, motions: list, rng: np.random.Generator):
             pose = dataclasses.replace(pose, position_xy=(0.0, 0.0))
             name = getattr(motions[m], "name", None) or getattr(motions[m], "path", None) or f"motion{m}"
             return pose, f"bvh:{Path(str(name)).name}#{frame}"
+    if cfg.poses.pose_set and rng.random() < cfg.poses.pose_set_fraction:
+        from synth.poseset import load_pose_set
+
+        poses = load_pose_set(cfg.poses.pose_set)
+        for _ in range(POSE_SET_TRIES):
+            k = int(rng.integers(len(poses)))
+            # heading uniform like the sampler's (views are placed relative to the body)
+            pose = dataclasses.replace(poses.pose(k), heading_rad=float(rng.uniform(-np.pi, np.pi)))
+            if arms_clear_of_body(pose):
+                return pose, poses.label(k)
+
     weights = None
     if cfg.poses.kinds:
         w = cfg.poses.kind_weights or [1.0] * len(cfg.poses.kinds)
@@ -257,7 +333,7 @@ def render_shard(cfg: SynthConfig, seed: int, shard: int, start: int, count: int
     arrays : dict
         The shard's arrays, keys and layout of :data:`depthskel.dataset.SHARD_ARRAYS`.
     """
-    from synth.body import BodyModel, sample_shape
+    from synth.body import BodyModel
 
     intr = cfg.camera.intrinsics()
     renderer = _renderer_for(cfg.camera)
@@ -273,7 +349,7 @@ def render_shard(cfg: SynthConfig, seed: int, shard: int, start: int, count: int
     i = 0
     body_index = 0
     while i < count:
-        shape = sample_shape(stream_rng(seed, STREAM_BODY, shard, body_index))
+        shape = _sample_shape(cfg, stream_rng(seed, STREAM_BODY, shard, body_index))
         body = BodyModel(shape)
         pose_rng = stream_rng(seed, STREAM_POSE, shard, body_index)
         n_body = min(ipb, count - i)

@@ -7,12 +7,16 @@ module and nothing imports back up: shape <- skeleton <- pose <- body.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 LOWER_GARMENTS: tuple[str, ...] = ("trousers", "shorts", "skirt", "dress")
 """Kinds of lower garment; skirt and dress are one flared volume around both thighs."""
+
+SHOES: tuple[str, ...] = ("none", "shoe", "boot")
+"""Footwear: none (the bare wedge foot), a shoe (the foot grown by shoe_bulk_m, sole included)
+or a boot (a shoe plus a shaft up the shin to boot_height)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,16 @@ class BodyShape:
         Length of hair hanging below the back of the skull.
     foot_length : float, ratio 0.92..1.08
         Foot length relative to stature (shoes).
+    shoe : str
+        One of :data:`SHOES`.
+    shoe_bulk_m : float, metres, 0..0.02
+        How much a shoe / boot adds around the foot (and under the sole).
+    boot_height : float, 0..1
+        Boot shaft top as a fraction of the ankle-to-knee distance.
+    trouser_flare : float, 0..1
+        Trousers widening below the knee (0 straight, 1 wide bell bottoms).
+    knee_bulk_m : float, metres, 0..0.03
+        Loose trouser fabric gathered around the knee.
     """
 
     stature_m: float = 1.75
@@ -77,6 +91,11 @@ class BodyShape:
     hair_volume: float = 0.3
     hair_length_m: float = 0.03
     foot_length: float = 1.0
+    shoe: str = "none"
+    shoe_bulk_m: float = 0.008
+    boot_height: float = 0.4
+    trouser_flare: float = 0.0
+    knee_bulk_m: float = 0.0
 
     def __post_init__(self):
         for name, (lo, hi) in SHAPE_RANGES.items():
@@ -87,6 +106,8 @@ class BodyShape:
             raise ValueError(
                 f"BodyShape: field 'lower_garment' is {self.lower_garment!r}; expected one of {LOWER_GARMENTS}"
             )
+        if self.shoe not in SHOES:
+            raise ValueError(f"BodyShape: field 'shoe' is {self.shoe!r}; expected one of {SHOES}")
 
     def to_dict(self) -> dict:
         """The parameters as a plain JSON-able dict (for image metadata)."""
@@ -112,8 +133,20 @@ SHAPE_RANGES: dict[str, tuple[float, float]] = {
     "hair_volume": (0.0, 1.0),
     "hair_length_m": (0.0, 0.40),
     "foot_length": (0.92, 1.08),
+    "shoe_bulk_m": (0.0, 0.02),
+    "boot_height": (0.0, 1.0),
+    "trouser_flare": (0.0, 1.0),
+    "knee_bulk_m": (0.0, 0.03),
 }
 """Allowed [lo, hi] of every numeric :class:`BodyShape` field."""
+
+
+SHOE_PROBABILITIES = (0.3, 0.5, 0.2)
+"""Chance of each entry of :data:`SHOES` (people seen indoors are mostly shod)."""
+TROUSER_FLARE_SHARE = 0.35
+"""Share of shapes whose trousers widen below the knee."""
+KNEE_BULK_SHARE = 0.5
+"""Share of shapes with loose fabric gathered around the knee."""
 
 
 def _clipped_normal(rng, mean, sd, name):
@@ -161,7 +194,7 @@ def sample_shape(rng: np.random.Generator) -> BodyShape:
     hair_volume = 0.0 if bald else float(rng.uniform(0.05, 0.6) if male else rng.uniform(0.3, 1.0))
     hair_length = 0.0 if bald else float(rng.uniform(0.0, 0.08) if male or rng.random() < 0.2
                                           else rng.uniform(0.05, 0.40))
-    return BodyShape(
+    shape = BodyShape(
         stature_m=stature,
         sex=sex,
         bmi=bmi,
@@ -182,3 +215,12 @@ def sample_shape(rng: np.random.Generator) -> BodyShape:
         hair_length_m=hair_length,
         foot_length=_clipped_normal(rng, 1.0, 0.03, "foot_length"),
     )
+    # footwear and the trouser shape around the knee (drawn last: earlier draws keep their values);
+    # the measured weak parts of the shipped forest are knees and feet (FOREST.md)
+    shoe = str(rng.choice(SHOES, p=SHOE_PROBABILITIES))
+    shoe_bulk = float(rng.uniform(0.004, 0.016))
+    boot_height = float(rng.uniform(0.2, 0.75))
+    trouser_flare = float(rng.uniform(0.0, 1.0)) if rng.random() < TROUSER_FLARE_SHARE else 0.0
+    knee_bulk = float(rng.uniform(0.0, 0.025)) if rng.random() < KNEE_BULK_SHARE else 0.0
+    return replace(shape, shoe=shoe, shoe_bulk_m=shoe_bulk, boot_height=boot_height, trouser_flare=trouser_flare,
+                   knee_bulk_m=knee_bulk)

@@ -105,7 +105,8 @@ def test_part_extents_follow_the_label_table(bodies):
         d = np.linalg.norm(cent[parts == PART_IDS[f"elbow_{side}"]] - skel.position(f"elbow_{t}"), axis=1)
         assert d.max() < 0.10
         d = np.linalg.norm(cent[parts == PART_IDS[f"knee_{side}"]] - skel.position(f"knee_{t}"), axis=1)
-        assert d.max() < 0.12
+        # fabric gathered around the knee (knee_bulk_m) lies that much further out
+        assert d.max() < 0.12 + model.shape.knee_bulk_m
         d = np.linalg.norm(cent[parts == PART_IDS[f"shoulder_{side}"]] - skel.position(f"shoulder_{t}"), axis=1)
         assert d.max() < 0.12
         # hand beyond the wrist, foot below / in front of the ankle

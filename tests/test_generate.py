@@ -53,9 +53,9 @@ def shard_bytes(folder: Path) -> dict[str, bytes]:
 
 @pytest.fixture(scope="module")
 def clean_set(tmp_path_factory):
-    """24 noise-free images at 160x120 (6 bodies)."""
+    """24 noise-free images at 160x120 (6 bodies), sampler poses only (mocap poses: tests/test_mocap_poses.py)."""
     out = tmp_path_factory.mktemp("clean")
-    cfg = tiny_config(**{"noise.model": "none", "output.shard_size": 12})
+    cfg = tiny_config(**{"noise.model": "none", "output.shard_size": 12, "poses.pose_set_fraction": 0.0})
     generate.main(cfg, out, images=24, seed=11, workers=1)
     return out
 
@@ -76,7 +76,7 @@ def test_dataset_layout_and_manifest(clean_set):
     assert [e["name"] for e in manifest["shards"]] == ["shard-00000.npz", "shard-00001.npz"]
     assert manifest["label_table"][1] == "head" and len(manifest["label_table"]) == 25
     assert manifest["config"]["noise"]["model"] == "none"
-    assert cfglib.load(generate.SynthConfig, clean_set / "config.toml") == tiny_config(**{"noise.model": "none", "output.shard_size": 12})
+    assert cfglib.load(generate.SynthConfig, clean_set / "config.toml") == tiny_config(**{"noise.model": "none", "output.shard_size": 12, "poses.pose_set_fraction": 0.0})
     ds = Dataset(clean_set)
     assert ds.n_images == 24
     for _, arrays in ds.iter_shards():
@@ -303,7 +303,7 @@ def test_bvh_poses_and_bad_bvh(tmp_path, capsys):
 
 def test_pose_kinds_from_config(tmp_path):
     out = tmp_path / "crouch"
-    generate.main(tiny_config(**{"poses.kinds": ["crouch"]}), out, images=2, seed=1)
+    generate.main(tiny_config(**{"poses.kinds": ["crouch"], "poses.pose_set_fraction": 0.0}), out, images=2, seed=1)
     (_, arrays), = Dataset(out).iter_shards()
     assert [json.loads(str(m))["pose_kind"] for m in arrays["meta_json"]] == ["crouch", "crouch"]
 
