@@ -280,6 +280,9 @@ def fit_rotations(P: dict[str, np.ndarray], rest: sk.Skeleton | None = None, cal
     W = {}
     # pelvis up along the whole trunk (pelvis to neck base): where the first spine joint sits
     # relative to the hips differs between rigs and would tilt every pose by a rig constant
+    # the pelvis' z is taken along the trunk axis; our rest trunk axis leans back by ~2 deg (neck base
+    # 1.8 cm behind the pelvis), so a fitted pelvis is pitched by that much more than the file's and the
+    # hips (1 mm at the knee) and spine make up for it - the pose sets were derived this way
     W["pelvis"] = _frame(P["hip_l"] - P["hip_r"], P["neck_base"] - P["pelvis"])
     chest = _frame(P["shoulder_l"] - P["shoulder_r"], P["neck_base"] - P["spine_high"])
     T = np.swapaxes(W["pelvis"], -1, -2) @ chest
