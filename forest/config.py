@@ -80,7 +80,7 @@ class DataConfig:
     heldout_images: int = option(600, "held-out images make-model generates (other bodies and poses)", lo=1)
     heldout_seed: int = option(HELDOUT_SEED_MIN, "root seed of the held-out images (disjoint from train_seed; synth "
                                f"accepts 0..{TRAINING_SEED_LIMIT - 1})", lo=0)
-    leftout_images: int = option(600, "left-out images make-model generates: the body family and motions kept out of "
+    leftout_images: int = option(500, "left-out images make-model generates: the body family and motions kept out of "
                                  "training (0 = none)", lo=0)
     leftout_seed: int = option(HELDOUT_SEED_MIN + 100_000, "root seed of the left-out images (disjoint from the "
                                "other two)", lo=0)
