@@ -68,7 +68,7 @@ class EvalConfig:
 @dataclass
 class DataConfig:
     synth_config: str = option("configs/synth/default.toml", "synth config for make-model (relative to the working directory)")
-    train_images: int = option(7500, "training images make-model generates", lo=1)
+    train_images: int = option(9500, "training images make-model generates", lo=1)
     train_seed: int = option(1000, "root seed of the training images", lo=0)
     train_frontal_fraction: float = option(
         0.85,
