@@ -29,7 +29,7 @@ from pathlib import Path
 
 from depthskel import config as dsconfig
 from depthskel.errors import ConfigError
-from depthskel.io import atomic_write_json, check_writable_dir
+from depthskel.io import atomic_write_json, atomic_write_text, check_writable_dir
 from depthskel.progress import summary
 from depthskel.provenance import peak_memory_mb
 from forest import evaluate, train
@@ -65,6 +65,35 @@ def eval_summary(result: dict, folder: Path, seed: int, report_name: str) -> dic
         "frontal_legs": {p: frontal_parts.get(p) for p in CALLED_OUT_PARTS},
         "report": report_name,
     }
+
+
+def generalization_markdown(held: dict, left: dict, family: dict) -> str:
+    """Markdown section comparing the ordinary held-out set with the left-out one (frontal accuracy,
+    leg parts frontal), appended to ``OUT.report.md``.
+
+    Parameters
+    ----------
+    held, left : dict
+        :func:`forest.evaluate.evaluate` results of the two sets.
+    family : dict
+        What the left-out set leaves out (garments, min_stature_m, pose_set).
+    """
+    fmt = evaluate._fmt
+    rows = [("pixel accuracy, all views", held["overall"]["pixel_accuracy"], left["overall"]["pixel_accuracy"]),
+            ("frontal (abs yaw < 30 deg) pixel accuracy", held["by_yaw"][0]["pixel_accuracy"],
+             left["by_yaw"][0]["pixel_accuracy"]),
+            ("frontal mean class accuracy", held["by_yaw"][0]["mean_class_accuracy"],
+             left["by_yaw"][0]["mean_class_accuracy"])]
+    rows += [(f"frontal {p}", held["by_yaw"][0]["per_part"].get(p), left["by_yaw"][0]["per_part"].get(p))
+             for p in CALLED_OUT_PARTS]
+    lines = ["", "## Generalization: the left-out set", "",
+             f"Left out of training entirely: bodies wearing {', '.join(family['garments']) or 'nothing listed'} "
+             f"or at least {family['min_stature_m']} m tall, posed with the motions of "
+             f"`{family['pose_set'] or 'synth own pose sources'}`; {left['images']} images "
+             f"({left['overall']['pixels']:,} pixels), report `{family.get('report', '')}`.", "",
+             "| figure | ordinary held-out | left-out |", "|---|---|---|"]
+    lines += [f"| {name} | {fmt(a)} | {fmt(b)} |" for name, a, b in rows]
+    return "\n".join(lines) + "\n"
 
 
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
@@ -138,6 +167,9 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
         report["leftout_eval"]["family"] = {"garments": synth_cfg.shapes.leftout_garments,
                                             "min_stature_m": synth_cfg.shapes.leftout_min_stature_m,
                                             "pose_set": dc.leftout_pose_set}
+        md = out.parent / f"{prefix}report.md"
+        family = dict(report["leftout_eval"]["family"], report=f"{prefix}leftout.report.md")
+        atomic_write_text(md, md.read_text() + generalization_markdown(result, left, family))
     times["evaluate"] = round(time.perf_counter() - start, 1)
     times["total"] = round(time.perf_counter() - t0, 1)
     report["make_model_time_s"] = times

@@ -221,3 +221,19 @@ def test_shoes_boots_and_trousers_change_the_legs():
     assert np.all(boot.face_parts[at] == PART_IDS["shin_left"])
     assert leg_width(boot) > leg_width(bare) + 0.008
     assert leg_width(wide) > leg_width(straight) + 0.02
+
+
+def test_generalization_section_lists_both_sets():
+    from forest import make_model
+
+    def result(frontal, knee):
+        parts = {p: 0.5 for p in make_model.CALLED_OUT_PARTS}
+        parts["knee_left"] = knee
+        yaw = [{"pixel_accuracy": frontal, "mean_class_accuracy": frontal - 0.1, "per_part": parts}]
+        return {"overall": {"pixel_accuracy": 0.6, "pixels": 1234}, "by_yaw": yaw, "images": 3}
+
+    md = make_model.generalization_markdown(result(0.75, 0.40), result(0.61, 0.22),
+                                            {"garments": ["dress"], "min_stature_m": 1.85, "pose_set": "s.npz"})
+    assert "| frontal (abs yaw < 30 deg) pixel accuracy | 0.750 | 0.610 |" in md
+    assert "| frontal knee_left | 0.400 | 0.220 |" in md
+    assert "dress" in md and "1.85 m" in md and "s.npz" in md
