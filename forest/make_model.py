@@ -86,11 +86,11 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
              left["by_yaw"][0]["mean_class_accuracy"])]
     rows += [(f"frontal {p}", held["by_yaw"][0]["per_part"].get(p), left["by_yaw"][0]["per_part"].get(p))
              for p in CALLED_OUT_PARTS]
-    lines = ["", "## Generalization: the left-out set", "",
-             f"Left out of training entirely: bodies wearing {', '.join(family['garments']) or 'nothing listed'} "
+    intro = (f"Left out of training entirely: bodies wearing {', '.join(family['garments']) or 'nothing listed'} "
              f"or at least {family['min_stature_m']} m tall, posed with the motions of "
              f"`{family['pose_set'] or 'synth own pose sources'}`; {left['images']} images "
-             f"({left['overall']['pixels']:,} pixels), report `{family.get('report', '')}`.", "",
+             f"({left['overall']['pixels']:,} pixels), report `{family.get('report', '')}`.")
+    lines = ["", "## Generalization: the left-out set", "", intro, "",
              "| figure | ordinary held-out | left-out |", "|---|---|---|"]
     lines += [f"| {name} | {fmt(a)} | {fmt(b)} |" for name, a, b in rows]
     return "\n".join(lines) + "\n"

@@ -32,7 +32,7 @@ from depthskel.io import atomic_write_bytes
 from depthskel.progress import bar, summary
 from synth import posefit
 from synth import skeleton as sk
-from synth.pose import Pose, matrix_from_quaternion, quaternion_from_matrix
+from synth.pose import Pose, quaternion_from_matrix
 
 CMU_SOURCE = (
     "CMU Graphics Lab Motion Capture Database, http://mocap.cs.cmu.edu/ (created with funding from NSF "
@@ -243,7 +243,7 @@ def derive(files: list[Path], out: Path, step: int, mirror: bool = True, max_pos
                         mirrored=mirrored, source=np.array(CMU_SOURCE))
     atomic_write_bytes(out, buf.getvalue())
     load_pose_set.cache_clear()
-    counts = {"files": len(files), "frames_read": read, "dropped_beyond_limits": dropped, "poses": int(len(R)),
+    counts = {"files": len(files), "frames_read": read, "dropped_beyond_limits": dropped, "poses": len(R),
               "bytes": len(buf.getvalue())}
     summary(f"synth derive-poses: {out}: {counts['poses']} poses from {len(files)} files "
             f"({read} frames read, {dropped} beyond the joint limits dropped), {counts['bytes'] / 1e6:.2f} MB")
@@ -269,5 +269,4 @@ def select_files(folder: str | Path, exclude_subjects=(), only_subjects=()) -> l
     return files
 
 
-__all__ = ["select_files", "CMU_SOURCE", "PoseSet", "derive", "load_pose_set", "poses_from_bvh", "subject_of",
-           "matrix_from_quaternion"]
+__all__ = ["CMU_SOURCE", "PoseSet", "derive", "load_pose_set", "poses_from_bvh", "select_files", "subject_of"]

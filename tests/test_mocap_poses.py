@@ -81,7 +81,7 @@ def test_fit_reproduces_the_limbs_of_a_known_pose(rest):
 def test_position_fit_agrees_with_the_rotation_retarget(name, rest):
     """On files with a clean T-pose rest both retargets put the legs and arms in the same place."""
     text = (DATA / name).read_text()
-    names, parents, pos, fps = posefit.bvh_joint_positions(text, name)
+    names, parents, pos, _ = posefit.bvh_joint_positions(text, name)
     R_fit, heading = posefit.fit_rotations(posefit.map_positions(names, parents, pos, name), rest)
     ref = load_bvh(DATA / name)
     for f in range(ref.n_frames):
@@ -237,3 +237,16 @@ def test_generalization_section_lists_both_sets():
     assert "| frontal (abs yaw < 30 deg) pixel accuracy | 0.750 | 0.610 |" in md
     assert "| frontal knee_left | 0.400 | 0.220 |" in md
     assert "dress" in md and "1.85 m" in md and "s.npz" in md
+
+
+def test_derive_poses_command(tmp_path, capsys):
+    from synth import cli
+
+    out = tmp_path / "set.npz"
+    assert cli.main(["derive-poses", str(DATA), "--out", str(out), "--step", "1", "--exclude-subject", "131"]) == 0
+    ps = poseset.load_pose_set(str(out))
+    # tests/data: two 4-frame clips, all inside the limits, each frame also mirrored
+    assert len(ps) == 16 and ps.mirrored.sum() == 8 and set(ps.clips) == {"cmu_style.bvh", "mixamo_style.bvh"}
+    assert "derive-poses" in capsys.readouterr().out
+    assert cli.main(["derive-poses", str(DATA), "--out", str(tmp_path / "none.npz"), "--only-subject", "131"]) == 2
+    assert "no BVH files left" in capsys.readouterr().err and not (tmp_path / "none.npz").exists()
