@@ -40,7 +40,7 @@ def _votes(args) -> None:
     from forest import votes
 
     votes.main(args.model, args.data, args.out, pixels_per_image=args.pixels_per_image, seed=args.seed,
-               progress=not args.quiet)
+               progress=not args.quiet, max_images=args.max_images)
 
 
 def _info(args) -> None:
@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="model path to write (may be --model)")
     p.add_argument("--pixels-per-image", type=int, default=1000, help="training pixels drawn per image")
     p.add_argument("--seed", type=int, default=0, help="seed of the pixel draw")
+    p.add_argument("--max-images", type=int, default=0, help="use at most this many images (0: all)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_votes)
 

@@ -194,7 +194,7 @@ def strip_votes(model: onnx.ModelProto) -> onnx.ModelProto:
 
 
 def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_image: int, seed: int,
-                    progress: bool = True) -> tuple[np.ndarray, np.ndarray, int]:
+                    progress: bool = True, max_images: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
     """Push sampled training pixels through the forest: their leaves and their joint offsets.
 
     Returns
@@ -210,10 +210,15 @@ def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_
     rng = np.random.default_rng(seed)
     leaves, offsets, images = [], [], 0
     total = sum(d.n_images for d in datasets)
+    total = min(total, max_images) if max_images else total
     with bar(total, "votes: training pixels", unit="img", disable=not progress) as pbar:
         for ds in datasets:
             for _, arrays in ds.iter_shards():
+                if images >= total:
+                    break
                 for i in range(len(arrays["depth"])):
+                    if images >= total:
+                        break
                     pbar.update(1)
                     units, labels = arrays["depth"][i], arrays["labels"][i]
                     # every part alike (balance 1): leaves of small parts need samples too
@@ -236,7 +241,7 @@ def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_
 
 
 def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels_per_image: int = 1000,
-         seed: int = 0, progress: bool = True) -> dict:
+         seed: int = 0, progress: bool = True, max_images: int = 0) -> dict:
     """Compute the vote tables of a forest model from training datasets and write the model with them."""
     start = time.perf_counter()
     model_path, out = Path(model_path), Path(out)
@@ -247,11 +252,11 @@ def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels
     n_leaves = int(props.get("n_leaves", 0)) or int(numpy_helper.to_array(
         next(i for i in model.graph.initializer if i.name == "leaf_values")).shape[0])
     datasets = [Dataset(Path(d)) for d in data]
-    leaves, offsets, images = collect_offsets(model, datasets, pixels_per_image, seed, progress)
+    leaves, offsets, images = collect_offsets(model, datasets, pixels_per_image, seed, progress, max_images)
     vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
     info = {
         "per_leaf": VOTES_PER_LEAF, "radius_m": VOTE_RADIUS, "mode_radius_m": MODE_RADIUS,
-        "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image,
+        "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image, "seed": seed,
         "datasets": [str(d) for d in data], "leaves_with_votes": float((vj[:, 0] >= 0).mean()),
     }
     voted = add_votes(model, vo, vw, vj, info)

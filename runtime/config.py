@@ -318,8 +318,10 @@ class JointsConfig:
     height_prior: bool = option(True, "choose leg-part blobs near their expected height above the floor "
                                 "(runtime.joints.PART_HEIGHT_FRACTION)")
     vote_joints: list[str] = option(
-        [], "joints taken from the forest's offset votes (runtime.votes) when the model has them, the others "
-        "from the part blobs; names of depthskel.joints, or 'all'", choices=("all",) + JOINT_NAMES,
+        ["head", "hip_left", "hip_right", "knee_left", "knee_right"],
+        "joints taken from the forest's offset votes (runtime.votes) when the model has them, the others from the "
+        "part blobs; names of depthskel.joints, or 'all' (the default: the joints the votes placed better on five "
+        "suite recordings, RUNTIME.md)", choices=("all",) + JOINT_NAMES,
     )
     vote_bandwidth: float = option(0.06, "metres: mean-shift kernel of the joint votes", lo=0.01, hi=0.5)
     min_vote_share: float = option(0.05, "a voted joint whose mode holds less than this share of its votes' weight "

@@ -67,7 +67,10 @@ def recording(tmp_path_factory):
 @pytest.fixture(scope="module")
 def offline(recording, tmp_path_factory):
     """``runtime track`` of the recording (its main, with the stand-in classifier)."""
-    cfg = load(RuntimeConfig, None, {"recording": str(recording), "out": str(tmp_path_factory.mktemp("offline"))})
+    # Without the background model on either side: offline, its updates leave out the places of the master's
+    # tracks, which a node does not know (docs/NETWORK.md), so the two would differ by design.
+    cfg = load(RuntimeConfig, None, {"recording": str(recording), "out": str(tmp_path_factory.mktemp("offline")),
+                                     "background.enabled": False})
     return {f.frame: f for f in read_skeletons(track.main(cfg, classifier=SilhouetteClassifier())["skeletons"])}
 
 
@@ -78,7 +81,7 @@ class MasterThread:
         self.port = _free_port()
         settings = {"rig": str(rig), "bind": f"tcp://127.0.0.1:{self.port}", "out": str(out),
                     "sync_tolerance": 0.02, "max_wait": 1.0, "node_timeout": 1.5, "idle_timeout": 20.0,
-                    "join_timeout": 30.0, "max_latency": 5.0, "keep_up": False}
+                    "join_timeout": 30.0, "max_latency": 5.0, "keep_up": False, "runtime.background.enabled": False}
         settings.update(overrides)
         self.config = load(MasterConfig, None, settings)
         self.stop, self.bound, self.result, self.error = threading.Event(), threading.Event(), {}, []
@@ -278,7 +281,8 @@ def test_master_counts_and_drops_malformed_messages_and_goes_on(recording, tmp_p
     assert s.poll(10_000)
     welcome = wire.decode(s.recv_multipart())[0]
     assert welcome["type"] == "welcome" and welcome["camera"]["name"] == "cam0"
-    assert load(RuntimeConfig, None, None) == __import__("depthskel.config", fromlist=["from_dict"]).from_dict(
+    # the welcome carries the master's pipeline settings (here the test's: no background model)
+    assert m.config.runtime == __import__("depthskel.config", fromlist=["from_dict"]).from_dict(
         RuntimeConfig, welcome["config"])
     m.stop.set()
     res = m.join(timeout=30)
@@ -286,7 +290,7 @@ def test_master_counts_and_drops_malformed_messages_and_goes_on(recording, tmp_p
     ctx.term()
     assert res["malformed"] == 3 and res["unknown"] == 1, res
     assert res["reason"] == "stopped (signal)"
-    assert read_skeletons(res["skeletons"]) == []
+    assert read_skeletons(res["skeletons"], allow_empty=True) == []
 
 
 def test_realsense_node_with_a_skewed_clock_is_tracked_and_reported(tmp_path):
@@ -332,7 +336,7 @@ def test_realsense_node_with_a_skewed_clock_is_tracked_and_reported(tmp_path):
 def test_master_stops_after_idle_timeout(recording, tmp_path):
     m = MasterThread(recording, tmp_path / "out", idle_timeout=1.0)
     res = m.join(timeout=30)
-    assert res["reason"] == "idle timeout" and read_skeletons(res["skeletons"]) == []
+    assert res["reason"] == "idle timeout" and read_skeletons(res["skeletons"], allow_empty=True) == []
     assert json.loads(res["summary"].read_text())["reason"] == "idle timeout"
 
 
@@ -348,7 +352,7 @@ def test_master_command_stops_cleanly_on_sigterm(recording, tmp_path):
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=30)
     assert p.returncode == 0, err
-    assert read_skeletons(out / master.SKELETONS) == []
+    assert read_skeletons(out / master.SKELETONS, allow_empty=True) == []
     assert json.loads((out / master.SUMMARY).read_text())["reason"] == "stopped (signal)"
     assert not (out / (master.SKELETONS + ".tmp")).exists()
     r = subprocess.run(base + ["--bind", "tcp://127.0.0.1", "--out", str(out)], env=env, cwd=ROOT,

@@ -16,7 +16,6 @@ import cv2
 import numpy as np
 import pytest
 
-from depthskel import rig as rigmod
 from depthskel import validate
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, Interrupted
@@ -487,9 +486,10 @@ def test_rerun_without_video_removes_the_old_video(people, tmp_path):
     assert second["video"] is None and not (out / "video.mp4").exists()
     assert len(read_skeletons(out / "skeletons.jsonl")) == 3
     assert load(RuntimeConfig, out / "config.toml").video is False
-    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "config.toml", "notes.txt", "skeletons.jsonl"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "background.npz", "config.toml", "notes.txt",
+                                                       "skeletons.jsonl"]
     assert json.loads((out / MANIFEST).read_text()) == {"command": "runtime track",
-                                                        "files": ["config.toml", "skeletons.jsonl"]}
+                                                        "files": ["background.npz", "config.toml", "skeletons.jsonl"]}
 
 
 def test_pred_report_replaces_an_earlier_method_report_whole(recording, tmp_path):
@@ -512,7 +512,7 @@ def test_folder_of_another_command_is_refused(people, tmp_path, capsys):
     shutil.copy(people / "gt.jsonl", pred)
     code, err = _cli(["eval", "--pred", str(pred), str(people), "--out", str(out)], capsys)
     assert code == 2 and "holds the outputs of 'runtime track'" in err
-    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "config.toml", "skeletons.jsonl"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "background.npz", "config.toml", "skeletons.jsonl"]
 
 
 def test_output_folder_cannot_be_the_recording(recording, tmp_path, capsys):
@@ -541,15 +541,21 @@ def test_killed_run_leaves_earlier_outputs_and_the_next_run_clears_its_staging(p
 
 
 def _signal_at(monkeypatch, frame: int, signum: int):
-    """Send ``signum`` to this process while frame ``frame`` is being read (the run finishes that frame)."""
-    original = rigmod.Recording.frame
+    """Send ``signum`` to this process while frame ``frame`` is being processed (the run finishes that frame).
 
-    def frame_then_signal(self, index, cameras=None):
-        if index == frame:
+    The frames are read ahead by the reader pool (runtime/reader.py), so the signal is tied to the tracker's
+    processing of the frame, not to its reading.
+    """
+    from runtime.tracker import Tracker
+
+    original = Tracker.process
+
+    def signal_then_process(self, depth_by_camera, frame_index, time):
+        if frame_index == frame:
             os.kill(os.getpid(), signum)
-        return original(self, index, cameras)
+        return original(self, depth_by_camera, frame_index, time)
 
-    monkeypatch.setattr(rigmod.Recording, "frame", frame_then_signal)
+    monkeypatch.setattr(Tracker, "process", signal_then_process)
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -575,7 +581,8 @@ def test_sigint_through_the_cli_exits_130_without_traceback(people, tmp_path, mo
     code, err = _cli(["track", str(people), "--out", str(tmp_path / "out")], capsys)
     assert code == 130
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    assert err.startswith("runtime: interrupted: SIGINT: stopped after frame 1:")
+    # the progress bar writes its lines to stderr too (not a terminal here): the message is a line of its own
+    assert any(line.startswith("runtime: interrupted: SIGINT: stopped after frame 1:") for line in err.splitlines())
     assert len(read_skeletons(tmp_path / "out" / "skeletons.jsonl")) == 2
 
 
