@@ -72,6 +72,7 @@ bench: setup
 	$(PY) benchmarks/bench_body.py
 	$(PY) benchmarks/bench_forest.py
 	$(PY) benchmarks/bench_runtime.py
+	$(PY) benchmarks/bench_virtual.py
 
 clean-venv:
 	rm -rf $(VENV)
