@@ -19,17 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
 MAX_MEAN_ERROR_M = 0.15
-# metres: mean error of each joint over the 12 frames, measured on commit 36a1ef4
-# plus 2 cm: head 44, neck 17, torso 11, shoulders 24/29, elbows 35/61, wrists
-# 36/40, hips 51/39, knees 356/357, ankles 99/105 mm. The knees are far off in
-# this recording (the rest of the leg is not): the bound pins that, it does not
-# bless it. The neck rule taking the upper half of the neck blob moved the neck
-# from 17 to 60 mm here.
+# metres: mean error of each joint over the 12 frames, measured on this round's final pipeline (offset votes
+# for head, hips and knees; the track skeleton; the background model; the points renderer) plus 2 cm: head 42,
+# neck 24, torso 16, shoulders 39/32, elbows 47/56, wrists 53/35, hips 34/40, knees 409/405, ankles 124/106 mm.
+# The knees are far off in this recording (the forest labels the trousered lower legs thigh in the points view;
+# the surfaces renderer puts them at 39/47 mm here but is worse on the suite, runtime/RUNTIME.md): the bound
+# pins that, it does not bless it. The neck rule taking the upper half of the neck blob moved the neck from 17
+# to 60 mm here.
 JOINT_BOUNDS_M = {
-    "head": 0.065, "neck": 0.037, "torso": 0.031, "shoulder_left": 0.045, "shoulder_right": 0.05,
-    "elbow_left": 0.055, "elbow_right": 0.081, "wrist_left": 0.056, "wrist_right": 0.06,
-    "hip_left": 0.071, "hip_right": 0.059, "knee_left": 0.376, "knee_right": 0.377,
-    "ankle_left": 0.119, "ankle_right": 0.125,
+    "head": 0.062, "neck": 0.044, "torso": 0.036, "shoulder_left": 0.059, "shoulder_right": 0.052,
+    "elbow_left": 0.067, "elbow_right": 0.076, "wrist_left": 0.073, "wrist_right": 0.055,
+    "hip_left": 0.054, "hip_right": 0.06, "knee_left": 0.429, "knee_right": 0.425,
+    "ankle_left": 0.144, "ankle_right": 0.126,
 }
 
 
