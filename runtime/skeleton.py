@@ -208,7 +208,7 @@ class TrackSkeleton:
             if len(self._torsos) >= self.min_samples:
                 self.torso_length = float(np.median(self._torsos))
 
-    def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float):
+    def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -216,14 +216,20 @@ class TrackSkeleton:
         joints : (15, 3) float, metres, world; conf : (15,) float
         predicted : (15, 3) float, metres, the track's prediction for this frame (NaN where none)
         dt : float, seconds
+        swaps : bool
+            Let :func:`swap_limbs` exchange left and right (the tracker allows it for people seen by several
+            cameras only: on the one-camera suite recording, whose camera sees the person's back, swapping
+            against the prediction made the skeleton 61 mm worse, 284 -> 345 mm; on five multi-camera
+            recordings it changed nothing measurable)
 
         Returns
         -------
         (joints, conf) fitted, or None (emit the prediction instead)
         """
         check_shape("joints", joints, (N_JOINTS, 3))
-        joints, conf, swaps = swap_limbs(joints, conf, predicted)
-        self.swaps += swaps
+        if swaps:
+            joints, conf, n = swap_limbs(joints, conf, predicted)
+            self.swaps += n
         if not plausible(joints, self.torso_length):
             self.refused += 1
             return None

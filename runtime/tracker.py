@@ -554,11 +554,11 @@ class Tracker:
             with self.times("joints"):
                 joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
                                                       votes)
-            persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing))
+            persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons
 
-    def _emit(self, track, joints, conf, dt, view, pixels, labels, facing) -> list[Person]:
+    def _emit(self, track, joints, conf, dt, view, pixels, labels, facing, n_cameras: int = 1) -> list[Person]:
         with self.times("track"):
             if self.config.track.skeleton:
                 if track.skeleton is None:
@@ -566,7 +566,7 @@ class Tracker:
                 predicted = track.joints.predict(dt)
                 if predicted.shape != joints.shape:
                     predicted = np.full(joints.shape, np.nan)
-                fitted = track.skeleton.step(joints, conf, predicted, dt)
+                fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1)
                 if fitted is None:  # implausible: the filters coast on their prediction
                     joints, conf = np.full(joints.shape, np.nan), np.zeros(len(conf))
                 else:
