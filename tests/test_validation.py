@@ -560,6 +560,7 @@ def _signal_at(monkeypatch, frame: int, signum: int):
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_finishes_the_frame_and_closes_complete_files(people, tmp_path, monkeypatch, signum, code):
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when the suite runs in a background job
     _signal_at(monkeypatch, 2, signum)
     out = tmp_path / "out"
     with pytest.raises(Interrupted) as info:
@@ -572,7 +573,7 @@ def test_signal_finishes_the_frame_and_closes_complete_files(people, tmp_path, m
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
     cap.release()
     assert not [p for p in out.rglob("*") if ".tmp" in p.name or "partial" in p.name]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert signal.getsignal(signal.SIGINT) is before  # handlers restored
 
 
 def test_sigint_through_the_cli_exits_130_without_traceback(people, tmp_path, monkeypatch, capsys):

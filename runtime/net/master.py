@@ -481,21 +481,23 @@ def main(config: MasterConfig, classifier: PartClassifierLike | None = None, sto
             _bind(publisher, config.publish, "publish")
         if bound is not None:
             bound.set()
-        writer = SkeletonWriter(out / SKELETONS)
-        receiver = Receiver(ctx, router)
-        master = Master(config, tracker, writer, receiver.send, publisher)
-        try:
-            with stop_on_signals(stop), bar(None, "master", unit="frame") as progress:
-                reason = _loop(master, receiver, stop, progress)
-                for frame_set in master.sync.flush():
-                    master.emit(frame_set, _time.time())
-        finally:
-            receiver.close()
-            writer.close()  # on every way out: the frames so far are a valid skeletons/1 file
-            atomic_write_text(out / SYNC, "".join(_jsonl(s) for s in master.sync_log))
-            report = master.report(reason)
-            atomic_write_json(out / SUMMARY, report)
-            save(config, out / CONFIG)
+        # the handlers first: a signal that comes once the output file exists must close it, not kill the process
+        with stop_on_signals(stop):
+            writer = SkeletonWriter(out / SKELETONS)
+            receiver = Receiver(ctx, router)
+            master = Master(config, tracker, writer, receiver.send, publisher)
+            try:
+                with bar(None, "master", unit="frame") as progress:
+                    reason = _loop(master, receiver, stop, progress)
+                    for frame_set in master.sync.flush():
+                        master.emit(frame_set, _time.time())
+            finally:
+                receiver.close()
+                writer.close()  # on every way out: the frames so far are a valid skeletons/1 file
+                atomic_write_text(out / SYNC, "".join(_jsonl(s) for s in master.sync_log))
+                report = master.report(reason)
+                atomic_write_json(out / SUMMARY, report)
+                save(config, out / CONFIG)
     finally:
         router.close()
         if publisher is not None:
