@@ -474,9 +474,10 @@ class Tracker:
         joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
         jcfg = self.config.joints
         if votes is not None and jcfg.vote_joints:
-            voted, vconf = joints_from_votes(world, votes.offsets, votes.weights, votes.joints,
-                                             view.world_from_virtual, jcfg.vote_bandwidth)
             names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
+            voted, vconf = joints_from_votes(world, votes.offsets, votes.weights, votes.joints,
+                                             view.world_from_virtual, jcfg.vote_bandwidth,
+                                             [JOINT_IDS[n] for n in names])
             for name in names:
                 k = JOINT_IDS[name]
                 if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:

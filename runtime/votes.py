@@ -87,9 +87,10 @@ def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) 
     if len(positions) > MAX_VOTES:
         keep = np.argpartition(-weight, MAX_VOTES)[:MAX_VOTES]
         positions, weight = positions[keep], weight[keep]
-    cells = np.floor(positions / SEED_CELL).astype(np.int64)
-    _, inverse = np.unique(cells, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    # one int64 key per 10 cm cell (21 bits an axis: +-100 km), so the cells are a 1-D unique, not a row unique
+    cells = np.floor(positions / SEED_CELL).astype(np.int64) + (1 << 20)
+    keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+    _, inverse = np.unique(keys, return_inverse=True)
     mass = np.bincount(inverse, weights=weight)
     top = np.argsort(-mass)[:SEEDS]
     seeds = np.stack([np.bincount(inverse, weights=weight * positions[:, a])[top] / mass[top] for a in range(3)],
@@ -106,19 +107,25 @@ def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) 
 
 
 def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
-                      world_from_view: np.ndarray, bandwidth: float) -> tuple[np.ndarray, np.ndarray]:
+                      world_from_view: np.ndarray, bandwidth: float,
+                      wanted: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The 15 joints as the strongest modes of the pixels' votes.
 
     Parameters
     ----------
     points, offsets, weights, joints, world_from_view : as :func:`joint_votes`
     bandwidth : float, metres
+    wanted : list of int, optional
+        Joint indices to find (default all); the others stay NaN (the mean shift is the cost).
 
     Returns
     -------
     positions : (15, 3) float64, metres, world; NaN for a joint without votes
     confidence : (15,) float64 in [0, 1]: the mode's share of the joint's vote weight
     """
+    if wanted is not None:
+        keep = np.isin(joints, np.asarray(wanted))
+        joints = np.where(keep, joints, -1)
     pos, w, j = joint_votes(points, offsets, weights, joints, world_from_view)
     out = np.full((N_JOINTS, 3), np.nan)
     conf = np.zeros(N_JOINTS)
