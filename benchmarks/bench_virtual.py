@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel.camera import depth_noise_sigma, world_from_camera_look_at
+from depthskel.camera import world_from_camera_look_at
 from depthskel.config import load
 from depthskel.provenance import machine_line
 from runtime.cloud import camera_cloud
 from runtime.config import RuntimeConfig
 from runtime.detect import detect_people
 from runtime.fuse import fuse
-from runtime.virtual import SurfacePatch, grid_triangles, render_surfaces, render_virtual
+from runtime.virtual import SurfacePatch, camera_patch, render_surfaces, render_virtual
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.mannequin import Mannequin, Scene, render, ring_rig
@@ -44,17 +44,11 @@ def person_views(n_cameras: int, cfg: RuntimeConfig):
 
 
 def patches_of(person, rig, cfg: RuntimeConfig) -> list[SurfacePatch]:
-    """The tracker's meshing (runtime.tracker.Tracker._surface_patches) without the floor-spill step."""
-    v, bg, stride = cfg.virtual, cfg.background, cfg.cloud.pixel_stride
-    out = []
-    for det in person.detections:
-        z = det.points_cam[:, 2]
-        fx = rig.camera(det.camera).intrinsics.fx
-        step = v.mesh_max_step_m + v.mesh_max_slope * stride * z / fx + v.mesh_noise_sigmas * np.sqrt(2.0) * (
-            depth_noise_sigma(z, bg.sigma_a, bg.sigma_b, bg.sigma_z0))
-        out.append(SurfacePatch(det.camera, det.points_world, grid_triangles(det.pixels, z, stride, step),
-                                stride * z / fx))
-    return out
+    """The tracker's meshing (runtime.virtual.camera_patch) without its floor-spill step."""
+    bg = cfg.background
+    return [camera_patch(d.camera, d.points_cam, d.pixels, d.points_world, rig.camera(d.camera).intrinsics.fx,
+                         cfg.cloud.pixel_stride, cfg.virtual, (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
+            for d in person.detections]
 
 
 def median_ms(fn, repeats: int, warmup: int = 3) -> float:

@@ -21,7 +21,7 @@ from time import perf_counter, thread_time
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from depthskel.camera import Intrinsics, depth_noise_sigma, points_from_pixels, transform_points
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
@@ -38,7 +38,7 @@ from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints
 from runtime.skeleton import TrackSkeleton
 from runtime.timing import StageTimes
-from runtime.virtual import SurfacePatch, VirtualView, grid_triangles, render_surfaces, render_virtual
+from runtime.virtual import SurfacePatch, VirtualView, camera_patch, render_surfaces, render_virtual
 from runtime.votes import joints_from_votes
 
 log = logging.getLogger(__name__)
@@ -387,21 +387,17 @@ class Tracker:
 
     def _surface_patches(self, person: FusedPerson) -> list[SurfacePatch]:
         """Each camera's person pixels as a mesh in the world (ICP applied, floor spill left out)."""
-        stride, vcfg, noise = self.config.cloud.pixel_stride, self.config.virtual, self.config.background
+        bg = self.config.background
         patches = []
         for det in person.detections:
             world = transform_points(person.corrections.get(det.camera, np.eye(4)), det.points_world)
-            z = det.points_cam[:, 2]
-            # two neighbours' noises differ by sqrt(2) sigma: a step within a few of those is the same surface
-            # and a surface slanted away from the camera steps by its tangent times the grid spacing
-            spacing = stride * z / self.rig.camera(det.camera).intrinsics.fx
-            step = vcfg.mesh_max_step_m + vcfg.mesh_max_slope * spacing + vcfg.mesh_noise_sigmas * np.sqrt(2.0) * (
-                depth_noise_sigma(z, noise.sigma_a, noise.sigma_b, noise.sigma_z0))
-            tris = grid_triangles(det.pixels, z, stride, step)
+            patch = camera_patch(det.camera, det.points_cam, det.pixels, world,
+                                 self.rig.camera(det.camera).intrinsics.fx, self.config.cloud.pixel_stride,
+                                 self.config.virtual, (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
             # the fused cloud's floor-spill rule, on the raw points against the whole person's shins
             keep = drop_floor_spill(world, shins_of=person.cloud)
-            footprint = stride * det.points_cam[:, 2] / self.rig.camera(det.camera).intrinsics.fx
-            patches.append(SurfacePatch(det.camera, world[keep], _reindex(tris, keep), footprint[keep]))
+            patches.append(SurfacePatch(det.camera, world[keep], _reindex(patch.triangles, keep),
+                                        patch.footprint[keep]))
         return patches
 
     def _front_detections(self, person: FusedPerson, facing: np.ndarray) -> list:
@@ -504,12 +500,15 @@ class Tracker:
             self.times.end_frame()
             return persons
         # the background models learn where no tracked person stands: the tracks' positions this frame need dt
-        dt = 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
-        return self.process_detections(self._detections(depth_by_camera, dt), frame_index, time)
+        return self.process_detections(self._detections(depth_by_camera, self._dt(time)), frame_index, time)
+
+    def _dt(self, time: float) -> float:
+        """Seconds from the previous frame to ``time`` (one frame period for the first)."""
+        return 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
 
     def _step_time(self, time: float) -> float:
-        """Seconds since the previous frame (one frame period for the first); starts a new frame."""
-        dt = 1.0 / self.rig.fps if self._last_time is None else float(time - self._last_time)
+        """Seconds since the previous frame (:meth:`_dt`); starts a new frame."""
+        dt = self._dt(time)
         self._last_time = float(time)
         self.last_views = []
         return dt

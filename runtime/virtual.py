@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from depthskel.camera import Intrinsics, project, transform_points
+from depthskel.camera import Intrinsics, depth_noise_sigma, project, transform_points
 from depthskel.errors import check_shape
 from runtime.config import VirtualConfig
 
@@ -271,6 +271,33 @@ class SurfacePatch:
     vertices: np.ndarray
     triangles: np.ndarray
     footprint: np.ndarray
+
+
+def camera_patch(camera: str, points_cam: np.ndarray, pixels: np.ndarray, points_world: np.ndarray, fx: float,
+                 stride: int, config: VirtualConfig, noise: tuple[float, float, float]) -> SurfacePatch:
+    """One camera's person pixels as a :class:`SurfacePatch` (the meshing rule of the surfaces renderer).
+
+    Neighbours join when their depths step by at most ``mesh_max_step_m``, plus ``mesh_max_slope`` grid
+    spacings (a surface slanted away from the camera steps by its tangent times the spacing), plus
+    ``mesh_noise_sigmas`` x sqrt(2) sigma(z) (two neighbours' noises differ by sqrt(2) sigma).
+
+    Parameters
+    ----------
+    camera : str
+    points_cam : (k, 3) float, metres, camera frame
+    pixels : (k, 2) int64, (row, col) on the grid of step ``stride``
+    points_world : (k, 3) float, metres, world frame (the same points)
+    fx : float, pixels, the camera's focal length
+    stride : int, pixels between grid neighbours
+    config : VirtualConfig
+    noise : (a, b, z0) of the sensor's depth noise sigma = a + b (z - z0)^2 (:func:`depthskel.camera.depth_noise_sigma`)
+    """
+    z = points_cam[:, 2]
+    spacing = stride * z / fx
+    step = config.mesh_max_step_m + config.mesh_max_slope * spacing + config.mesh_noise_sigmas * np.sqrt(2.0) * (
+        depth_noise_sigma(z, *noise))
+    return SurfacePatch(camera, np.asarray(points_world, dtype=np.float64), grid_triangles(pixels, z, stride, step),
+                        spacing)
 
 
 def grid_triangles(pixels: np.ndarray, z: np.ndarray, stride: int, max_step) -> np.ndarray:
