@@ -235,6 +235,11 @@ class FrontalizeConfig:
         0.5, "seconds: how often the forest compares both candidate views of a person seen by one camera, as "
         "evidence for or against the carried heading (0: only at the track's birth)", lo=0.0, hi=60.0,
     )
+    mirror_back: bool = option(
+        True, "a person whom every camera sees from behind the shoulder line is viewed from behind, mirrored (a "
+        "back so seen has a front's relief and sides; the frontal view of it shows the surface from inside): "
+        "on the suite 111.7 -> 89.5 mm, one camera from behind 283.7 -> 108.3 mm",
+    )
     forest_margin: float = option(
         0.02, "a recheck votes only when the two views' mean max-probabilities differ by at least this",
         lo=0.0, hi=1.0,

@@ -71,6 +71,11 @@ class Frontal:
     world_from_virtual: np.ndarray
 
     @property
+    def mirrored(self) -> bool:
+        """Whether this is a mirrored back view (``world_from_virtual`` a reflection)."""
+        return bool(np.linalg.det(self.world_from_virtual[:3, :3]) < 0)
+
+    @property
     def yaw_deg(self) -> float:
         """Facing direction as an angle about z, degrees in (-180, 180]."""
         return float(np.degrees(np.arctan2(self.facing[1], self.facing[0])))
@@ -212,11 +217,64 @@ def virtual_pose(centre: np.ndarray, facing: np.ndarray, view: dict) -> np.ndarr
     return world_from_camera_look_at(pos, pos + forward)
 
 
-def frontalize(cloud: np.ndarray, facing: np.ndarray, view: dict) -> Frontal:
-    """The frontal view of a person facing ``facing`` (2,), looking at the cloud's floor centre."""
+MIRROR_X = np.diag([-1.0, 1.0, 1.0, 1.0])
+"""The reflection x -> -x of a camera frame: ``world_from_back @ MIRROR_X`` is the mirrored back view."""
+
+
+def seen_from_back(facing: np.ndarray, centre: np.ndarray, camera_xy: np.ndarray) -> bool:
+    """Whether every camera that sees a person stands behind the person's shoulder line.
+
+    Such a person is seen only from the back: no camera sees any of the
+    front. (Choosing the back view also when a camera behind is merely
+    nearer the facing axis than the best camera in front was measured worse
+    on the multi-camera suite recordings: 92.6 against 88.9 mm mean joint
+    error over eight of them; see RUNTIME.md.)
+
+    Parameters
+    ----------
+    facing : (2,) float, unit direction the person faces
+    centre : (2,) float, metres, floor position of the person
+    camera_xy : (k, 2) float, metres, floor positions of the cameras that see the person
+
+    Returns
+    -------
+    bool (False for no cameras)
+
+    Examples
+    --------
+    >>> seen_from_back(np.array([1.0, 0.0]), np.zeros(2), np.array([[-3.0, 0.5]]))
+    True
+    >>> seen_from_back(np.array([1.0, 0.0]), np.zeros(2), np.array([[-3.0, 0.5], [0.5, 3.0]]))
+    False
+    """
+    check_shape("camera_xy", camera_xy, (None, 2))
+    d = np.asarray(camera_xy, dtype=np.float64) - np.asarray(centre, dtype=np.float64)
+    if not len(d):
+        return False
+    return bool((d @ np.asarray(facing, dtype=np.float64)).max() < 0)
+
+
+def frontalize(cloud: np.ndarray, facing: np.ndarray, view: dict, camera_xy: np.ndarray | None = None) -> Frontal:
+    """The frontal view of a person facing ``facing`` (2,), looking at the cloud's floor centre.
+
+    With ``camera_xy`` (the floor positions of the cameras that see the
+    person) and those cameras seeing the back (:func:`seen_from_back`), the
+    view is the *mirrored back view*: the virtual camera stands behind the
+    person and its frame is reflected (x -> -x, :data:`MIRROR_X`). Seen from
+    behind and mirrored, a back has the relief of a front and the person's
+    left on the image's right, as in a frontal view, so the forest (trained
+    on real views) labels it as one, the offsets point into the body, and
+    ``world_from_virtual`` (then a reflection, determinant -1) takes every
+    pixel, vote and joint back to the world unmirrored. The frontal view of
+    a back would show its surface from inside, relief inverted, a view no
+    training image has.
+    """
     check_shape("cloud", cloud, (None, 3))
     centre = cloud[:, :2].mean(axis=0)
-    return Frontal(np.asarray(facing, dtype=np.float64), centre, virtual_pose(centre, facing, view))
+    facing = np.asarray(facing, dtype=np.float64)
+    if camera_xy is not None and seen_from_back(facing, centre, camera_xy):
+        return Frontal(facing, centre, virtual_pose(centre, -facing, view) @ MIRROR_X)
+    return Frontal(facing, centre, virtual_pose(centre, facing, view))
 
 
 UPRIGHT_FRACTION = 0.9
@@ -253,7 +311,8 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
     - A new track (``heading`` None) takes ``config.birth_facing``: 'auto'
       is 'forest' for a person seen by one camera and 'feet' for a fused
       one; 'forest' classifies both candidate views (``forest_scores``) and
-      keeps the surer one.
+      keeps the surer one (when they differ by less than ``forest_margin``:
+      the feet, else the side facing the reference camera).
     - A carried heading turns toward the nearer candidate at most
       ``max_turn_rate_deg`` x ``dt`` and flips only on evidence summed over
       ``flip_s``: walking along the facing axis, the feet in fused views
@@ -321,5 +380,11 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         return FacingDecision(cands[k if k is not None else choose_by_camera(cands, centre, reference_xy)], 0.0)
     if birth == "camera" or forest_scores is None:
         return FacingDecision(cands[choose_by_camera(cands, centre, reference_xy)], 0.0)
-    k = choose_by_confidence(np.asarray(forest_scores(cands), dtype=np.float64))
+    scores = np.asarray(forest_scores(cands), dtype=np.float64)
+    if abs(scores[0] - scores[1]) < config.forest_margin:
+        # no clear verdict (a view and its mirror image look alike to the forest): the feet, else the camera
+        k = choose_by_feet(cloud, cands)
+        k = choose_by_camera(cands, centre, reference_xy) if k is None else k
+    else:
+        k = choose_by_confidence(scores)
     return FacingDecision(cands[k], 0.0, forest_choice=k)

@@ -37,6 +37,11 @@ LIMBS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
 )
 """The left and right chains whose assignment :func:`swap_limbs` may exchange."""
 
+AGE_TOLERANCE_S = 1e-3
+"""seconds: a track's age within this of ``hold_after_s`` still learns lengths. Frame times on a Unix-time
+base (the camera network's) carry ~1e-7 s of rounding, and a sum of frame periods landing just either side
+of the limit made the network hold its lengths a frame apart from the offline track."""
+
 SWAP_RATIO = 0.5
 """A limb pair is swapped when the swapped assignment's squared distance to the prediction is below this
 fraction of the unswapped one's (clearly better, not a coin toss between two near-symmetric legs)."""
@@ -234,7 +239,7 @@ class TrackSkeleton:
             self.refused += 1
             return None
         self.age_s += dt
-        if self.age_s <= self.hold_after_s:
+        if self.age_s <= self.hold_after_s + AGE_TOLERANCE_S:
             self._learn(joints, conf)
         known = np.isfinite(joints).all(axis=1)
         fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, self.lengths)

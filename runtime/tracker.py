@@ -363,9 +363,14 @@ class Tracker:
 
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True):
         with self.times("frontalize"):
-            frontal = frontalize(person.cloud, facing, self.training_view)
+            seen_by = None
+            if self.config.frontalize.mirror_back:
+                seen_by = np.array([self.rig.camera(d.camera).world_from_camera[:2, 3] for d in person.detections])
+            frontal = frontalize(person.cloud, facing, self.training_view, seen_by)
         with self.times("virtual"):
-            view = self._virtual_view(person, facing, frontal.world_from_virtual, cull)
+            # the cameras kept are those on the virtual camera's side (behind the person in a mirrored back view)
+            side = -facing if frontal.mirrored else facing
+            view = self._virtual_view(person, side, frontal.world_from_virtual, cull)
         with self.times("classify"):
             pixels = foreground_pixels(view.depth, self.config.classify.stride)
             labels, probs, votes = classify_with_votes(self.classifier, view.depth, pixels,

@@ -566,6 +566,8 @@ def render_surfaces(patches: list[SurfacePatch], world_from_virtual: np.ndarray,
     depth = np.zeros((intr.height, intr.width), np.float32)
     empty = VirtualView(depth, intr, world_from_virtual, (0, 0, 0, 0))
     virtual_from_world = np.linalg.inv(world_from_virtual)
+    # a mirrored view (frontalize's mirrored back view, determinant -1) reverses every triangle's winding
+    mirrored = np.linalg.det(world_from_virtual[:3, :3]) < 0
     scale = config.surface_scale
     projected, lo, hi = [], np.full(2, np.inf), np.full(2, -np.inf)
     for patch in patches:
@@ -576,9 +578,10 @@ def render_surfaces(patches: list[SurfacePatch], world_from_virtual: np.ndarray,
         uvz = np.zeros((len(pts), 3))
         uvz[:, 2] = pts[:, 2]
         uvz[front, :2] = project(pts[front], intr) * scale
-        keep = front[patch.triangles].all(axis=1)
+        tris = patch.triangles[:, ::-1] if mirrored else patch.triangles
+        keep = front[tris].all(axis=1)
         half = np.where(front, 0.5 * patch.footprint * intr.fx * scale / np.maximum(pts[:, 2], MIN_VIEW_DEPTH), 0.0)
-        projected.append((uvz, patch.triangles[keep], front, half))
+        projected.append((uvz, tris[keep], front, half))
         used = uvz[front, :2]
         lo, hi = np.minimum(lo, used.min(axis=0)), np.maximum(hi, used.max(axis=0))
     if not projected:

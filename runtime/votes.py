@@ -21,20 +21,26 @@ from depthskel.joints import N_JOINTS
 SEED_CELL = 0.10
 """metres: grid cell of the vote histogram whose heaviest cells seed the mean shift."""
 
+FINE_CELL = 0.03
+"""metres: votes are first pooled into cells this size (weighted centroid and summed weight), and the mean
+shift runs on the cells: a third of the 6 cm kernel, the modes move by 0.1 mm (median; 3 mm at most) on the
+furnished bench recording against shifting every vote, at a quarter of the cost (benchmarks/bench_votes.py)."""
+
 SEEDS = 6
 """Mean-shift seeds per joint: the heaviest cells (several modes: a left/right confusion, two candidate
 knees); the strongest converged mode wins."""
 
 ITERATIONS = 8
-"""Mean-shift steps (converged to well under a millimetre with the 6 cm kernel)."""
+"""Most mean-shift steps (converged to well under a millimetre with the 6 cm kernel)."""
 
-MAX_VOTES = 4000
-"""Votes per joint kept for the mean shift, the heaviest (bounds the cost: seeds x votes x steps)."""
+CONVERGED = 1e-4
+"""metres: the mean shift stops once no seed moves farther than this in a step."""
 
 
 def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
-                world_from_view: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every pixel's votes as world positions.
+                world_from_view: np.ndarray,
+                wanted: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pixel's votes as world positions, sorted by joint.
 
     Parameters
     ----------
@@ -42,26 +48,58 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
     offsets : (n, T, K, 3) float32, metres, camera frame of the view
     weights : (n, T, K) float32
     joints : (n, T, K) int32, joint index, -1 for no vote
-    world_from_view : (4, 4) float64, pose of the view's camera
+    world_from_view : (4, 4) float64, pose of the view's camera (a reflection for a mirrored view)
+    wanted : list of int, optional
+        Joint indices whose votes are kept (default all).
 
     Returns
     -------
-    positions : (m, 3) float64, metres, world; weight : (m,) float64; joint : (m,) int64
+    positions : (m, 3) float64, metres, world; weight : (m,) float64; joint : (m,) int64, non-decreasing
     """
     check_shape("points", points, (None, 3))
     n = len(points)
     check_shape("offsets", offsets, (n, None, None, 3))
     check_shape("weights", weights, offsets.shape[:3])
     check_shape("joints", joints, offsets.shape[:3])
+    per_pixel = int(np.prod(offsets.shape[1:3]))
+    joint, weight = joints.reshape(-1), weights.reshape(-1)
+    use = np.zeros(N_JOINTS + 1, bool)  # entry 0 is "no vote" (-1)
+    use[1 + (np.arange(N_JOINTS) if wanted is None else np.asarray(wanted, dtype=np.int64))] = True
+    live = np.flatnonzero(use[joint + 1] & (weight > 0))
+    # int16 keys: numpy's stable sort is a radix sort for them
+    order = np.argsort(joint[live].astype(np.int16), kind="stable")
+    live = live[order]
     rot = np.asarray(world_from_view, dtype=np.float64)[:3, :3]
-    live = (joints >= 0) & (weights > 0)
-    pixel = np.nonzero(live)[0]
-    world = points[pixel] + offsets[live].astype(np.float64) @ rot.T
-    return world, weights[live].astype(np.float64), joints[live].astype(np.int64)
+    world = points[live // per_pixel] + offsets.reshape(-1, 3)[live].astype(np.float64) @ rot.T
+    return world, weight[live].astype(np.float64), joint[live].astype(np.int64)
+
+
+def _cell_keys(positions: np.ndarray, cell: float) -> np.ndarray:
+    """One int64 key per cell (21 bits an axis: +-100 km at 10 cm), so cells are a 1-D unique, not a row unique."""
+    cells = np.floor(positions / cell).astype(np.int64) + (1 << 20)
+    return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+
+
+def _pool(positions: np.ndarray, weight: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted centroids (c, 3) and summed weights (c,) of the occupied cells of size ``cell``."""
+    _, inverse = np.unique(_cell_keys(positions, cell), return_inverse=True)
+    mass = np.bincount(inverse, weights=weight)
+    centroids = np.stack([np.bincount(inverse, weights=weight * positions[:, a]) for a in range(3)], axis=1)
+    return centroids / np.maximum(mass, 1e-300)[:, None], mass
+
+
+def _kernel(seeds: np.ndarray, positions: np.ndarray, sq_norms: np.ndarray, weight: np.ndarray,
+            inv2: float) -> np.ndarray:
+    """(S, m) Gaussian kernel weights of every position for every seed (distances by one matrix product)."""
+    d2 = (seeds**2).sum(axis=1)[:, None] + sq_norms[None, :] - 2.0 * (seeds @ positions.T)
+    return weight[None, :] * np.exp(np.maximum(d2, 0.0) * inv2)
 
 
 def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) -> tuple[np.ndarray, float]:
     """The strongest mode of weighted 3D votes by Gaussian mean shift.
+
+    The votes are pooled into :data:`FINE_CELL` cells first; the seeds are
+    the heaviest :data:`SEED_CELL` cells.
 
     Parameters
     ----------
@@ -82,28 +120,24 @@ def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) 
     ([0.003, 0.003, 1.0], 0.74)
     """
     check_shape("positions", positions, (None, 3))
-    if len(positions) == 0 or weight.sum() <= 0:
+    total = float(weight.sum()) if len(weight) else 0.0
+    if len(positions) == 0 or total <= 0:
         return np.full(3, np.nan), 0.0
-    if len(positions) > MAX_VOTES:
-        keep = np.argpartition(-weight, MAX_VOTES)[:MAX_VOTES]
-        positions, weight = positions[keep], weight[keep]
-    # one int64 key per 10 cm cell (21 bits an axis: +-100 km), so the cells are a 1-D unique, not a row unique
-    cells = np.floor(positions / SEED_CELL).astype(np.int64) + (1 << 20)
-    keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
-    _, inverse = np.unique(keys, return_inverse=True)
-    mass = np.bincount(inverse, weights=weight)
-    top = np.argsort(-mass)[:SEEDS]
-    seeds = np.stack([np.bincount(inverse, weights=weight * positions[:, a])[top] / mass[top] for a in range(3)],
-                     axis=1)
+    cells, mass = _pool(positions, weight, FINE_CELL)
+    seed_cells, seed_mass = _pool(cells, mass, SEED_CELL)
+    seeds = seed_cells[np.argsort(-seed_mass)[:SEEDS]]
     inv2 = -0.5 / bandwidth**2
+    sq_norms = (cells**2).sum(axis=1)
     for _ in range(ITERATIONS):
-        d2 = ((seeds[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2)  # (S, m)
-        k = weight[None, :] * np.exp(d2 * inv2)
-        seeds = (k @ positions) / np.maximum(k.sum(axis=1), 1e-12)[:, None]
-    d2 = ((seeds[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2)
-    strength = (weight[None, :] * np.exp(d2 * inv2)).sum(axis=1)
+        k = _kernel(seeds, cells, sq_norms, mass, inv2)
+        moved = (k @ cells) / np.maximum(k.sum(axis=1), 1e-12)[:, None]
+        step = float(np.abs(moved - seeds).max())
+        seeds = moved
+        if step < CONVERGED:
+            break
+    strength = _kernel(seeds, cells, sq_norms, mass, inv2).sum(axis=1)
     best = int(np.argmax(strength))
-    return seeds[best], float(strength[best] / weight.sum())
+    return seeds[best], float(strength[best] / total)
 
 
 def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
@@ -123,14 +157,9 @@ def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarr
     positions : (15, 3) float64, metres, world; NaN for a joint without votes
     confidence : (15,) float64 in [0, 1]: the mode's share of the joint's vote weight
     """
-    if wanted is not None:
-        keep = np.isin(joints, np.asarray(wanted))
-        joints = np.where(keep, joints, -1)
-    pos, w, j = joint_votes(points, offsets, weights, joints, world_from_view)
+    pos, w, j = joint_votes(points, offsets, weights, joints, world_from_view, wanted)
     out = np.full((N_JOINTS, 3), np.nan)
     conf = np.zeros(N_JOINTS)
-    order = np.argsort(j, kind="stable")
-    pos, w, j = pos[order], w[order], j[order]
     bounds = np.searchsorted(j, np.arange(N_JOINTS + 1))
     for k in range(N_JOINTS):
         a, b = bounds[k], bounds[k + 1]
