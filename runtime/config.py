@@ -323,12 +323,17 @@ class JointsConfig:
     height_prior: bool = option(True, "choose leg-part blobs near their expected height above the floor "
                                 "(runtime.joints.PART_HEIGHT_FRACTION)")
     vote_joints: list[str] = option(
-        ["head", "hip_left", "hip_right", "knee_left", "knee_right"],
+        ["head", "neck", "shoulder_left", "shoulder_right", "elbow_left", "elbow_right", "hip_left", "hip_right",
+         "knee_left", "knee_right"],
         "joints taken from the forest's offset votes (runtime.votes) when the model has them, the others from the "
-        "part blobs; names of depthskel.joints, or 'all' (the default: the joints the votes placed better on five "
-        "suite recordings, RUNTIME.md)", choices=("all",) + JOINT_NAMES,
+        "part blobs (the torso, when not listed, is the midpoint of the neck and the hips); names of "
+        "depthskel.joints, or 'all' (the default: the joints the votes placed better on the 11 suite recordings "
+        "with the mirrored back view, RUNTIME.md)", choices=("all",) + JOINT_NAMES,
     )
     vote_bandwidth: float = option(0.06, "metres: mean-shift kernel of the joint votes", lo=0.01, hi=0.5)
+    vote_stride: int = option(2, "every k-th classified pixel (raster order) casts its votes: the mean shift's "
+                              "cost falls with k (2: the same mean joint error over the 11 suite recordings as 1, "
+                              "86.4 mm)", lo=1, hi=16)
     min_vote_share: float = option(0.05, "a voted joint whose mode holds less than this share of its votes' weight "
                                    "falls back to the blob rule", lo=0.0, hi=1.0)
 
@@ -340,6 +345,12 @@ class TrackConfig:
     gate: float = option(0.8, "metres: farthest floor distance between a track and its detection", lo=0.05, hi=5.0)
     birth_hits: int = option(2, "consecutive hits before a track is reported", lo=1, hi=100)
     death_misses: int = option(10, "consecutive misses after which a track is dropped", lo=1, hi=1000)
+    min_forest_confidence: float = option(
+        0.4, "a track is reported only while the forest's mean max-probability over its views so far is at "
+        "least this (0: off). Measured with the shipped model on seven suite recordings: people's views 0.42-0.80 "
+        "(per recording means 0.52-0.62), the coat stand's 0.35-0.40 (mean 0.37); a model of your own wants it "
+        "measured again", lo=0.0, hi=1.0,
+    )
     alpha: float = option(0.6, "alpha-beta filter position gain of the joints", lo=0.0, hi=1.0)
     beta: float = option(0.15, "alpha-beta filter velocity gain of the joints", lo=0.0, hi=2.0)
     hand_alpha: float = option(0.8, "position gain of the wrists (hands move fast)", lo=0.0, hi=1.0)
@@ -350,6 +361,13 @@ class TrackConfig:
                             "limbs kept, implausible frames refused")
     hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
                                    "seconds, then held", lo=0.0, hi=60.0)
+    emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "
+                                    "skeleton the track skeleton refuses as implausible is emitted as measured, "
+                                    "not as a person without joints (oblique suite recording: 6 -> 3 persons "
+                                    "unmatched, mean error 109.9 -> 117.9 mm)")
+    limb_prior: bool = option(True, "limbs are fitted to lengths within 15 % of their anthropometric share of the "
+                              "track's standing height (runtime.skeleton.LIMB_FRACTION_OF_STATURE; off for "
+                              "bodies far from adult proportions, e.g. small children)")
     max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
     coast_confidence: float = option(0.5, "confidence factor per frame of prediction without measurement",
                                      lo=0.0, hi=1.0)

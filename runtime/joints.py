@@ -548,6 +548,20 @@ def extract_joints(
             ray = joints[k] - origin
             joints[k] += JOINT_DEPTH_OFFSET[name.split("_")[0]] * scale * ray / np.linalg.norm(ray)
 
+    set_torso(joints, conf)
+    conf[~np.isfinite(joints).all(axis=1)] = 0.0
+    return joints, conf
+
+
+def set_torso(joints: np.ndarray, conf: np.ndarray) -> None:
+    """Set ``torso`` (in place) to the midpoint of the neck and the centre of the hips, as the spec defines it.
+
+    Parameters
+    ----------
+    joints : (15, 3) float64, metres, NaN where unknown
+    conf : (15,) float64; the torso's is the smallest of the joints it is made of (less with one hip only)
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
     neck = joints[JOINT_IDS["neck"]]
     hips = joints[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]]
     have = np.isfinite(hips).all(axis=1)
@@ -555,6 +569,4 @@ def extract_joints(
         c = min(conf[JOINT_IDS["neck"]], *conf[[JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]][have])
         joints[JOINT_IDS["torso"]] = 0.5 * (neck + hips[have].mean(axis=0))
         conf[JOINT_IDS["torso"]] = c * (1.0 if have.all() else FALLBACK_CONFIDENCE)
-    conf[~np.isfinite(joints).all(axis=1)] = 0.0
-    return joints, conf
 

@@ -29,13 +29,36 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from depthskel.errors import check_shape
-from depthskel.joints import BONES, JOINT_IDS, N_JOINTS
+from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS
 
 LIMBS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("shoulder_left", "elbow_left", "wrist_left"), ("shoulder_right", "elbow_right", "wrist_right")),
     (("hip_left", "knee_left", "ankle_left"), ("hip_right", "knee_right", "ankle_right")),
 )
 """The left and right chains whose assignment :func:`swap_limbs` may exchange."""
+
+LIMB_FRACTION_OF_STATURE: dict[tuple[str, str], float] = {
+    ("shoulder", "elbow"): 0.186, ("elbow", "wrist"): 0.146, ("hip", "knee"): 0.245, ("knee", "ankle"): 0.246,
+}
+"""Segment lengths of the limbs as fractions of stature (Winter, Biomechanics and Motor Control of Human
+Movement, 4th ed., 2009, fig. 4.1: upper arm 0.186, forearm 0.146, thigh 0.245, leg 0.246); the suite's
+bodies measure 0.174-0.181, 0.145-0.151, 0.224-0.244 and 0.235-0.256."""
+
+LIMB_BOUNDS = (0.85, 1.15)
+"""A limb's held length stays within these multiples of its anthropometric length (:data:`LIMB_FRACTION_OF_STATURE`
+times the track's standing height). Lengths learnt while the legs were out of view or hidden (cameras_3: the
+feet unseen for the first second, the shins learnt at 20 cm) otherwise pulled every later ankle 12-15 cm up."""
+
+
+def limb_prior(stature: float) -> np.ndarray:
+    """(n_bones,) float64, metres: the anthropometric length of each limb bone, NaN for the others."""
+    prior = np.full(len(BONES), np.nan)
+    for k, (a, b) in enumerate(BONES):
+        key = (JOINT_NAMES[a].split("_")[0], JOINT_NAMES[b].split("_")[0])
+        if key in LIMB_FRACTION_OF_STATURE:
+            prior[k] = LIMB_FRACTION_OF_STATURE[key] * stature
+    return prior
+
 
 AGE_TOLERANCE_S = 1e-3
 """seconds: a track's age within this of ``hold_after_s`` still learns lengths. Frame times on a Unix-time
@@ -213,7 +236,8 @@ class TrackSkeleton:
             if len(self._torsos) >= self.min_samples:
                 self.torso_length = float(np.median(self._torsos))
 
-    def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True):
+    def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
+             stature: float = float("nan")):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -226,6 +250,9 @@ class TrackSkeleton:
             cameras only: on the one-camera suite recording, whose camera sees the person's back, swapping
             against the prediction made the skeleton 61 mm worse, 284 -> 345 mm; on five multi-camera
             recordings it changed nothing measurable)
+        stature : float, metres, optional
+            The person's standing height: limbs are fitted to lengths within :data:`LIMB_BOUNDS` of their
+            anthropometric length (the prior stands in until a length is learnt)
 
         Returns
         -------
@@ -241,6 +268,13 @@ class TrackSkeleton:
         self.age_s += dt
         if self.age_s <= self.hold_after_s + AGE_TOLERANCE_S:
             self._learn(joints, conf)
+        lengths = self.lengths
+        if np.isfinite(stature) and stature > 0:
+            prior = limb_prior(stature)
+            limb = np.isfinite(prior)
+            lengths = lengths.copy()
+            lengths[limb] = np.clip(np.where(np.isfinite(lengths[limb]), lengths[limb], prior[limb]),
+                                    LIMB_BOUNDS[0] * prior[limb], LIMB_BOUNDS[1] * prior[limb])
         known = np.isfinite(joints).all(axis=1)
-        fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, self.lengths)
+        fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, lengths)
         return np.where(known[:, None], fitted, np.nan), conf

@@ -35,7 +35,7 @@ from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
-from runtime.joints import REFERENCE_HEIGHT, extract_joints
+from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
 from runtime.skeleton import TrackSkeleton
 from runtime.timing import StageTimes
 from runtime.virtual import SurfacePatch, VirtualView, camera_patch, render_surfaces, render_virtual
@@ -83,8 +83,16 @@ class Track:
     against_s: float = 0.0
     since_recheck_s: float = 0.0
     standing_height: float = 0.0
+    forest_confidence: float = 0.0
+    """Sum over the track's classified views of the forest's mean max-probability."""
+    views: int = 0
+    """Views of the track classified so far."""
     skeleton: TrackSkeleton | None = None
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def looks_like_a_person(self, min_confidence: float) -> bool:
+        """Whether the forest's mean confidence over the track's views reaches ``min_confidence`` (0: always)."""
+        return min_confidence <= 0 or (self.views > 0 and self.forest_confidence / self.views >= min_confidence)
 
     @property
     def velocity(self) -> np.ndarray:
@@ -476,13 +484,16 @@ class Tracker:
         jcfg = self.config.joints
         if votes is not None and jcfg.vote_joints:
             names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
-            voted, vconf = joints_from_votes(world, votes.offsets, votes.weights, votes.joints,
-                                             view.world_from_virtual, jcfg.vote_bandwidth,
+            every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
+            voted, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
+                                             votes.joints[every], view.world_from_virtual, jcfg.vote_bandwidth,
                                              [JOINT_IDS[n] for n in names])
             for name in names:
                 k = JOINT_IDS[name]
                 if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:
                     joints[k], conf[k] = voted[k], max(conf[k], vconf[k])
+            if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
+                set_torso(joints, conf)
         return joints, conf
 
     # -- the frame ------------------------------------------------------------------------------
@@ -556,6 +567,7 @@ class Tracker:
             facing, done = self._facing(person, track, dt)
             track.heading = facing
             frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)
+            _count_view(track, probs)
             with self.times("joints"):
                 joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
                                                       votes)
@@ -571,9 +583,14 @@ class Tracker:
                 predicted = track.joints.predict(dt)
                 if predicted.shape != joints.shape:
                     predicted = np.full(joints.shape, np.nan)
-                fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1)
-                if fitted is None:  # implausible: the filters coast on their prediction
-                    joints, conf = np.full(joints.shape, np.nan), np.zeros(len(conf))
+                fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1,
+                                             stature=track.standing_height if self.config.track.limb_prior
+                                             and track.standing_height > 0 else float("nan"))
+                if fitted is None:
+                    if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
+                        # implausible: the filters coast on their prediction
+                        joints, conf = np.full(joints.shape, np.nan), np.zeros(len(conf))
+                    # else the coast has run out: the frame's own skeleton beats a person without joints
                 else:
                     joints, conf = fitted
             smooth, sconf = track.joints.update(joints, conf, dt)
@@ -581,7 +598,7 @@ class Tracker:
         if len(pixels):
             img[pixels[:, 0], pixels[:, 1]] = labels
         self.last_views.append(ViewResult(track.id, view, img, joints, conf, facing))
-        if not track.confirmed:
+        if not track.confirmed or not track.looks_like_a_person(self.config.track.min_forest_confidence):
             return []
         return [Person(id=track.id, joints=smooth, confidence=sconf)]
 
@@ -608,7 +625,16 @@ class Tracker:
         with self.times("track"):
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
+        _count_view(track, probs)
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
+
+
+def _count_view(track: Track, probs: np.ndarray) -> None:
+    """Add one classified view's mean max-probability to the track (how sure the forest is that it is a body:
+    a coat stand's views 0.37, people's 0.52-0.62 on the suite)."""
+    if len(probs):
+        track.forest_confidence += float(probs.max(axis=1).mean())
+        track.views += 1
 
 
 def _reindex(triangles: np.ndarray, keep: np.ndarray) -> np.ndarray:

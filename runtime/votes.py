@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from depthskel.camera import transform_points
 from depthskel.errors import check_shape
 from depthskel.joints import N_JOINTS
 
@@ -30,17 +31,21 @@ SEEDS = 6
 """Mean-shift seeds per joint: the heaviest cells (several modes: a left/right confusion, two candidate
 knees); the strongest converged mode wins."""
 
-ITERATIONS = 8
+ITERATIONS = 6
 """Most mean-shift steps (converged to well under a millimetre with the 6 cm kernel)."""
 
-CONVERGED = 1e-4
+CONVERGED = 1e-3
 """metres: the mean shift stops once no seed moves farther than this in a step."""
 
 
 def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
                 world_from_view: np.ndarray,
                 wanted: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every pixel's votes as world positions, sorted by joint.
+    """Every pixel's votes, in the view's camera frame, sorted by joint.
+
+    The mean shift runs in the view's frame (distances are the world's: the
+    pose is rigid, or a reflection), so only the pixels' points are
+    transformed, not every vote, and only the modes go back to the world.
 
     Parameters
     ----------
@@ -54,7 +59,7 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
 
     Returns
     -------
-    positions : (m, 3) float64, metres, world; weight : (m,) float64; joint : (m,) int64, non-decreasing
+    positions : (m, 3) float64, metres, view frame; weight : (m,) float64; joint : (m,) int16, non-decreasing
     """
     check_shape("points", points, (None, 3))
     n = len(points)
@@ -67,11 +72,11 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
     use[1 + (np.arange(N_JOINTS) if wanted is None else np.asarray(wanted, dtype=np.int64))] = True
     live = np.flatnonzero(use[joint + 1] & (weight > 0))
     # int16 keys: numpy's stable sort is a radix sort for them
-    order = np.argsort(joint[live].astype(np.int16), kind="stable")
+    keys = joint[live].astype(np.int16)
+    order = np.argsort(keys, kind="stable")
     live = live[order]
-    rot = np.asarray(world_from_view, dtype=np.float64)[:3, :3]
-    world = points[live // per_pixel] + offsets.reshape(-1, 3)[live].astype(np.float64) @ rot.T
-    return world, weight[live].astype(np.float64), joint[live].astype(np.int64)
+    in_view = transform_points(np.linalg.inv(np.asarray(world_from_view, dtype=np.float64)), points)
+    return in_view[live // per_pixel] + offsets.reshape(-1, 3)[live], weight[live].astype(np.float64), keys[order]
 
 
 def _cell_keys(positions: np.ndarray, cell: float) -> np.ndarray:
@@ -165,4 +170,6 @@ def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarr
         a, b = bounds[k], bounds[k + 1]
         if b > a:
             out[k], conf[k] = strongest_mode(pos[a:b], w[a:b], bandwidth)
+    found = np.isfinite(out).all(axis=1)
+    out[found] = transform_points(np.asarray(world_from_view, dtype=np.float64), out[found])
     return out, conf

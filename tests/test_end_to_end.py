@@ -20,17 +20,17 @@ MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
 MAX_MEAN_ERROR_M = 0.15
 # metres: mean error of each joint over the 12 frames, measured on this round's final pipeline (offset votes
-# for head, hips and knees; the track skeleton; the background model; the points renderer) plus 2 cm: head 42,
-# neck 24, torso 16, shoulders 39/32, elbows 47/56, wrists 53/35, hips 34/40, knees 409/405, ankles 124/106 mm.
-# The knees are far off in this recording (the forest labels the trousered lower legs thigh in the points view;
-# the surfaces renderer puts them at 39/47 mm here but is worse on the suite, runtime/RUNTIME.md): the bound
-# pins that, it does not bless it. The neck rule taking the upper half of the neck blob moved the neck from 17
-# to 60 mm here.
+# for head, neck, shoulders, elbows, hips and knees; the mirrored back view; the track skeleton with the limb
+# prior; the background model; the points renderer) plus 2 cm: head 47, neck 35, torso 45, shoulders 32/51,
+# elbows 37/31, wrists 46/54, hips 80/85, knees 197/189, ankles 197/167 mm (mean 86 mm; last round 97).
+# The knees were 409/405 mm here last round (the forest labels the trousered lower legs thigh in the points
+# view): the limb prior (anthropometric thigh and shin lengths) halved that and moved hips and ankles by
+# 4-7 cm; the bounds pin it, they do not bless it.
 JOINT_BOUNDS_M = {
-    "head": 0.062, "neck": 0.044, "torso": 0.036, "shoulder_left": 0.059, "shoulder_right": 0.052,
-    "elbow_left": 0.067, "elbow_right": 0.076, "wrist_left": 0.073, "wrist_right": 0.055,
-    "hip_left": 0.054, "hip_right": 0.06, "knee_left": 0.429, "knee_right": 0.425,
-    "ankle_left": 0.144, "ankle_right": 0.126,
+    "head": 0.067, "neck": 0.055, "torso": 0.065, "shoulder_left": 0.052, "shoulder_right": 0.071,
+    "elbow_left": 0.057, "elbow_right": 0.051, "wrist_left": 0.066, "wrist_right": 0.074,
+    "hip_left": 0.1, "hip_right": 0.105, "knee_left": 0.217, "knee_right": 0.209,
+    "ankle_left": 0.217, "ankle_right": 0.187,
 }
 
 

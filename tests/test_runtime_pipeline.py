@@ -277,3 +277,18 @@ def test_cameras_behind_the_person_can_be_left_out_of_the_virtual_view():
         else:
             (cam0,) = [d for d in fused.detections if d.camera == "cam0"]
             assert 0 < len(cloud) <= len(cam0.cloud) < len(fused.cloud)
+
+
+def test_a_track_the_forest_does_not_recognise_as_a_body_is_not_reported():
+    """``track.min_forest_confidence``: the suite's coat stand was classified at 0.35-0.40, people at 0.42-0.80."""
+    rig = ring_rig(2)
+    frames = _frames(rig, Scene(people=[Mannequin(0.2, 0.1, -30.0)]))
+    reported = {}
+    for confidence in (0.3, 0.9):  # the stand-in's max-probability of every pixel
+        tracker = Tracker(rig, SilhouetteClassifier(confidence=confidence), load(RuntimeConfig, None))
+        reported[confidence] = sum(len(tracker.process(frames, k, k / 30)) for k in range(4))
+        assert len(tracker.tracks.tracks) == 1  # tracked either way: only what is reported differs
+    assert reported == {0.3: 0, 0.9: 3}  # confirmed from the second frame on
+    off = Tracker(rig, SilhouetteClassifier(confidence=0.3),
+                  load(RuntimeConfig, None, {"track.min_forest_confidence": 0.0}))
+    assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 3

@@ -278,3 +278,28 @@ def test_bad_yaw_bins_rejected():
 
     with pytest.raises(ConfigError, match="yaw_bin_edges_deg"):
         from_dict(scoring.ScoreConfig, {"yaw_bin_edges_deg": [0.0, 90.0, 60.0, 180.0]}, "x.toml")
+
+
+def test_facing_backwards_is_counted_beyond_90_degrees(rig):
+    gt = gt_track(10, {1: (0.0, 0.0, 20.0)})
+    # frames 0-2 turned 170 degrees (facing backwards), 3-5 turned 80 (side-on, not backwards), the rest right
+    turns = [170.0] * 3 + [80.0] * 3 + [0.0] * 4
+    pred = []
+    for f, turn in zip(gt, turns, strict=True):
+        (g,) = f.persons
+        pred.append(Frame(f.frame, f.time, [Person(7, facing_camera(0.0, 0.0, 20.0 + turn))]))
+    s = scoring.score(pred, gt, rig)
+    assert s["facing_off_fraction"] == pytest.approx(0.3)
+    assert s["matched"] == 10
+    # unknown fronts (no shoulder and no hip line) are left out, not counted right: frames 6-9 only a torso
+    blind = []
+    for f, p in zip(gt, pred, strict=True):
+        joints = p.persons[0].joints.copy()
+        if f.frame >= 6:
+            torso = joints[JOINT_IDS["torso"]].copy()
+            joints[:] = np.nan
+            joints[JOINT_IDS["torso"]] = torso
+        blind.append(Frame(f.frame, f.time, [Person(7, joints)]))
+    s = scoring.score(blind, gt, rig)
+    assert s["matched"] == 10
+    assert s["facing_off_fraction"] == pytest.approx(3 / 6)

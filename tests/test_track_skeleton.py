@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from depthskel.joints import JOINT_IDS, MIRROR
+from depthskel.joints import BONES, JOINT_IDS, MIRROR
 from runtime.skeleton import TrackSkeleton, bone_lengths, plausible, swap_limbs
 from support.mannequin import Mannequin
 
@@ -70,3 +70,38 @@ def test_an_upside_down_or_folded_skeleton_is_refused():
     skel = TrackSkeleton()
     assert skel.step(flipped, np.ones(15), np.full((15, 3), np.nan), 1.0 / FPS) is None
     assert skel.refused == 1
+
+
+def test_shins_learnt_short_while_the_feet_were_hidden_are_fitted_to_the_anthropometric_length():
+    """cameras_3 of the suite: the first second without feet taught 20 cm shins and lifted every later ankle."""
+    rng = np.random.default_rng(2)
+    truth, measured = _walk(60, rng, noise=0.01)
+    knees = [JOINT_IDS["knee_left"], JOINT_IDS["knee_right"]]
+    ankles = [JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"]]
+    hidden = measured.copy()
+    # frames 0-29: the ankle estimates sit halfway up the shin (the shin's far end of a cut-off leg)
+    hidden[:30, ankles] = 0.5 * (measured[:30, ankles] + measured[:30, knees])
+    stature = 1.75  # the mannequin's standing height, as the tracker measures it on the cloud
+    true_shin = np.linalg.norm(truth[0, ankles] - truth[0, knees], axis=1)
+    errors = {}
+    for prior in (False, True):
+        skel = TrackSkeleton(hold_after_s=1.0)
+        for f in range(60):
+            joints, _ = skel.step(hidden[f], np.full(15, 0.8), np.full((15, 3), np.nan), 1.0 / FPS,
+                                  stature=stature if prior else float("nan"))
+        shin = np.linalg.norm(joints[ankles] - joints[knees], axis=1)
+        errors[prior] = np.abs(shin - true_shin).max() / true_shin.max()
+        if prior:  # held no shorter than LIMB_BOUNDS allows of Winter's 0.246 x stature
+            assert np.all(shin >= 0.85 * 0.246 * stature - 1e-6), shin
+    assert errors[False] > 0.4  # held at about half its length
+    assert errors[True] < 0.15
+
+
+def test_limb_prior_is_winters_fractions_of_stature():
+    from runtime.skeleton import limb_prior
+
+    prior = limb_prior(2.0)
+    names = {(a, b): prior[k] for k, (a, b) in enumerate(BONES)}
+    assert names[(JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"])] == 2.0 * 0.246
+    assert names[(JOINT_IDS["shoulder_right"], JOINT_IDS["elbow_right"])] == 2.0 * 0.186
+    assert np.isnan(names[(JOINT_IDS["neck"], JOINT_IDS["head"])])

@@ -62,12 +62,13 @@ def _table1_cells(s: dict) -> list[str]:
 
 def table1_markdown(scores_by_method: dict[str, dict]) -> str:
     """The paper's Table 1 layout: mean 3D error (mm) per joint group, one row per method."""
-    lines = _table1_header(["missed", "spurious", "id switches", "fps"])
+    lines = _table1_header(["missed", "spurious", "id switches", "facing > 90° off", "fps"])
     for method, s in scores_by_method.items():
         cells = _table1_cells(s) + [
             _count(s["missed"], s["missed_fraction"]),
             _count(s["spurious"], s["spurious_fraction"]),
             str(s["id_switches"]),
+            _pct(s.get("facing_off_fraction")),
             _fmt(s.get("fps")),
         ]
         lines.append("| " + " | ".join([method] + cells) + " |")
@@ -109,6 +110,8 @@ NOTES = """\
   excluded from the errors and from mAP@0.1 (`map_0.1_all` in report.json counts them as misses).
 - Yaw is the angle between the person's front (normal of the ground-truth shoulder line) and
   the direction to the reference camera, 0 = facing it.
+- `facing > 90° off`: share of the matched persons whose front (normal of the shoulder line, else of
+  the hip line) is more than 90 degrees from the ground truth's: skeletons facing backwards.
 """
 
 
@@ -283,6 +286,8 @@ def _pooled(reports: dict[str, dict]) -> dict[str, dict]:
             "spurious": sum(s["spurious"] for s in ss),
             "spurious_fraction": sum(s["spurious"] for s in ss) / gt if gt else None,
             "id_switches": sum(s["id_switches"] for s in ss),
+            "facing_off_fraction": mean([s.get("facing_off_fraction") for s in ss]),
+            "facing_off_worst": max((s.get("facing_off_fraction") or 0.0 for s in ss), default=None),
             "fps": mean([s.get("fps") for s in ss]),
         }
     return pooled
@@ -323,7 +328,8 @@ def write_summary(reports, out_dir: str | os.PathLike, meta: dict | None = None)
         cells = []
         for m in methods:
             s = by_method.get(m)
-            cells.append(_NA if s is None else f"{_fmt(s['overall_error_mm'])} / {_pct(s['map_0.1'])}")
+            cells.append(_NA if s is None else f"{_fmt(s['overall_error_mm'])} / {_pct(s['map_0.1'])} / "
+                         f"{_pct(s.get('facing_off_fraction'))}")
         rows.append("| " + " | ".join([name] + cells) + " |")
 
     fig = _figure(max(6.0, 1.2 * len(loaded) + 2), 4.5)
@@ -343,7 +349,7 @@ def write_summary(reports, out_dir: str | os.PathLike, meta: dict | None = None)
     text = "\n".join(
         ["# Evaluation summary", ""] + _meta_lines(meta)
         + ["", "## All recordings (errors: mean over recordings; counts: sums)", "", table1_markdown(pooled), ""]
-        + ["## Overall error (mm) / mAP@0.1 per recording", ""] + rows
+        + ["## Overall error (mm) / mAP@0.1 / facing more than 90 degrees off, per recording", ""] + rows
         + ["", "![summary](summary.png)", ""]
     )
     atomic_write_json(out / SUMMARY_JSON, {"meta": meta, "pooled": pooled, "recordings": loaded})

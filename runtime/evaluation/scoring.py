@@ -110,6 +110,11 @@ def person_floor_position(joints: np.ndarray) -> np.ndarray:
     return joints[ok, :2].mean(axis=0)
 
 
+FACING_OFF_DEG = 90.0
+"""degrees: a matched person whose front is farther than this from the truth's faces the wrong way
+(``facing_off_fraction``)."""
+
+
 def facing_direction(joints: np.ndarray) -> np.ndarray:
     """Horizontal unit vector the body's front faces, from its shoulder line.
 
@@ -195,6 +200,15 @@ class _Tally:
         self.within = np.zeros(N_JOINTS, dtype=np.int64)
         self.matched = 0
         self.missed = 0
+        self.facing_known = 0
+        self.facing_off = 0
+
+    def add_facing(self, pred_joints: np.ndarray, gt_joints: np.ndarray) -> None:
+        """Count one matched person's front: known on both sides, and more than :data:`FACING_OFF_DEG` off."""
+        a, b = facing_direction(pred_joints), facing_direction(gt_joints)
+        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+            self.facing_known += 1
+            self.facing_off += bool(a @ b < np.cos(np.radians(FACING_OFF_DEG)))
 
     def add(self, err_m: np.ndarray, gt_ok: np.ndarray, within_m: float):
         est = gt_ok & np.isfinite(err_m)
@@ -230,6 +244,8 @@ class _Tally:
             "matched": self.matched,
             "missed": self.missed,
             "missed_fraction": _num(self.missed / n_persons) if n_persons else None,
+            # the front (shoulder line, else hip line) more than FACING_OFF_DEG from the truth's: facing backwards
+            "facing_off_fraction": _num(self.facing_off / self.facing_known) if self.facing_known else None,
         }
 
 
@@ -313,6 +329,7 @@ def score(
             err = np.linalg.norm(p.joints - g.joints, axis=1)  # NaN where either side is null
             for t in tallies:
                 t.add(err, gt_ok, cfg.within_m)
+                t.add_facing(p.joints, g.joints)
             ok = gt_ok & np.isfinite(err)
             frame_sum += float(err[ok].sum())
             frame_n += int(ok.sum())
