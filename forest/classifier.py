@@ -24,6 +24,8 @@ from forest import features
 from forest.onnx_export import FORMAT
 
 VOTE_OUTPUTS = ("vote_offsets", "vote_weights", "vote_joints")
+MIRROR_VOTE_OUTPUTS = ("mirror_vote_offsets", "mirror_vote_weights", "mirror_vote_joints")
+"""The votes for mirrored back views (forest/votes.py), when the model has them."""
 """Graph outputs of a forest with offset joint votes (forest/votes.py)."""
 
 
@@ -106,7 +108,9 @@ class PartClassifier:
             raise DataError(f"{self.path}: not an ONNX model ({type(exc).__name__})") from None
         # the metadata from the session: parsing the file a second time with onnx cost ~40 ms
         self.metadata = _parse_metadata(dict(self._session.get_modelmeta().custom_metadata_map), self.path)
-        self.has_votes = "vote_offsets" in {o.name for o in self._session.get_outputs()}
+        outputs = {o.name for o in self._session.get_outputs()}
+        self.has_votes = "vote_offsets" in outputs
+        self.has_mirror_votes = "mirror_vote_offsets" in outputs
 
     @property
     def training_view(self) -> dict:
@@ -138,8 +142,11 @@ class PartClassifier:
         probs, labels = self._run(depth, pixels)
         return labels.astype(np.uint8), probs
 
-    def predict_votes(self, depth: np.ndarray, pixels: np.ndarray):
+    def predict_votes(self, depth: np.ndarray, pixels: np.ndarray, mirrored: bool = False):
         """Most probable part of pixels and, when the model has them, their offset joint votes.
+
+        ``mirrored``: the image is a mirrored back view (``runtime.frontalize``): its own tables' votes when
+        the model has them (:attr:`has_mirror_votes`), else the ordinary ones.
 
         Returns
         -------
@@ -154,20 +161,21 @@ class PartClassifier:
         if not self.has_votes:
             labels, probs = self.predict(depth, pixels)
             return labels, probs, None
-        out = self._run(depth, pixels, votes=True)
+        out = self._run(depth, pixels, votes=True, mirrored=mirrored and self.has_mirror_votes)
         return out[1].astype(np.uint8), out[0], Votes(*out[2:])
 
-    def _run(self, depth, pixels, votes: bool = False):
+    def _run(self, depth, pixels, votes: bool = False, mirrored: bool = False):
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         if depth.ndim != 2:
             raise ValueError(f"depth: expected shape (h, w), got {depth.shape}")
         pixels = np.ascontiguousarray(pixels, dtype=np.int64).reshape(-1, 2)
         features.check_pixels(pixels, depth.shape)
-        names = ["probabilities", "label"] + (list(VOTE_OUTPUTS) if votes else [])
+        names = ["probabilities", "label"] + (list(MIRROR_VOTE_OUTPUTS if mirrored else VOTE_OUTPUTS) if votes else [])
         if len(pixels) == 0:
             empty = [np.zeros((0, N_PARTS), np.float32), np.zeros(0, np.uint8)]
             if votes:
-                t, k = int(self.metadata.get("n_trees", 1)), int(self.metadata["votes"]["per_leaf"])
+                t = int(self.metadata.get("n_trees", 1))
+                k = int(self.metadata["votes"]["mirror_per_leaf" if mirrored else "per_leaf"])
                 empty += [np.zeros((0, t, k, 3), np.float32), np.zeros((0, t, k), np.float32),
                           np.zeros((0, t, k), np.int32)]
             return empty

@@ -40,7 +40,8 @@ def _votes(args) -> None:
     from forest import votes
 
     votes.main(args.model, args.data, args.out, pixels_per_image=args.pixels_per_image, seed=args.seed,
-               progress=not args.quiet, max_images=args.max_images)
+               progress=not args.quiet, max_images=args.max_images, mirror=not args.no_mirror,
+               mirror_data=args.mirror_data)
 
 
 def _info(args) -> None:
@@ -90,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pixels-per-image", type=int, default=1000, help="training pixels drawn per image")
     p.add_argument("--seed", type=int, default=0, help="seed of the pixel draw")
     p.add_argument("--max-images", type=int, default=0, help="use at most this many images (0: all)")
+    p.add_argument("--no-mirror", action="store_true",
+                   help="no tables for mirrored back views (learnt from the images that see the back)")
+    p.add_argument("--mirror-data", action="append",
+                   help="dataset folder whose back views teach the mirrored tables (repeatable; default --data)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_votes)
 

@@ -111,6 +111,10 @@ class VotesConfig:
                          lo=0)
     pixels_per_image: int = option(800, "training pixels drawn per image (every part alike)", lo=1)
     seed: int = option(0, "seed of the pixel draw")
+    mirror_images: int = option(1600, "images of every yaw (synth views.frontal_fraction 0) generated for the "
+                                "mirrored back views' tables, of which the back views (about half) are used; 0: "
+                                "the training images' back views (77 of 1200 see the back)", lo=0)
+    mirror_seed: int = option(3000, "root seed of those images", lo=0)
 
 
 @dataclass

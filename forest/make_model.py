@@ -160,8 +160,16 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     start = time.perf_counter()
     if config.votes.images and "votes" not in read_metadata(out):
         # the leaves' joint votes, from the training images (a rerun keeps the votes a finished run stored)
+        mirror_data = None
+        if config.votes.mirror_images:
+            back_dir = work / "votes_back"
+            back_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path, {"views.frontal_fraction": 0.0})
+            times["generate_votes_back"] = round(_generate(back_cfg, back_dir, config.votes.mirror_images,
+                                                           config.votes.mirror_seed, dc.workers), 1)
+            mirror_data = [back_dir]
         report["votes"] = votes.main(out, [train_dir], out, pixels_per_image=config.votes.pixels_per_image,
-                                     seed=config.votes.seed, progress=progress, max_images=config.votes.images)
+                                     seed=config.votes.seed, progress=progress, max_images=config.votes.images,
+                                     mirror_data=mirror_data)
     times["votes"] = round(time.perf_counter() - start, 1)
     start = time.perf_counter()
     prefix = out.stem + "."

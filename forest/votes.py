@@ -25,6 +25,7 @@ the model stays one self-contained file and the runtime one session call.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -36,10 +37,12 @@ from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.dataset import Dataset
 from depthskel.errors import DataError
 from depthskel.io import atomic_write_bytes
-from depthskel.joints import JOINT_NAMES, N_JOINTS
+from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.progress import bar, summary
-from forest.classifier import VOTE_OUTPUTS
+from forest.classifier import MIRROR_VOTE_OUTPUTS, VOTE_OUTPUTS
 from forest.sampling import depth_metres, sample_pixels
+
+log = logging.getLogger(__name__)
 
 VOTES_PER_LEAF = 3
 """Joints each leaf votes for (the strongest by weight): a leaf on a thigh votes for its hip, its knee and
@@ -55,9 +58,20 @@ farther than a limb's length from a joint knows little about it)."""
 MODE_RADIUS = 0.10
 """metres: offsets within this of their mean form the leaf's mode for that joint."""
 
+MIRROR_VOTES_PER_LEAF = 2
+"""Joints each leaf votes for in the mirrored back views' tables (2 x 9 bytes a leaf: the model stays under
+40 MB with both tables)."""
+
+MIRROR_PIXELS_FACTOR = 2
+"""The mirrored back views sample this many times the pixels of an image (a third of the training images are
+back views: their tables get about as many samples as the frontal ones)."""
+
 OUTPUTS = VOTE_OUTPUTS
 """Names of the graph outputs :func:`add_votes` adds: (n, T, K, 3) float32 metres, (n, T, K) float32,
 (n, T, K) int32 joint index (-1: no vote)."""
+
+MIRROR_OUTPUTS = MIRROR_VOTE_OUTPUTS
+"""The same for the mirrored back views' tables (:func:`mirrored_back_view`), when the model has them."""
 
 
 def radius_of(joint: str) -> float:
@@ -83,8 +97,8 @@ def with_leaf_output(model: onnx.ModelProto) -> onnx.ModelProto:
     return out
 
 
-def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tuple[np.ndarray, np.ndarray,
-                                                                                   np.ndarray]:
+def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
+                 per_leaf: int = VOTES_PER_LEAF) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Reduce per-sample joint offsets to per-leaf vote tables.
 
     Parameters
@@ -92,6 +106,7 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tupl
     leaves : (s, T) int64, leaf index (global over trees) of each sample in each tree
     offsets : (s, 15, 3) float32, metres, camera frame: joint minus surface point
     n_leaves : int, leaves of the whole forest
+    per_leaf : int, joints kept per leaf (K)
 
     Returns
     -------
@@ -121,7 +136,7 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tupl
             np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(m, 1)[:, None]
         )
         weight[:, j] = m / np.maximum(count, 1)
-    k = VOTES_PER_LEAF
+    k = per_leaf
     top = np.argsort(-weight, axis=1)[:, :k]  # (L, K)
     rows = np.arange(n_leaves)[:, None]
     w = weight[rows, top]
@@ -129,8 +144,33 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tupl
     return mode[rows, top].astype(np.float16), w.astype(np.float16), joints
 
 
+def _gather_tables(g, leaf: str, prefix: str, outputs: tuple[str, str, str], tables) -> None:
+    """Add three vote tables (initializers ``<prefix>_*_table``), their Gathers by the leaf indices and the
+    Casts to the graph outputs ``outputs`` (offsets float32, weights float32, joints int32)."""
+    vote_offsets, vote_weights, vote_joints = tables
+    g.initializer.extend([
+        numpy_helper.from_array(np.ascontiguousarray(vote_offsets, dtype=np.float16), f"{prefix}_offset_table"),
+        numpy_helper.from_array(np.ascontiguousarray(vote_weights, dtype=np.float16), f"{prefix}_weight_table"),
+        numpy_helper.from_array(np.ascontiguousarray(vote_joints, dtype=np.int8), f"{prefix}_joint_table"),
+    ])
+    nodes = f"{prefix}s"  # node names start with votes_ / mirror_votes_ (strip_votes)
+    for (what, small, cast), name in zip((("offset", "f16", TensorProto.FLOAT), ("weight", "f16", TensorProto.FLOAT),
+                                          ("joint", "i8", TensorProto.INT32)), outputs, strict=True):
+        g.node.extend([
+            helper.make_node("Gather", [f"{prefix}_{what}_table", leaf], [f"{name}_{small}"],
+                             name=f"{nodes}_gather_{what}s"),
+            helper.make_node("Cast", [f"{name}_{small}"], [name], to=cast, name=f"{nodes}_{what}s"),
+        ])
+    k = vote_offsets.shape[1]
+    g.output.extend([
+        helper.make_tensor_value_info(outputs[0], TensorProto.FLOAT, ["n", "t", k, 3]),
+        helper.make_tensor_value_info(outputs[1], TensorProto.FLOAT, ["n", "t", k]),
+        helper.make_tensor_value_info(outputs[2], TensorProto.INT32, ["n", "t", k]),
+    ])
+
+
 def add_votes(model: onnx.ModelProto, vote_offsets: np.ndarray, vote_weights: np.ndarray,
-              vote_joints: np.ndarray, info: dict) -> onnx.ModelProto:
+              vote_joints: np.ndarray, info: dict, mirror: tuple | None = None) -> onnx.ModelProto:
     """A copy of a forest model with the vote tables and the :data:`OUTPUTS` that gather them.
 
     Parameters
@@ -138,33 +178,19 @@ def add_votes(model: onnx.ModelProto, vote_offsets: np.ndarray, vote_weights: np
     model : onnx.ModelProto, a depthskel forest (without votes)
     vote_offsets : (L, K, 3) float16, vote_weights : (L, K) float16, vote_joints : (L, K) int8
     info : dict, stored as the JSON metadata ``votes`` (how they were made)
+    mirror : (offsets, weights, joints), optional
+        The mirrored back views' tables (same layout, their own K), gathered into :data:`MIRROR_OUTPUTS`.
     """
     out = onnx.ModelProto()
     out.CopyFrom(model)
     names = {o.name for o in out.graph.output}
-    if any(n in names for n in OUTPUTS):
+    if any(n in names for n in OUTPUTS + MIRROR_OUTPUTS):
         raise DataError("model: already has vote outputs")
     leaf = _leaf_tensor(out)
     g = out.graph
-    g.initializer.extend([
-        numpy_helper.from_array(np.ascontiguousarray(vote_offsets, dtype=np.float16), "vote_offset_table"),
-        numpy_helper.from_array(np.ascontiguousarray(vote_weights, dtype=np.float16), "vote_weight_table"),
-        numpy_helper.from_array(np.ascontiguousarray(vote_joints, dtype=np.int8), "vote_joint_table"),
-    ])
-    g.node.extend([
-        helper.make_node("Gather", ["vote_offset_table", leaf], ["vote_offsets_f16"], name="votes_gather_offsets"),
-        helper.make_node("Cast", ["vote_offsets_f16"], ["vote_offsets"], to=TensorProto.FLOAT, name="votes_offsets"),
-        helper.make_node("Gather", ["vote_weight_table", leaf], ["vote_weights_f16"], name="votes_gather_weights"),
-        helper.make_node("Cast", ["vote_weights_f16"], ["vote_weights"], to=TensorProto.FLOAT, name="votes_weights"),
-        helper.make_node("Gather", ["vote_joint_table", leaf], ["vote_joints_i8"], name="votes_gather_joints"),
-        helper.make_node("Cast", ["vote_joints_i8"], ["vote_joints"], to=TensorProto.INT32, name="votes_joints"),
-    ])
-    k = vote_offsets.shape[1]
-    g.output.extend([
-        helper.make_tensor_value_info("vote_offsets", TensorProto.FLOAT, ["n", "t", k, 3]),
-        helper.make_tensor_value_info("vote_weights", TensorProto.FLOAT, ["n", "t", k]),
-        helper.make_tensor_value_info("vote_joints", TensorProto.INT32, ["n", "t", k]),
-    ])
+    _gather_tables(g, leaf, "vote", OUTPUTS, (vote_offsets, vote_weights, vote_joints))
+    if mirror is not None:
+        _gather_tables(g, leaf, "mirror_vote", MIRROR_OUTPUTS, mirror)
     props = {p.key: p.value for p in out.metadata_props}
     props["votes"] = json.dumps(info)
     del out.metadata_props[:]
@@ -178,13 +204,13 @@ def strip_votes(model: onnx.ModelProto) -> onnx.ModelProto:
     out = onnx.ModelProto()
     out.CopyFrom(model)
     g = out.graph
-    keep_nodes = [n for n in g.node if not n.name.startswith("votes_")]
+    keep_nodes = [n for n in g.node if not n.name.startswith(("votes_", "mirror_votes_"))]
     del g.node[:]
     g.node.extend(keep_nodes)
-    keep_out = [o for o in g.output if o.name not in OUTPUTS]
+    keep_out = [o for o in g.output if o.name not in OUTPUTS + MIRROR_OUTPUTS]
     del g.output[:]
     g.output.extend(keep_out)
-    keep_init = [i for i in g.initializer if not i.name.startswith("vote_")]
+    keep_init = [i for i in g.initializer if not i.name.startswith(("vote_", "mirror_vote_"))]
     del g.initializer[:]
     g.initializer.extend(keep_init)
     props = {p.key: p.value for p in out.metadata_props if p.key != "votes"}
@@ -193,13 +219,79 @@ def strip_votes(model: onnx.ModelProto) -> onnx.ModelProto:
     return out
 
 
-def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_image: int, seed: int,
-                    progress: bool = True, max_images: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
-    """Push sampled training pixels through the forest: their leaves and their joint offsets.
+def seen_from_back(joints_world: np.ndarray, world_from_camera: np.ndarray) -> bool:
+    """Whether a training camera stands behind the person's shoulder line (it sees the back).
+
+    Parameters
+    ----------
+    joints_world : (15, 3) float, metres, world frame (z up)
+    world_from_camera : (4, 4) float, pose of the camera
+    """
+    left, right = joints_world[JOINT_IDS["shoulder_left"]], joints_world[JOINT_IDS["shoulder_right"]]
+    line = (left - right)[:2]
+    front = np.array([line[1], -line[0]])  # (left - right) x z: the front of a body with z up
+    to_camera = (np.asarray(world_from_camera)[:3, 3] - joints_world[JOINT_IDS["torso"]])[:2]
+    return bool(front @ to_camera < 0)
+
+
+def mirrored_back_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, joints_cam: np.ndarray):
+    """A back view as the runtime's mirrored back view shows it: columns flipped, the camera frame reflected.
+
+    The runtime views a person whom its cameras see from behind from behind, reflected (x -> -x,
+    ``runtime.frontalize.MIRROR_X``); flipping a training back view's columns about ``cx`` (with ``cx`` moved
+    to ``width - 1 - cx``) is that reflection, so its pixels' offsets are the ones such views need. The
+    joints keep their names: the person's left stays the person's left.
+
+    Parameters
+    ----------
+    depth : (h, w) float32, metres; labels : (h, w) uint8
+    intr : Intrinsics of the view
+    joints_cam : (15, 3) float, metres, camera frame
 
     Returns
     -------
-    leaves : (s, T) int64, offsets : (s, 15, 3) float32 metres camera frame, images : int
+    depth, labels (flipped), Intrinsics (cx moved), joints (15, 3) in the reflected frame
+    """
+    flipped = Intrinsics(width=intr.width, height=intr.height, fx=intr.fx, fy=intr.fy,
+                         cx=intr.width - 1 - intr.cx, cy=intr.cy)
+    return (np.ascontiguousarray(depth[:, ::-1]), np.ascontiguousarray(labels[:, ::-1]), flipped,
+            joints_cam * np.array([-1.0, 1.0, 1.0]))
+
+
+def _training_images(datasets: list[Dataset], max_images: int, label: str, progress: bool):
+    """Each training image as (depth m, depth units, labels, Intrinsics, joints (15, 3) world, world_from_camera)."""
+    total = sum(d.n_images for d in datasets)
+    total = min(total, max_images) if max_images else total
+    done = 0
+    with bar(total, label, unit="img", disable=not progress) as pbar:
+        for ds in datasets:
+            for _, arrays in ds.iter_shards():
+                for i in range(len(arrays["depth"])):
+                    if done >= total:
+                        return
+                    pbar.update(1)
+                    done += 1
+                    units = arrays["depth"][i]
+                    depth = depth_metres(units, ds.depth_scale)
+                    fx, fy, cx, cy = arrays["intrinsics"][i]
+                    intr = Intrinsics(width=depth.shape[1], height=depth.shape[0], fx=fx, fy=fy, cx=cx, cy=cy)
+                    yield (depth, units, arrays["labels"][i], intr, arrays["joints_world"][i].astype(np.float64),
+                           arrays["world_from_camera"][i])
+
+
+def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_image: int, seed: int,
+                    progress: bool = True, max_images: int = 0, mirror: bool = False,
+                    mirror_datasets: list[Dataset] | None = None):
+    """Push sampled training pixels through the forest: their leaves and their joint offsets.
+
+    With ``mirror``, the back views (:func:`seen_from_back`) of ``mirror_datasets`` (all their images;
+    default: of the ``datasets`` images used) are mirrored (:func:`mirrored_back_view`) and sampled
+    (:data:`MIRROR_PIXELS_FACTOR` x ``pixels_per_image`` pixels) for the mirrored back views' tables.
+
+    Returns
+    -------
+    leaves : (s, T) int64, offsets : (s, 15, 3) float32 metres camera frame, images : int,
+    and with ``mirror`` also (leaves, offsets, images) of the mirrored back views
     """
     import onnxruntime as ort
 
@@ -208,41 +300,55 @@ def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_
     session = ort.InferenceSession(with_leaf_output(model).SerializeToString(), opts,
                                    providers=["CPUExecutionProvider"])
     rng = np.random.default_rng(seed)
-    leaves, offsets, images = [], [], 0
-    total = sum(d.n_images for d in datasets)
-    total = min(total, max_images) if max_images else total
-    with bar(total, "votes: training pixels", unit="img", disable=not progress) as pbar:
-        for ds in datasets:
-            for _, arrays in ds.iter_shards():
-                if images >= total:
-                    break
-                for i in range(len(arrays["depth"])):
-                    if images >= total:
-                        break
-                    pbar.update(1)
-                    units, labels = arrays["depth"][i], arrays["labels"][i]
-                    # every part alike (balance 1): leaves of small parts need samples too
-                    px = sample_pixels(labels, units, pixels_per_image, 1.0, rng)
-                    if len(px) == 0:
-                        continue
-                    depth = depth_metres(units, ds.depth_scale)
-                    fx, fy, cx, cy = arrays["intrinsics"][i]
-                    intr = Intrinsics(width=depth.shape[1], height=depth.shape[0], fx=fx, fy=fy, cx=cx, cy=cy)
-                    surface = points_from_pixels(depth, px, intr)
-                    camera_from_world = np.linalg.inv(arrays["world_from_camera"][i])
-                    joints = transform_points(camera_from_world, arrays["joints_world"][i].astype(np.float64))
-                    out = session.run(["leaves"], {"depth": depth, "pixels": px})[0]
-                    leaves.append(out.astype(np.int64))
-                    offsets.append((joints[None, :, :] - surface[:, None, :]).astype(np.float32))
-                    images += 1
+    sets = {"front": ([], [], [0]), "mirror": ([], [], [0])}
+
+    def push(key, depth, units, labels, intr, joints_cam, n_pixels):
+        # every part alike (balance 1): leaves of small parts need samples too
+        px = sample_pixels(labels, units, n_pixels, 1.0, rng)
+        if len(px) == 0:
+            return
+        surface = points_from_pixels(depth, px, intr)
+        out = session.run(["leaves"], {"depth": depth, "pixels": px})[0]
+        sets[key][0].append(out.astype(np.int64))
+        sets[key][1].append((joints_cam[None, :, :] - surface[:, None, :]).astype(np.float32))
+        sets[key][2][0] += 1
+
+    def push_mirrored(depth, units, labels, intr, joints_world, world_from_camera, joints_cam):
+        if seen_from_back(joints_world, world_from_camera):
+            m_depth, m_labels, m_intr, m_joints = mirrored_back_view(depth, labels, intr, joints_cam)
+            push("mirror", m_depth, np.ascontiguousarray(units[:, ::-1]), m_labels, m_intr, m_joints,
+                 MIRROR_PIXELS_FACTOR * pixels_per_image)
+
+    for depth, units, labels, intr, joints_world, wfc in _training_images(datasets, max_images,
+                                                                          "votes: training pixels", progress):
+        joints = transform_points(np.linalg.inv(wfc), joints_world)
+        push("front", depth, units, labels, intr, joints, pixels_per_image)
+        if mirror and mirror_datasets is None:
+            push_mirrored(depth, units, labels, intr, joints_world, wfc, joints)
+    if mirror and mirror_datasets is not None:
+        for depth, units, labels, intr, joints_world, wfc in _training_images(
+                mirror_datasets, 0, "votes: mirrored back views", progress):
+            push_mirrored(depth, units, labels, intr, joints_world, wfc,
+                          transform_points(np.linalg.inv(wfc), joints_world))
+    leaves, offsets, n = sets["front"]
     if not leaves:
         raise DataError("votes: no training pixels (datasets without foreground)")
-    return np.concatenate(leaves), np.concatenate(offsets), images
+    front = (np.concatenate(leaves), np.concatenate(offsets), n[0])
+    if not mirror:
+        return front
+    m_leaves, m_offsets, m_n = sets["mirror"]
+    if not m_leaves:  # no back views among the images: no mirrored tables
+        return (*front, np.zeros((0, front[0].shape[1]), np.int64), np.zeros((0, N_JOINTS, 3), np.float32), 0)
+    return (*front, np.concatenate(m_leaves), np.concatenate(m_offsets), m_n[0])
 
 
 def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels_per_image: int = 1000,
-         seed: int = 0, progress: bool = True, max_images: int = 0) -> dict:
-    """Compute the vote tables of a forest model from training datasets and write the model with them."""
+         seed: int = 0, progress: bool = True, max_images: int = 0, mirror: bool = True,
+         mirror_data: list[str | Path] | None = None) -> dict:
+    """Compute the vote tables of a forest model from training datasets and write the model with them.
+
+    With ``mirror`` (default) also the mirrored back views' tables, from the images of ``mirror_data``
+    (default: of ``data``) that see the person's back (:func:`mirrored_back_view`)."""
     start = time.perf_counter()
     model_path, out = Path(model_path), Path(out)
     if not model_path.is_file():
@@ -252,17 +358,33 @@ def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels
     n_leaves = int(props.get("n_leaves", 0)) or int(numpy_helper.to_array(
         next(i for i in model.graph.initializer if i.name == "leaf_values")).shape[0])
     datasets = [Dataset(Path(d)) for d in data]
-    leaves, offsets, images = collect_offsets(model, datasets, pixels_per_image, seed, progress, max_images)
+    mirror_sets = [Dataset(Path(d)) for d in mirror_data] if mirror_data else None
+    collected = collect_offsets(model, datasets, pixels_per_image, seed, progress, max_images, mirror, mirror_sets)
+    leaves, offsets, images = collected[:3]
     vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
     info = {
         "per_leaf": VOTES_PER_LEAF, "radius_m": VOTE_RADIUS, "mode_radius_m": MODE_RADIUS,
         "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image, "seed": seed,
         "datasets": [str(d) for d in data], "leaves_with_votes": float((vj[:, 0] >= 0).mean()),
     }
-    voted = add_votes(model, vo, vw, vj, info)
+    tables = None
+    if mirror and collected[5] == 0:
+        log.warning("votes: no back views among the images of %s: no mirrored back views' tables",
+                    ", ".join(str(d) for d in (mirror_data or data)))
+        mirror = False
+    if mirror:
+        m_leaves, m_offsets, m_images = collected[3:]
+        tables = leaf_offsets(m_leaves, m_offsets, n_leaves, MIRROR_VOTES_PER_LEAF)
+        info.update({"mirror_per_leaf": MIRROR_VOTES_PER_LEAF, "mirror_images": m_images,
+                     "mirror_datasets": [str(d) for d in (mirror_data or data)],
+                     "mirror_samples": int(len(m_leaves)),
+                     "mirror_leaves_with_votes": float((tables[2][:, 0] >= 0).mean())})
+    voted = add_votes(model, vo, vw, vj, info, tables)
     atomic_write_bytes(out, voted.SerializeToString())
     info["seconds"] = round(time.perf_counter() - start, 1)
+    mirrored = (f", mirrored back views {info['mirror_samples']:,} pixels of {info['mirror_images']} images "
+                f"({info['mirror_leaves_with_votes']:.1%} of leaves vote)") if mirror else ""
     summary(f"votes: {len(leaves):,} pixels of {images} images through {n_leaves:,} leaves, "
-            f"{info['leaves_with_votes']:.1%} of leaves vote; {out} ({out.stat().st_size / 1e6:.1f} MB) "
+            f"{info['leaves_with_votes']:.1%} of leaves vote{mirrored}; {out} ({out.stat().st_size / 1e6:.1f} MB) "
             f"in {info['seconds']} s")
     return info

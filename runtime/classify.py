@@ -72,6 +72,9 @@ VOTE_OUTPUTS = (("vote_offsets", "tensor(float)", 4), ("vote_weights", "tensor(f
                 ("vote_joints", "tensor(int32)", 3))
 """Optional further outputs of a forest with offset joint votes (forest/votes.py): name, type, rank."""
 
+MIRROR_VOTE_OUTPUTS = tuple((f"mirror_{name}", kind, rank) for name, kind, rank in VOTE_OUTPUTS)
+"""Optional outputs after :data:`VOTE_OUTPUTS`: the votes of mirrored back views."""
+
 
 def _signature(args) -> list[tuple[str, str, tuple]]:
     """(name, type, shape) of onnxruntime NodeArgs; symbolic dimensions become their names (str)."""
@@ -101,11 +104,14 @@ def check_graph(inputs: list[tuple], outputs: list[tuple], where: str) -> None:
     """
     extra = outputs[len(GRAPH_OUTPUTS):]
     if extra:
-        if [e[0] for e in extra] != [v[0] for v in VOTE_OUTPUTS]:
+        allowed = [VOTE_OUTPUTS, VOTE_OUTPUTS + MIRROR_VOTE_OUTPUTS]
+        want = next((a for a in allowed if [e[0] for e in extra] == [v[0] for v in a]), None)
+        if want is None:
             raise DataError(bad_value(where, "graph outputs", [o[0] for o in outputs],
                                       f"{[w[0] for w in GRAPH_OUTPUTS]}, optionally followed by "
-                                      f"{[v[0] for v in VOTE_OUTPUTS]} (not a depthskel forest graph)"))
-        for (name, kind, shape), (_, want_kind, rank) in zip(extra, VOTE_OUTPUTS, strict=True):
+                                      f"{[v[0] for v in VOTE_OUTPUTS]} and then "
+                                      f"{[v[0] for v in MIRROR_VOTE_OUTPUTS]} (not a depthskel forest graph)"))
+        for (name, kind, shape), (_, want_kind, rank) in zip(extra, want, strict=True):
             if kind != want_kind or shape is None or len(shape) != rank:
                 raise DataError(bad_value(where, f"graph output '{name}'", f"{kind} {shape}",
                                           f"{want_kind} of rank {rank}"))
@@ -252,6 +258,10 @@ def classify_with_votes(
 ):
     """:func:`classify_pixels` plus the offset joint votes of a forest that has them.
 
+    A view whose ``world_from_view`` is a reflection (a mirrored back view,
+    :mod:`runtime.frontalize`) gets the model's mirrored back views' votes
+    when it has them.
+
     Returns
     -------
     labels : (n,) uint8, probs : (n, 24) float32, as :func:`classify_pixels`
@@ -263,7 +273,11 @@ def classify_with_votes(
     if predict_votes is None or not getattr(classifier, "has_votes", False) or len(pixels) == 0:
         return (*classify_pixels(classifier, depth, pixels, world_from_view, intrinsics), None)
     check_shape("pixels", pixels, (None, 2))
-    labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels)
+    mirrored = world_from_view is not None and np.linalg.det(np.asarray(world_from_view)[:3, :3]) < 0
+    if mirrored and getattr(classifier, "has_mirror_votes", False):
+        labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels, mirrored=True)
+    else:
+        labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels)
     n = len(pixels)
     if labels.shape != (n,) or probs.shape != (n, N_PARTS) or votes.offsets.shape[0] != n:
         raise DataError(f"classifier: predict_votes returned labels {labels.shape}, probs {probs.shape} and votes "

@@ -201,6 +201,12 @@ class FuseConfig:
     icp_max_rotation_deg: float = option(5.0, "degrees: largest ICP rotation accepted", lo=0.0, hi=45.0)
     icp_max_translation: float = option(0.08, "metres: largest ICP translation accepted", lo=0.0, hi=1.0)
     icp_min_pairs: int = option(100, "fewest point pairs for an ICP step", lo=3)
+    camera_views: bool = option(True, "a person seen by several cameras also gets each camera's own view "
+                                "(frontalized, or its mirrored back view), classified and given joints; per joint "
+                                "the fused view's and the cameras' estimates are combined robustly (one "
+                                "classification more per camera)")
+    camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
+                                           "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 
 
 @dataclass
@@ -265,6 +271,10 @@ class VirtualConfig:
                                       "noise in [background]) on top of mesh_max_step_m", lo=0.0, hi=10.0)
     max_triangle_px: int = option(12, "pixels (of the full-size virtual image): a triangle whose image box is "
                                   "wider spans a depth edge and is skipped (surfaces)", lo=1, hi=64)
+    layers: str = option(
+        "union", "points: 'union' renders the fused cloud; 'primary' renders the camera nearest the virtual "
+        "camera's side first and lets the others fill only the pixels it left empty", choices=("union", "primary"),
+    )
     cull_back_faces: bool = option(True, "surfaces seen from behind (the camera saw the back) are not drawn")
     merge_m: float = option(0.03, "metres: cameras' surfaces within this of the nearest are averaged into one "
                             "(calibration error), farther ones are hidden (surfaces)", lo=0.0, hi=0.3)
@@ -349,7 +359,7 @@ class TrackConfig:
         0.4, "a track is reported only while the forest's mean max-probability over its views so far is at "
         "least this (0: off). Measured with the shipped model on seven suite recordings: people's views 0.42-0.80 "
         "(per recording means 0.52-0.62), the coat stand's 0.35-0.40 (mean 0.37); a model of your own wants it "
-        "measured again", lo=0.0, hi=1.0,
+        "measured again; not applied to single-raw, whose view is the whole image", lo=0.0, hi=1.0,
     )
     alpha: float = option(0.6, "alpha-beta filter position gain of the joints", lo=0.0, hi=1.0)
     beta: float = option(0.15, "alpha-beta filter velocity gain of the joints", lo=0.0, hi=2.0)

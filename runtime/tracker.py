@@ -36,9 +36,16 @@ from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
-from runtime.skeleton import TrackSkeleton
+from runtime.skeleton import TrackSkeleton, fuse_joint_estimates
 from runtime.timing import StageTimes
-from runtime.virtual import SurfacePatch, VirtualView, camera_patch, render_surfaces, render_virtual
+from runtime.virtual import (
+    SurfacePatch,
+    VirtualView,
+    camera_patch,
+    render_surfaces,
+    render_virtual,
+    render_virtual_layers,
+)
 from runtime.votes import joints_from_votes
 
 log = logging.getLogger(__name__)
@@ -391,6 +398,19 @@ class Tracker:
         vcfg = self.config.virtual if cull else dataclasses.replace(self.config.virtual, cull_back_faces=False)
         dets = self._front_detections(person, facing)
         if vcfg.renderer == "points":
+            if vcfg.layers == "primary" and len(dets) > 1:
+                # the camera nearest the virtual camera's side first; the others only fill what it left empty
+                centre = person.floor_xy
+
+                def alignment(det):
+                    d = self.rig.camera(det.camera).world_from_camera[:2, 3] - centre
+                    return float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9)
+
+                ranked = sorted(dets, key=alignment, reverse=True)
+                clouds = [transform_points(person.corrections.get(d.camera, np.eye(4)), d.cloud) for d in ranked]
+                voxel = self.config.fuse.voxel
+                layers = [union_cloud(clouds[:1], voxel), union_cloud(clouds[1:], voxel)]
+                return render_virtual_layers(layers, world_from_virtual, self.virtual_intrinsics, vcfg)
             return render_virtual(self._front_cloud(person, facing), world_from_virtual, self.virtual_intrinsics, vcfg)
         if person.patches is None:
             person.patches = self._surface_patches(person)
@@ -477,6 +497,30 @@ class Tracker:
         if done is not None and self.config.virtual.cull_back_faces and self.config.virtual.renderer == "surfaces":
             done = None  # classified without culling: render the chosen side again as the pipeline does
         return decision.facing, done
+
+    def _with_camera_views(self, person: FusedPerson, facing: np.ndarray, joints: np.ndarray,
+                           conf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The fused view's joints combined, joint by joint, with those of each camera's own view.
+
+        Each camera's detection alone is frontalized (its mirrored back view
+        when that camera is behind the person), classified and given joints;
+        per joint, estimates farther than ``fuse.camera_views_outlier_m`` from
+        the confidence-weighted median of all of them are dropped and the rest
+        averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`): one
+        view's wrong blob is outvoted by the others.
+        """
+        all_joints, all_conf = [joints], [conf]
+        for det in person.detections:
+            alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
+                                {det.camera: person.corrections.get(det.camera, np.eye(4))})
+            _, view, pixels, labels, probs, votes = self._render_and_classify(alone, facing)
+            with self.times("joints"):
+                j, c = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes)
+            all_joints.append(j)
+            all_conf.append(c)
+        with self.times("joints"):
+            return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
+                                        self.config.fuse.camera_views_outlier_m)
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None):
         world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
@@ -571,6 +615,8 @@ class Tracker:
             with self.times("joints"):
                 joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
                                                       votes)
+            if self.config.fuse.camera_views and len(person.detections) > 1:
+                joints, conf = self._with_camera_views(person, facing, joints, conf)
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons
@@ -598,7 +644,9 @@ class Tracker:
         if len(pixels):
             img[pixels[:, 0], pixels[:, 1]] = labels
         self.last_views.append(ViewResult(track.id, view, img, joints, conf, facing))
-        if not track.confirmed or not track.looks_like_a_person(self.config.track.min_forest_confidence):
+        # single-raw classifies the whole image, floor and walls too: the forest's confidence says nothing there
+        gate = 0.0 if self.config.method == "single-raw" else self.config.track.min_forest_confidence
+        if not track.confirmed or not track.looks_like_a_person(gate):
             return []
         return [Person(id=track.id, joints=smooth, confidence=sconf)]
 
@@ -625,7 +673,6 @@ class Tracker:
         with self.times("track"):
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
-        _count_view(track, probs)
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
 
 

@@ -18,19 +18,18 @@ from depthskel.skeletons import read_skeletons
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
-MAX_MEAN_ERROR_M = 0.15
+MAX_MEAN_ERROR_M = 0.065
 # metres: mean error of each joint over the 12 frames, measured on this round's final pipeline (offset votes
-# for head, neck, shoulders, elbows, hips and knees; the mirrored back view; the track skeleton with the limb
-# prior; the background model; the points renderer) plus 2 cm: head 47, neck 35, torso 45, shoulders 32/51,
-# elbows 37/31, wrists 46/54, hips 80/85, knees 197/189, ankles 197/167 mm (mean 86 mm; last round 97).
-# The knees were 409/405 mm here last round (the forest labels the trousered lower legs thigh in the points
-# view): the limb prior (anthropometric thigh and shin lengths) halved that and moved hips and ankles by
-# 4-7 cm; the bounds pin it, they do not bless it.
+# for head, neck, shoulders, elbows, hips and knees, with tables for mirrored back views; the fused view combined
+# with each camera's own; the track skeleton with the limb prior; the background model; the points renderer)
+# plus 2 cm: head 41, neck 35, torso 33, shoulders 20/25, elbows 14/36, wrists 23/39, hips 33/30, knees 60/73,
+# ankles 102/100 mm (mean 44 mm; last round 97 with the knees at 409/405: the forest labels the trousered lower
+# legs thigh in the fused view, and the cameras' own views outvote it).
 JOINT_BOUNDS_M = {
-    "head": 0.067, "neck": 0.055, "torso": 0.065, "shoulder_left": 0.052, "shoulder_right": 0.071,
-    "elbow_left": 0.057, "elbow_right": 0.051, "wrist_left": 0.066, "wrist_right": 0.074,
-    "hip_left": 0.1, "hip_right": 0.105, "knee_left": 0.217, "knee_right": 0.209,
-    "ankle_left": 0.217, "ankle_right": 0.187,
+    "head": 0.061, "neck": 0.055, "torso": 0.053, "shoulder_left": 0.04, "shoulder_right": 0.045,
+    "elbow_left": 0.034, "elbow_right": 0.056, "wrist_left": 0.043, "wrist_right": 0.059,
+    "hip_left": 0.053, "hip_right": 0.05, "knee_left": 0.08, "knee_right": 0.093,
+    "ankle_left": 0.122, "ankle_right": 0.12,
 }
 
 

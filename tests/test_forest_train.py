@@ -146,7 +146,8 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
         assert (out.parent / name).is_file(), name
     assert report["heldout_eval"]["images"] == 4
     assert [b["bin"] for b in report["heldout_eval"]["by_yaw"]][0] == "0-30 deg"
-    assert set(report["make_model_time_s"]) >= {"generate_train", "generate_heldout", "train", "evaluate", "total"}
+    assert set(report["make_model_time_s"]) >= {"generate_train", "generate_heldout", "generate_votes_back", "train",
+                                                "evaluate", "total"}
     held = json.loads((tmp_path / "work" / "heldout" / "manifest.json").read_text())
     assert held["seed"] == cfg.data.heldout_seed != cfg.data.train_seed
     capsys.readouterr()

@@ -15,14 +15,8 @@ from depthskel.skeletons import Frame, Person, read_skeletons, write_skeletons
 from runtime import cli
 from runtime.config import RuntimeConfig
 from runtime.evaluation import evaluate
-from runtime.evaluation.skeleton_fusion import (
-    DISPUTED_CONFIDENCE,
-    CameraSkeleton,
-    SkeletonFusionConfig,
-    fuse_frame,
-    fuse_joint_estimates,
-    weighted_median,
-)
+from runtime.evaluation.skeleton_fusion import CameraSkeleton, SkeletonFusionConfig, fuse_frame
+from runtime.skeleton import DISPUTED_CONFIDENCE, fuse_joint_estimates, weighted_median
 from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 N_FRAMES = 3

@@ -8,6 +8,7 @@ import pytest
 from depthskel.config import load
 from depthskel.errors import DataError
 from depthskel.joints import JOINT_IDS
+from depthskel.parts import PART_IDS
 from depthskel.rig import frame_path, read_rig
 from depthskel.skeletons import read_skeletons
 from runtime import cli, track
@@ -292,3 +293,41 @@ def test_a_track_the_forest_does_not_recognise_as_a_body_is_not_reported():
     off = Tracker(rig, SilhouetteClassifier(confidence=0.3),
                   load(RuntimeConfig, None, {"track.min_forest_confidence": 0.0}))
     assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 3
+
+
+class _FirstViewSwapped(SilhouetteClassifier):
+    """The stand-in with left and right exchanged on the first view classified after :meth:`new_frame` (the
+    fused view: the cameras' own views come after it)."""
+
+    def new_frame(self):
+        self.calls = 0
+
+    def predict(self, depth, pixels):
+        labels, probs = super().predict(depth, pixels)
+        self.calls += 1
+        if self.calls == 1:
+            names = {v: k for k, v in PART_IDS.items()}
+            swap = {k: PART_IDS[n.replace("_left", "_TMP").replace("_right", "_left").replace("_TMP", "_right")]
+                    for k, n in names.items()}
+            labels = np.array([swap[int(x)] for x in labels], np.uint8)
+        return labels, probs
+
+
+def test_each_cameras_own_view_outvotes_a_wrong_fused_view():
+    """``fuse.camera_views``: the fused view's skeleton is combined with the cameras' own, joint by joint."""
+    rig = ring_rig(3)
+    m = Mannequin(0.1, 0.0, -80.0)
+    frames = _frames(rig, Scene(people=[m]))
+    errors = {}
+    for views in (False, True):
+        clf = _FirstViewSwapped()
+        cfg = load(RuntimeConfig, None, {"fuse.camera_views": views, "frontalize.birth_facing": "feet",
+                                         "track.birth_hits": 1, "track.skeleton": False})
+        tracker = Tracker(rig, clf, cfg)
+        clf.new_frame()
+        (p,) = tracker.process(frames, 0, 0.0)
+        assert clf.calls == (4 if views else 1)  # the fused view, then one per camera
+        errors[views] = np.linalg.norm(p.joints - m.joints(), axis=1)
+    arms = [JOINT_IDS[n] for n in ("shoulder_left", "shoulder_right", "elbow_left", "elbow_right")]
+    assert errors[False][arms].min() > 0.2  # the fused view alone: arms swapped
+    assert errors[True][arms].max() < 0.1  # two right views of three outvote it

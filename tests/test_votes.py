@@ -130,3 +130,70 @@ def test_votes_ride_in_the_model_and_leave_the_classification_unchanged(toy_fore
                        progress=False)
     assert again["samples"] == info["samples"]
     assert len([o for o in onnx.load(str(tmp_path / "again.onnx")).graph.output if o.name.startswith("vote_")]) == 3
+
+
+def test_a_mirrored_back_view_reflects_the_camera_frame():
+    """Flipping the columns about cx (moved to width - 1 - cx) is x -> -x of every pixel's point and joint."""
+    intr = testdata.TINY
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(2.0, 3.0, (intr.height, intr.width)).astype(np.float32)
+    labels = rng.integers(1, 25, (intr.height, intr.width)).astype(np.uint8)
+    joints = rng.normal(0.0, 0.3, (N_JOINTS, 3)) + [0.0, 0.0, 2.5]
+    m_depth, m_labels, m_intr, m_joints = votes.mirrored_back_view(depth, labels, intr, joints)
+    px = np.array([[10, 7], [60, 80], [119, 159]])
+    flipped_px = px.copy()
+    flipped_px[:, 1] = intr.width - 1 - px[:, 1]
+    original = points_from_pixels(depth, px, intr)
+    mirrored = points_from_pixels(m_depth, flipped_px, m_intr)
+    np.testing.assert_allclose(mirrored, original * [-1.0, 1.0, 1.0], atol=1e-6)
+    np.testing.assert_array_equal(m_labels[flipped_px[:, 0], flipped_px[:, 1]], labels[px[:, 0], px[:, 1]])
+    # offsets (joint minus surface) are reflected alike: the person's left joint stays the left joint
+    np.testing.assert_allclose(m_joints[:, None] - mirrored[None], (joints[:, None] - original[None]) * [-1, 1, 1])
+
+
+def test_seen_from_back_is_a_camera_behind_the_shoulder_line():
+    j = Mannequin(0.0, 0.0, 0.0).joints()  # faces +x
+    ahead = np.eye(4)
+    ahead[:3, 3] = [3.0, 0.5, 1.5]
+    assert not votes.seen_from_back(j, ahead)
+    behind = np.eye(4)
+    behind[:3, 3] = [-3.0, 0.5, 1.5]
+    assert votes.seen_from_back(j, behind)
+
+
+def test_mirrored_tables_ride_beside_the_others_and_serve_reflected_views(toy_forest, tmp_path):
+    path, folder = toy_forest
+    # the toy joints have no shoulder line: no back views, and the model gets no mirrored tables
+    plain = votes.main(path, [folder / "data"], tmp_path / "plain.onnx", pixels_per_image=200, seed=0,
+                       progress=False)
+    assert "mirror_images" not in plain and not classifier.PartClassifier(tmp_path / "plain.onnx").has_mirror_votes
+    # toy images whose camera (at the origin) sits behind the shoulder line on the x-y plane: back views
+    arrays = testdata.toy_arrays(testdata.TINY, 6, seed=8)
+    for i in range(6):
+        z = arrays["distance_m"][i]
+        arrays["joints_world"][i, :] = np.array([0.0, 0.3, z], np.float32)
+        arrays["joints_world"][i, JOINT_IDS["shoulder_left"]] = [-0.2, 0.3, z]  # front (0, 1): away from (0, 0)
+        arrays["joints_world"][i, JOINT_IDS["shoulder_right"]] = [0.2, 0.3, z]
+        assert votes.seen_from_back(arrays["joints_world"][i].astype(float), arrays["world_from_camera"][i])
+    testdata.write_dataset(tmp_path / "back", [arrays])
+    out = tmp_path / "mirror.onnx"
+    info = votes.main(path, [folder / "data"], out, pixels_per_image=200, seed=0, progress=False,
+                      mirror_data=[tmp_path / "back"])
+    assert info["mirror_images"] == 6 and info["mirror_samples"] > 1000
+    clf = classifier.PartClassifier(out)
+    assert clf.has_votes and clf.has_mirror_votes
+    d, lab = testdata.toy_image(testdata.TINY, 2.5, 80.0, np.random.default_rng(9))
+    px = np.argwhere(lab > 0)
+    _, _, front = clf.predict_votes(d, px)
+    labels, _, back = clf.predict_votes(d, px, mirrored=True)
+    assert back.offsets.shape == (len(px), 2, votes.MIRROR_VOTES_PER_LEAF, 3)
+    assert front.offsets.shape[2] == votes.VOTES_PER_LEAF
+    # the runtime asks for them when the view's pose is a reflection
+    from runtime.classify import classify_with_votes, load_classifier
+
+    loaded = load_classifier(out, 1)
+    reflected = np.diag([-1.0, 1.0, 1.0, 1.0])
+    _, _, got = classify_with_votes(loaded, d, px, reflected, testdata.TINY)
+    np.testing.assert_array_equal(got.offsets, back.offsets)
+    _, _, got = classify_with_votes(loaded, d, px, np.eye(4), testdata.TINY)
+    np.testing.assert_array_equal(got.offsets, front.offsets)

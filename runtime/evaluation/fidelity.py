@@ -38,6 +38,7 @@ from depthskel.provenance import git_commit
 from depthskel.rig import Recording
 from runtime.classify import DEFAULT_MODEL, classify_pixels, foreground_pixels, load_classifier
 from runtime.config import RuntimeConfig
+from runtime.frontalize import MIRROR_X
 from runtime.tracker import Tracker
 
 SEE_THROUGH_M = 0.05
@@ -114,8 +115,16 @@ def _accuracy(pred_img: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
 
 
 def _ideal(renderer, bodies, world_from_virtual, built_mask):
-    """The ideal depth and labels of the body whose silhouette overlaps the built view most."""
-    depth, labels, persons = renderer.render(bodies, world_from_virtual, return_persons=True)
+    """The ideal depth and labels of the body whose silhouette overlaps the built view most.
+
+    A mirrored back view (``world_from_virtual`` a reflection, :mod:`runtime.frontalize`) is rendered
+    from its unreflected camera and flipped (exact for the training intrinsics, cx = (width - 1) / 2).
+    """
+    if np.linalg.det(world_from_virtual[:3, :3]) < 0:
+        depth, labels, persons = renderer.render(bodies, world_from_virtual @ MIRROR_X, return_persons=True)
+        depth, labels, persons = depth[:, ::-1], labels[:, ::-1], persons[:, ::-1]
+    else:
+        depth, labels, persons = renderer.render(bodies, world_from_virtual, return_persons=True)
     if persons.max() == 0:
         return np.zeros_like(depth), labels
     overlap = np.bincount(persons[built_mask].ravel(), minlength=int(persons.max()) + 1)

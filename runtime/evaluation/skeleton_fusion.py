@@ -29,8 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from depthskel.config import load, option
-from depthskel.errors import check_shape
-from depthskel.joints import N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.classify import PartClassifierLike
@@ -38,6 +36,7 @@ from runtime.config import RuntimeConfig
 from runtime.evaluation import methods
 from runtime.evaluation.scoring import person_floor_position
 from runtime.fuse import associate
+from runtime.skeleton import MIN_ESTIMATE_CONFIDENCE, OUTLIER_M, fuse_joint_estimates
 from runtime.timing import StageTimes
 from runtime.tracker import Tracker, TrackSet
 
@@ -45,23 +44,6 @@ ASSOCIATION_GATE_M = 0.6
 """metres: farthest floor distance between two cameras' skeletons of one person
 (the same gate as the cloud-level fusion; single-view skeletons sit a few cm
 towards their camera)."""
-
-OUTLIER_M = 0.15
-"""metres: a camera's joint farther than this from the weighted median of the
-cameras' estimates is an outlier (a left/right swap moves a shoulder ~0.35 m,
-a wrong blob usually more; honest disagreement of two views is a few cm)."""
-
-MIN_CONFIDENCE = 0.05
-"""Estimates with a confidence at or below this are ignored."""
-
-DISPUTED_CONFIDENCE = 0.5
-"""Factor on the confidence of a joint whose estimates all disagree (the most
-confident one is kept)."""
-
-TIE_RTOL = 1e-9
-"""Relative tolerance on the cumulative weight for a tie at the weighted median."""
-
-
 
 @dataclass
 class SkeletonFusionConfig:
@@ -71,94 +53,8 @@ class SkeletonFusionConfig:
                            "of one person", lo=0.05, hi=3.0)
     outlier_m: float = option(OUTLIER_M, "metres: estimates farther than this from the weighted median of "
                               "a joint are dropped", lo=0.01, hi=2.0)
-    min_confidence: float = option(MIN_CONFIDENCE, "estimates with confidence at or below this are ignored",
+    min_confidence: float = option(MIN_ESTIMATE_CONFIDENCE, "estimates with confidence at or below this are ignored",
                                    lo=0.0, hi=1.0)
-
-
-def weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Per-column weighted median.
-
-    The median of a column is the value at which the cumulative weight of the
-    sorted values first reaches half the total; when it reaches exactly half,
-    the midpoint of that value and the next one (so two equal weights give
-    their mean).
-
-    Parameters
-    ----------
-    values : (k, d) float64
-    weights : (k,) float64, > 0
-
-    Returns
-    -------
-    (d,) float64
-    """
-    values = np.asarray(values, dtype=np.float64)
-    weights = np.asarray(weights, dtype=np.float64)
-    check_shape("values", values, (None, None))
-    check_shape("weights", weights, (values.shape[0],))
-    if len(values) == 0:
-        return np.full(values.shape[1], np.nan)
-    order = np.argsort(values, axis=0, kind="stable")
-    half = 0.5 * weights.sum()
-    out = np.empty(values.shape[1])
-    for col in range(values.shape[1]):
-        v = values[order[:, col], col]
-        cum = np.cumsum(weights[order[:, col]])
-        k = int(np.searchsorted(cum, half - TIE_RTOL * half, side="left"))
-        k = min(k, len(v) - 1)
-        tie = abs(cum[k] - half) <= TIE_RTOL * half and k + 1 < len(v)
-        out[col] = 0.5 * (v[k] + v[k + 1]) if tie else v[k]
-    return out
-
-
-def fuse_joint_estimates(
-    joints: np.ndarray, confidence: np.ndarray, outlier_m: float = OUTLIER_M, min_confidence: float = MIN_CONFIDENCE
-) -> tuple[np.ndarray, np.ndarray]:
-    """Combine several cameras' skeletons of one person, joint by joint.
-
-    For each joint, the estimates with a finite position and a confidence
-    above ``min_confidence`` are kept; those farther than ``outlier_m`` from
-    their confidence-weighted (per-coordinate) median are dropped and the rest
-    averaged with their confidences as weights. The fused confidence is the
-    largest confidence among the estimates kept (agreeing cameras make a joint
-    no less sure than the surest of them). If every estimate is dropped (two
-    cameras that disagree with equal confidence), the first most confident
-    estimate is kept with its confidence times :data:`DISPUTED_CONFIDENCE`.
-
-    Parameters
-    ----------
-    joints : (k, 15, 3) float64, metres, world frame
-        One skeleton per camera; NaN rows are joints that camera did not estimate.
-    confidence : (k, 15) float64 in [0, 1]
-    outlier_m : float, metres
-    min_confidence : float
-
-    Returns
-    -------
-    fused : (15, 3) float64, metres, world frame; NaN where no camera estimated the joint
-    fused_confidence : (15,) float64 in [0, 1]; 0 where NaN
-    """
-    joints = np.asarray(joints, dtype=np.float64)
-    confidence = np.asarray(confidence, dtype=np.float64)
-    check_shape("joints", joints, (None, N_JOINTS, 3))
-    check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
-    fused = np.full((N_JOINTS, 3), np.nan)
-    fused_conf = np.zeros(N_JOINTS)
-    usable = np.isfinite(joints).all(axis=2) & np.isfinite(confidence) & (confidence > min_confidence)
-    for j in range(N_JOINTS):
-        idx = np.flatnonzero(usable[:, j])
-        if len(idx) == 0:
-            continue
-        p, w = joints[idx, j], confidence[idx, j]
-        centre = weighted_median(p, w)
-        keep = np.linalg.norm(p - centre, axis=1) <= outlier_m
-        if not keep.any():
-            best = int(np.argmax(w))
-            fused[j], fused_conf[j] = p[best], w[best] * DISPUTED_CONFIDENCE
-            continue
-        fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
-        fused_conf[j] = float(np.clip(w[keep].max(), 0.0, 1.0))
-    return fused, fused_conf
 
 
 @dataclass
