@@ -3,12 +3,13 @@
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_votes.py [--repeats 20]
 
 The furnished room of ``make bench`` (``benchmarks/bench_runtime.py``, rendered once into ``data/bench/``)
-with two cameras is tracked with the shipped model; every person-frame's input to
+with two cameras is tracked with the shipped model; every view's input to
 :func:`runtime.votes.joints_from_votes` (the classified pixels' points and their votes) is kept, then the
 aggregation alone is timed on each of them: warm-up, repeats, median over repeats of the mean over the
-person-frames, for the joints the default config takes from the votes and for all 15. The blob rules
-(:func:`runtime.joints.extract_joints`) of the same person-frames are timed beside it. Machine and commit
-on the first line.
+views, for the joints the default config takes from the votes and for all 15. A person-frame has one view,
+the fused one, plus one per camera with ``fuse.camera_views``: the per-person-frame figure is the per-view
+one times the views per person-frame. The blob rules (:func:`runtime.joints.extract_joints`) of the same
+views are timed beside it. Machine and commit on the first line.
 """
 
 from __future__ import annotations
@@ -49,13 +50,15 @@ def captured_inputs(rec: Recording, classifier, cfg: RuntimeConfig, cameras: lis
         return real_blobs(*args, **kwargs)
 
     tracker_module.joints_from_votes, tracker_module.extract_joints = keep_votes, keep_blobs
+    person_frames = 0
     try:
         tracker = Tracker(rec.rig.subset(cameras), classifier, cfg)
         for i in range(rec.n_frames):
             tracker.process(rec.frame(i, cameras), i, i / rec.rig.fps)
+            person_frames += len(tracker.last_views)
     finally:
         tracker_module.joints_from_votes, tracker_module.extract_joints = real_votes, real_blobs
-    return votes_in, blobs_in
+    return votes_in, blobs_in, person_frames
 
 
 def median_mean_ms(fn, inputs, repeats: int, warmup: int = 1) -> float:
@@ -83,7 +86,7 @@ def main(argv=None) -> None:
     cfg = load(RuntimeConfig, None)
     classifier = load_classifier(args.model, cfg.classify.threads)
     rec = Recording(furnished_recording(Path(args.work) / f"furnished-{args.frames}", args.frames))
-    votes_in, blobs_in = captured_inputs(rec, classifier, cfg, rec.rig.names[:2])
+    votes_in, blobs_in, person_frames = captured_inputs(rec, classifier, cfg, rec.rig.names[:2])
     if not votes_in:
         raise SystemExit(f"bench_votes: the model {args.model} casts no votes (no vote tables in it)")
     n_votes = np.median([int(((x[3] >= 0) & (x[2] > 0)).sum()) for x in votes_in])
@@ -94,10 +97,12 @@ def main(argv=None) -> None:
     every = median_mean_ms(lambda p, o, w, j, t: joints_from_votes(p, o, w, j, t, bw, list(range(len(JOINT_NAMES)))),
                            votes_in, args.repeats)
     blobs = median_mean_ms(extract_joints, blobs_in, args.repeats)
-    print(f"furnished room, 2 cameras, {len(votes_in)} person-frames, median {n_votes:.0f} votes a person-frame "
-          f"({len(votes_in[0][0])} pixels in the first)")
-    print(f"vote aggregation: {default:.2f} ms per person-frame for {', '.join(cfg.joints.vote_joints)}; "
-          f"{every:.2f} ms for all 15 joints; blob rules {blobs:.2f} ms; {args.repeats} repeats, median")
+    views = len(votes_in) / max(person_frames, 1)
+    print(f"furnished room, 2 cameras, {person_frames} person-frames, {len(votes_in)} views ({views:.2f} a "
+          f"person-frame), median {n_votes:.0f} votes a view ({len(votes_in[0][0])} pixels in the first)")
+    print(f"vote aggregation: {default:.2f} ms per view for {', '.join(cfg.joints.vote_joints)} "
+          f"({default * views:.2f} ms per person-frame); {every:.2f} ms per view for all 15 joints; blob rules "
+          f"{blobs:.2f} ms per view; {args.repeats} repeats, median")
 
 
 if __name__ == "__main__":
