@@ -48,7 +48,8 @@ lint: setup
 # import time (pytest imports every module it collects).
 DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py \
 	synth/body.py synth/generate.py synth/bvh.py \
-	depthskel/camera.py depthskel/rig.py runtime/virtual.py runtime/votes.py runtime/skeleton.py runtime/evaluation/fidelity.py
+	depthskel/camera.py depthskel/rig.py runtime/virtual.py runtime/votes.py runtime/skeleton.py runtime/evaluation/fidelity.py \
+	runtime/frontalize.py
 test: setup lint
 	$(PY) -m pytest tests
 	$(PY) -m pytest --doctest-modules $(DOCTEST_MODULES)

@@ -205,6 +205,14 @@ class FuseConfig:
                                 "(frontalized, or its mirrored back view), classified and given joints; per joint "
                                 "the fused view's and the cameras' estimates are combined robustly (one "
                                 "classification more per camera)")
+    camera_views_side_weight: float = option(1.0, "with camera_views, a camera's joint confidences are scaled "
+                                             "from this (seeing the person side-on) to 1 (front or back on); on "
+                                             "the 10 multi-camera suite recordings 1 (no weighting) 66.7 mm, 0.5 "
+                                             "68.7, 0.2 69.7", lo=0.0, hi=1.0)
+    camera_views_stride: int = option(0, "with camera_views, classify every k-th pixel of the cameras' views "
+                                      "(0: classify.stride, as the fused view). 4 is a speed setting: furnished "
+                                      "room, two cameras, 9.4 -> 12.2 fps; 10 multi-camera suite recordings 66.7 "
+                                      "-> 67.7 mm", lo=0, hi=8)
     camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
                                            "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 

@@ -376,7 +376,8 @@ class Tracker:
         self.times.add("detect", wall * (1.0 - share))
         return {n: r[1] for n, r in zip(names, results, strict=True)}
 
-    def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True):
+    def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True,
+                             stride: int | None = None):
         with self.times("frontalize"):
             seen_by = None
             if self.config.frontalize.mirror_back:
@@ -387,7 +388,7 @@ class Tracker:
             side = -facing if frontal.mirrored else facing
             view = self._virtual_view(person, side, frontal.world_from_virtual, cull)
         with self.times("classify"):
-            pixels = foreground_pixels(view.depth, self.config.classify.stride)
+            pixels = foreground_pixels(view.depth, stride or self.config.classify.stride)
             labels, probs, votes = classify_with_votes(self.classifier, view.depth, pixels,
                                                        frontal.world_from_virtual, self.virtual_intrinsics)
         return frontal, view, pixels, labels, probs, votes
@@ -510,14 +511,19 @@ class Tracker:
         view's wrong blob is outvoted by the others.
         """
         all_joints, all_conf = [joints], [conf]
+        floor = self.config.fuse.camera_views_side_weight
         for det in person.detections:
             alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
                                 {det.camera: person.corrections.get(det.camera, np.eye(4))})
-            _, view, pixels, labels, probs, votes = self._render_and_classify(alone, facing)
+            _, view, pixels, labels, probs, votes = self._render_and_classify(
+                alone, facing, stride=self.config.fuse.camera_views_stride or None)
             with self.times("joints"):
                 j, c = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes)
             all_joints.append(j)
-            all_conf.append(c)
+            # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
+            d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
+            along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
+            all_conf.append(c * (floor + (1.0 - floor) * along))
         with self.times("joints"):
             return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
                                         self.config.fuse.camera_views_outlier_m)

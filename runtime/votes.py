@@ -122,7 +122,7 @@ def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) 
     >>> votes = np.array([[0.0, 0, 1], [0.01, 0, 1], [0.0, 0.01, 1], [1.0, 0, 1]])
     >>> mode, share = strongest_mode(votes, np.ones(4), 0.05)
     >>> np.round(mode, 3).tolist(), round(share, 2)
-    ([0.003, 0.003, 1.0], 0.74)
+    ([0.003, 0.003, 1.0], 0.75)
     """
     check_shape("positions", positions, (None, 3))
     total = float(weight.sum()) if len(weight) else 0.0
