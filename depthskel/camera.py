@@ -167,6 +167,22 @@ def invert_rigid(to_from: np.ndarray) -> np.ndarray:
     return out
 
 
+def is_reflection(pose: np.ndarray) -> bool:
+    """Whether a 4x4 pose reverses handedness (determinant of its rotation part < 0).
+
+    The runtime's mirrored back views (``runtime.frontalize``) have such poses: renderers, the
+    classifier and the analysis tools tell them by this.
+
+    Examples
+    --------
+    >>> is_reflection(np.eye(4)), is_reflection(np.diag([-1.0, 1.0, 1.0, 1.0]))
+    (False, True)
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    check_shape("pose", pose, (4, 4))
+    return bool(np.linalg.det(pose[:3, :3]) < 0)
+
+
 def rigidity_error(transform: np.ndarray) -> float:
     """How far a 4x4 matrix is from a proper rigid transform.
 

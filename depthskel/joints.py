@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from depthskel.errors import check_shape
+
 JOINT_NAMES: tuple[str, ...] = (
     "head",
     "neck",
@@ -63,3 +65,40 @@ TABLE1_GROUPS: dict[str, tuple[int, ...]] = {
     "torso": (JOINT_IDS["torso"],),
 }
 """Columns of the paper's Table 1 and the joints each one averages."""
+
+
+MIN_LINE_M = 0.02
+"""metres: a shoulder (or hip) line shorter than this on the floor plane gives no front."""
+
+
+def facing_direction(joints: np.ndarray) -> np.ndarray:
+    """Horizontal unit vector the body's front faces, from its shoulder line.
+
+    The person's own left is to the left of their front, so with z up the front
+    is ``(left - right) x z`` (for a body facing +x, left is +y). The hip line is
+    used when a shoulder is missing or the shoulder line is vertical.
+
+    Parameters
+    ----------
+    joints : (15, 3) float64, metres, world frame (z up)
+
+    Returns
+    -------
+    (2,) float64, unit vector on the floor plane; NaN if neither line is usable
+
+    Examples
+    --------
+    >>> j = np.full((N_JOINTS, 3), np.nan)
+    >>> j[JOINT_IDS["shoulder_left"]], j[JOINT_IDS["shoulder_right"]] = [0.0, 0.2, 1.4], [0.0, -0.2, 1.4]
+    >>> facing_direction(j).tolist()
+    [1.0, -0.0]
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    for left, right in (("shoulder_left", "shoulder_right"), ("hip_left", "hip_right")):
+        line = joints[JOINT_IDS[left], :2] - joints[JOINT_IDS[right], :2]
+        norm = np.linalg.norm(line)
+        if np.all(np.isfinite(line)) and norm > MIN_LINE_M:
+            # (lx, ly, 0) x (0, 0, 1) = (ly, -lx, 0)
+            return np.array([line[1], -line[0]]) / norm
+    return np.full(2, np.nan)
+

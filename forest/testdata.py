@@ -140,3 +140,37 @@ def toy_dataset(folder: str | Path, images: int, seed: int, shard_size: int = 8,
             arrays["labels"] = MIRROR[arrays["labels"]]
         shards.append(arrays)
     return write_dataset(folder, shards, intr.depth_scale, seed)
+
+
+TOY_VIEW = {"distance_m": 2.5, "camera_height_m": 1.2, "pitch_deg": 10.0,
+            "intrinsics": {"fx": TINY.fx, "fy": TINY.fy, "cx": TINY.cx, "cy": TINY.cy, "width": TINY.width,
+                           "height": TINY.height}}
+"""The training view stored in :func:`toy_forest`'s models."""
+
+
+def toy_forest(images: int, n_trees: int, max_depth: int, seed: int = 4):
+    """A tiny forest fitted on :func:`toy_image` views, and its ONNX model (``training_view``: :data:`TOY_VIEW`).
+
+    Parameters
+    ----------
+    images : int, toy images drawn (distance 1.5-4 m, any turn)
+    n_trees, max_depth : int, of the ``PartForest``
+    seed : int, of the images and the feature offsets
+
+    Returns
+    -------
+    forest : forest.model.PartForest (fitted); model : onnx.ModelProto
+    """
+    from forest import features, model, onnx_export
+
+    rng = np.random.default_rng(seed)
+    off = features.draw_offsets(40, 129.0, 0.25, rng)
+    X, y = [], []
+    for _ in range(images):
+        d, lab = toy_image(TINY, rng.uniform(1.5, 4.0), rng.uniform(10, 150), rng)
+        pix = np.argwhere(lab > 0)
+        X.append(features.depth_features(d, pix, off))
+        y.append(lab[pix[:, 0], pix[:, 1]])
+    f = model.PartForest(offsets=off, n_trees=n_trees, max_depth=max_depth, max_features=10, min_samples_leaf=2,
+                         random_state=0).fit(np.concatenate(X), np.concatenate(y))
+    return f, onnx_export.build_model(f.tables_, off, {"training_view": json.dumps(TOY_VIEW)})

@@ -37,7 +37,7 @@ from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.dataset import Dataset
 from depthskel.errors import DataError
 from depthskel.io import atomic_write_bytes
-from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
+from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS, facing_direction
 from depthskel.progress import bar, summary
 from forest.classifier import MIRROR_VOTE_OUTPUTS, VOTE_OUTPUTS
 from forest.sampling import depth_metres, sample_pixels
@@ -227,11 +227,9 @@ def seen_from_back(joints_world: np.ndarray, world_from_camera: np.ndarray) -> b
     joints_world : (15, 3) float, metres, world frame (z up)
     world_from_camera : (4, 4) float, pose of the camera
     """
-    left, right = joints_world[JOINT_IDS["shoulder_left"]], joints_world[JOINT_IDS["shoulder_right"]]
-    line = (left - right)[:2]
-    front = np.array([line[1], -line[0]])  # (left - right) x z: the front of a body with z up
+    front = facing_direction(joints_world)
     to_camera = (np.asarray(world_from_camera)[:3, 3] - joints_world[JOINT_IDS["torso"]])[:2]
-    return bool(front @ to_camera < 0)
+    return bool(np.all(np.isfinite(front)) and front @ to_camera < 0)
 
 
 def mirrored_back_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, joints_cam: np.ndarray):

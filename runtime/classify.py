@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from depthskel.camera import Intrinsics
+from depthskel.camera import Intrinsics, is_reflection
 from depthskel.errors import DataError, bad_value, check_shape
 from depthskel.parts import N_PARTS
 from depthskel.resources import shipped
@@ -239,14 +239,22 @@ def classify_pixels(
     if len(pixels) == 0:
         return np.zeros(0, np.uint8), np.zeros((0, N_PARTS), np.float32)
     labels, probs = classifier.predict(np.ascontiguousarray(depth, dtype=np.float32), pixels)
-    labels = np.asarray(labels)
-    probs = np.asarray(probs, dtype=np.float32)
-    if labels.shape != (len(pixels),) or probs.shape != (len(pixels), N_PARTS):
-        raise DataError(
-            f"classifier: predict returned labels {labels.shape} and probs {probs.shape}; "
-            f"expected ({len(pixels)},) and ({len(pixels)}, {N_PARTS})"
-        )
-    return labels.astype(np.uint8), probs
+    return _checked_outputs(labels, probs, len(pixels))
+
+
+def _checked_outputs(labels, probs, n: int, votes=None) -> tuple:
+    """A classifier's (labels, probs[, votes]) for ``n`` pixels as uint8 / float32, or DataError naming the
+    shapes it returned and the ones expected."""
+    labels, probs = np.asarray(labels), np.asarray(probs, dtype=np.float32)
+    if votes is None:
+        if labels.shape != (n,) or probs.shape != (n, N_PARTS):
+            raise DataError(f"classifier: predict returned labels {labels.shape} and probs {probs.shape}; "
+                            f"expected ({n},) and ({n}, {N_PARTS})")
+        return labels.astype(np.uint8), probs
+    if labels.shape != (n,) or probs.shape != (n, N_PARTS) or votes.offsets.shape[0] != n:
+        raise DataError(f"classifier: predict_votes returned labels {labels.shape}, probs {probs.shape} and votes "
+                        f"{votes.offsets.shape}; expected ({n},), ({n}, {N_PARTS}) and ({n}, T, K, 3)")
+    return labels.astype(np.uint8), probs, votes
 
 
 def classify_with_votes(
@@ -273,13 +281,9 @@ def classify_with_votes(
     if predict_votes is None or not getattr(classifier, "has_votes", False) or len(pixels) == 0:
         return (*classify_pixels(classifier, depth, pixels, world_from_view, intrinsics), None)
     check_shape("pixels", pixels, (None, 2))
-    mirrored = world_from_view is not None and np.linalg.det(np.asarray(world_from_view)[:3, :3]) < 0
+    mirrored = world_from_view is not None and is_reflection(world_from_view)
     if mirrored and getattr(classifier, "has_mirror_votes", False):
         labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels, mirrored=True)
     else:
         labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels)
-    n = len(pixels)
-    if labels.shape != (n,) or probs.shape != (n, N_PARTS) or votes.offsets.shape[0] != n:
-        raise DataError(f"classifier: predict_votes returned labels {labels.shape}, probs {probs.shape} and votes "
-                        f"{votes.offsets.shape}; expected ({n},), ({n}, {N_PARTS}) and ({n}, T, K, 3)")
-    return np.asarray(labels, np.uint8), np.asarray(probs, np.float32), votes
+    return _checked_outputs(labels, probs, len(pixels), votes)

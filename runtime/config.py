@@ -279,10 +279,6 @@ class VirtualConfig:
                                       "noise in [background]) on top of mesh_max_step_m", lo=0.0, hi=10.0)
     max_triangle_px: int = option(12, "pixels (of the full-size virtual image): a triangle whose image box is "
                                   "wider spans a depth edge and is skipped (surfaces)", lo=1, hi=64)
-    layers: str = option(
-        "union", "points: 'union' renders the fused cloud; 'primary' renders the camera nearest the virtual "
-        "camera's side first and lets the others fill only the pixels it left empty", choices=("union", "primary"),
-    )
     cull_back_faces: bool = option(True, "surfaces seen from behind (the camera saw the back) are not drawn")
     merge_m: float = option(0.03, "metres: cameras' surfaces within this of the nearest are averaged into one "
                             "(calibration error), farther ones are hidden (surfaces)", lo=0.0, hi=0.3)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from depthskel.camera import world_from_camera_look_at
+from depthskel.camera import is_reflection, world_from_camera_look_at
 from depthskel.errors import check_shape
 
 FOOT_HEIGHT = 0.12
@@ -73,7 +73,7 @@ class Frontal:
     @property
     def mirrored(self) -> bool:
         """Whether this is a mirrored back view (``world_from_virtual`` a reflection)."""
-        return bool(np.linalg.det(self.world_from_virtual[:3, :3]) < 0)
+        return is_reflection(self.world_from_virtual)
 
     @property
     def yaw_deg(self) -> float:

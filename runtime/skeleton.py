@@ -50,14 +50,14 @@ times the track's standing height). Lengths learnt while the legs were out of vi
 feet unseen for the first second, the shins learnt at 20 cm) otherwise pulled every later ankle 12-15 cm up."""
 
 
+_BONE_FRACTIONS = np.array([LIMB_FRACTION_OF_STATURE.get((JOINT_NAMES[a].split("_")[0], JOINT_NAMES[b].split("_")[0]),
+                                                          np.nan) for a, b in BONES])
+"""(n_bones,) :data:`LIMB_FRACTION_OF_STATURE` of each bone of :data:`depthskel.joints.BONES`, NaN for the others."""
+
+
 def limb_prior(stature: float) -> np.ndarray:
     """(n_bones,) float64, metres: the anthropometric length of each limb bone, NaN for the others."""
-    prior = np.full(len(BONES), np.nan)
-    for k, (a, b) in enumerate(BONES):
-        key = (JOINT_NAMES[a].split("_")[0], JOINT_NAMES[b].split("_")[0])
-        if key in LIMB_FRACTION_OF_STATURE:
-            prior[k] = LIMB_FRACTION_OF_STATURE[key] * stature
-    return prior
+    return _BONE_FRACTIONS * stature
 
 
 AGE_TOLERANCE_S = 1e-3

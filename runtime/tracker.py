@@ -44,7 +44,6 @@ from runtime.virtual import (
     camera_patch,
     render_surfaces,
     render_virtual,
-    render_virtual_layers,
 )
 from runtime.votes import joints_from_votes
 
@@ -399,19 +398,6 @@ class Tracker:
         vcfg = self.config.virtual if cull else dataclasses.replace(self.config.virtual, cull_back_faces=False)
         dets = self._front_detections(person, facing)
         if vcfg.renderer == "points":
-            if vcfg.layers == "primary" and len(dets) > 1:
-                # the camera nearest the virtual camera's side first; the others only fill what it left empty
-                centre = person.floor_xy
-
-                def alignment(det):
-                    d = self.rig.camera(det.camera).world_from_camera[:2, 3] - centre
-                    return float(d @ facing) / max(float(np.linalg.norm(d)), 1e-9)
-
-                ranked = sorted(dets, key=alignment, reverse=True)
-                clouds = [transform_points(person.corrections.get(d.camera, np.eye(4)), d.cloud) for d in ranked]
-                voxel = self.config.fuse.voxel
-                layers = [union_cloud(clouds[:1], voxel), union_cloud(clouds[1:], voxel)]
-                return render_virtual_layers(layers, world_from_virtual, self.virtual_intrinsics, vcfg)
             return render_virtual(self._front_cloud(person, facing), world_from_virtual, self.virtual_intrinsics, vcfg)
         if person.patches is None:
             person.patches = self._surface_patches(person)
@@ -627,7 +613,10 @@ class Tracker:
         self.times.end_frame()
         return persons
 
-    def _emit(self, track, joints, conf, dt, view, pixels, labels, facing, n_cameras: int = 1) -> list[Person]:
+    def _emit(self, track, joints, conf, dt, view, pixels, labels, facing, n_cameras: int = 1,
+              min_confidence: float | None = None) -> list[Person]:
+        """Fit, smooth and report one track's joints; ``min_confidence`` overrides
+        ``track.min_forest_confidence`` (the person gate)."""
         with self.times("track"):
             if self.config.track.skeleton:
                 if track.skeleton is None:
@@ -650,8 +639,7 @@ class Tracker:
         if len(pixels):
             img[pixels[:, 0], pixels[:, 1]] = labels
         self.last_views.append(ViewResult(track.id, view, img, joints, conf, facing))
-        # single-raw classifies the whole image, floor and walls too: the forest's confidence says nothing there
-        gate = 0.0 if self.config.method == "single-raw" else self.config.track.min_forest_confidence
+        gate = self.config.track.min_forest_confidence if min_confidence is None else min_confidence
         if not track.confirmed or not track.looks_like_a_person(gate):
             return []
         return [Person(id=track.id, joints=smooth, confidence=sconf)]
@@ -679,7 +667,8 @@ class Tracker:
         with self.times("track"):
             xy = np.nanmean(joints[:, :2], axis=0)
             (track,) = self.tracks.step(xy[None], dt)
-        return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2))
+        # the whole image is classified, floor and walls too: the forest's confidence says nothing of a body there
+        return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2), min_confidence=0.0)
 
 
 def _count_view(track: Track, probs: np.ndarray) -> None:

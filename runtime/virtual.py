@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from depthskel.camera import Intrinsics, depth_noise_sigma, project, transform_points
+from depthskel.camera import Intrinsics, depth_noise_sigma, is_reflection, project, transform_points
 from depthskel.errors import check_shape
 from runtime.config import VirtualConfig
 
@@ -225,54 +225,24 @@ def render_virtual(
     -------
     VirtualView
     """
-    return render_virtual_layers([cloud], world_from_virtual, intr, config)
-
-
-def render_virtual_layers(
-    clouds: list[np.ndarray], world_from_virtual: np.ndarray, intr: Intrinsics, config: VirtualConfig
-) -> VirtualView:
-    """Render world-frame clouds into the virtual camera, each filling only the pixels the ones before left empty.
-
-    Every cloud is projected, z-buffered and cleared of see-through pixels on
-    its own; a pixel takes the first cloud's depth that has one; hole filling
-    runs once on the composite. One cloud is :func:`render_virtual`.
-
-    Parameters
-    ----------
-    clouds : list of (m_k, 3) float, metres, world frame, in priority order
-    world_from_virtual : (4, 4) float64
-    intr : Intrinsics, of the virtual camera
-    config : VirtualConfig
-
-    Returns
-    -------
-    VirtualView
-    """
-    inv = np.linalg.inv(world_from_virtual)
+    check_shape("cloud", cloud, (None, 3))
+    pts = transform_points(np.linalg.inv(world_from_virtual), cloud)
+    pts = pts[pts[:, 2] > MIN_VIEW_DEPTH]
     depth = np.zeros((intr.height, intr.width), np.float32)
-    projected = []
-    for k, cloud in enumerate(clouds):
-        check_shape(f"clouds[{k}]", cloud, (None, 3))
-        pts = transform_points(inv, cloud)
-        pts = pts[pts[:, 2] > MIN_VIEW_DEPTH]
-        u, v = np.rint(project(pts, intr)).astype(np.int64).T if len(pts) else (np.zeros(0, np.int64),) * 2
-        inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-        if inside.any():
-            projected.append((u[inside], v[inside], pts[inside, 2]))
-    if not projected:
+    if len(pts) == 0:
+        return VirtualView(depth, intr, world_from_virtual, (0, 0, 0, 0))
+    u, v = np.rint(project(pts, intr)).astype(np.int64).T
+    inside = (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
+    u, v, z = u[inside], v[inside], pts[inside, 2]
+    if len(z) == 0:
         return VirtualView(depth, intr, world_from_virtual, (0, 0, 0, 0))
     m = config.margin_px
-    r0 = max(0, min(int(p[1].min()) for p in projected) - m)
-    r1 = min(intr.height, max(int(p[1].max()) for p in projected) + m + 1)
-    c0 = max(0, min(int(p[0].min()) for p in projected) - m)
-    c1 = min(intr.width, max(int(p[0].max()) for p in projected) + m + 1)
-    shape = (r1 - r0, c1 - c0)
-    composite = np.zeros(shape, np.float32)
-    for u, v, z in projected:
-        uv, zz = splat(np.stack([u - c0, v - r0], axis=1), z, intr.fx * config.splat_m / 2.0, shape)
-        crop = remove_see_through(zbuffer(uv, zz, shape), config.occlusion_window_px, config.occlusion_margin)
-        composite = np.where(composite > 0, composite, crop)
-    depth[r0:r1, c0:c1] = fill_holes(composite, config.hole_radius_px)
+    r0, r1 = max(0, v.min() - m), min(intr.height, v.max() + m + 1)
+    c0, c1 = max(0, u.min() - m), min(intr.width, u.max() + m + 1)
+    uv, z = splat(np.stack([u - c0, v - r0], axis=1), z, intr.fx * config.splat_m / 2.0, (r1 - r0, c1 - c0))
+    crop = zbuffer(uv, z, (r1 - r0, c1 - c0))
+    crop = remove_see_through(crop, config.occlusion_window_px, config.occlusion_margin)
+    depth[r0:r1, c0:c1] = fill_holes(crop, config.hole_radius_px)
     return VirtualView(depth, intr, world_from_virtual, (int(r0), int(r1), int(c0), int(c1)))
 
 
@@ -597,7 +567,7 @@ def render_surfaces(patches: list[SurfacePatch], world_from_virtual: np.ndarray,
     empty = VirtualView(depth, intr, world_from_virtual, (0, 0, 0, 0))
     virtual_from_world = np.linalg.inv(world_from_virtual)
     # a mirrored view (frontalize's mirrored back view, determinant -1) reverses every triangle's winding
-    mirrored = np.linalg.det(world_from_virtual[:3, :3]) < 0
+    mirrored = is_reflection(world_from_virtual)
     scale = config.surface_scale
     projected, lo, hi = [], np.full(2, np.inf), np.full(2, -np.inf)
     for patch in patches:

@@ -1,6 +1,5 @@
 """ONNX export: parity with the Python model, metadata, and rejection of foreign files."""
 
-import json
 
 import numpy as np
 import onnx
@@ -8,28 +7,15 @@ import pytest
 from onnx import TensorProto, helper
 
 from depthskel.errors import DataError
-from forest import classifier, features, model, onnx_export, testdata
+from forest import classifier, features, onnx_export, testdata
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    rng = np.random.default_rng(4)
-    intr = testdata.TINY
-    off = features.draw_offsets(40, 129.0, 0.25, rng)
-    X, y = [], []
-    for _ in range(12):
-        d, lab = testdata.toy_image(intr, rng.uniform(1.5, 4.0), rng.uniform(10, 150), rng)
-        pix = np.argwhere(lab > 0)
-        X.append(features.depth_features(d, pix, off))
-        y.append(lab[pix[:, 0], pix[:, 1]])
-    f = model.PartForest(offsets=off, n_trees=3, max_depth=4, max_features=10, min_samples_leaf=2,
-                         random_state=0).fit(np.concatenate(X), np.concatenate(y))
-    view = {"distance_m": 2.5, "camera_height_m": 1.2, "pitch_deg": 10.0,
-            "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": 160, "height": 120}}
-    m = onnx_export.build_model(f.tables_, off, {"training_view": json.dumps(view)})
+    f, m = testdata.toy_forest(images=12, n_trees=3, max_depth=4)
     path = tmp_path_factory.mktemp("model") / "toy.onnx"
     path.write_bytes(m.SerializeToString())
-    return f, path, view
+    return f, path, testdata.TOY_VIEW
 
 
 def test_onnx_matches_python_on_borders_holes_and_background(trained):

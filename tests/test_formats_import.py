@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from depthskel.camera import Intrinsics, invert_rigid
+from depthskel.camera import invert_rigid
 from depthskel.config import load
 from depthskel.errors import DataError
 from depthskel.io import read_depth_png, write_depth_png
@@ -21,6 +21,7 @@ from depthskel.rig import Recording, frame_path
 from depthskel.skeletons import read_skeletons
 from runtime.formats.importing import ImportConfig, pair_frames
 from runtime.formats.importing import main as import_main
+from support.fixtures import SKEWED_KINECT
 from support.mannequin import (
     Mannequin,
     Scene,
@@ -29,8 +30,7 @@ from support.mannequin import (
     write_recording,
 )
 
-INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
-"""Kinect v1 size, fx != fy and an off-centre principal point, so that swapped K entries show."""
+INTR = SKEWED_KINECT
 FPS = 30.0
 T0 = 1_700_000_000 * 10**9
 """ns: start time of the test bags (a plausible wall-clock epoch)."""

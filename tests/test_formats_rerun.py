@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from depthskel.camera import Intrinsics
 from depthskel.config import load
 from depthskel.skeletons import read_skeletons
 from runtime.config import RuntimeConfig
 from runtime.track import main as track_main
 from runtime.video import PANEL_WIDTH, frame_size
+from support.fixtures import SKEWED_KINECT
 from support.mannequin import (
     Mannequin,
     Scene,
@@ -19,7 +19,7 @@ from support.mannequin import (
     write_recording,
 )
 
-INTR = Intrinsics(width=640, height=480, fx=525.0, fy=531.5, cx=318.25, cy=242.75)
+INTR = SKEWED_KINECT
 N_FRAMES = 4
 
 

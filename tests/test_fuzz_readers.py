@@ -30,6 +30,7 @@ from depthskel.io import read_depth_png
 from depthskel.rig import Rig, read_rig, write_rig
 from depthskel.skeletons import Frame, Person, read_skeletons
 from runtime.config import RuntimeConfig
+from support.fixtures import BVH_HIERARCHY
 from support.mannequin import Mannequin, ring_rig
 
 settings.register_profile("ci", derandomize=True, deadline=None, database=None,
@@ -234,21 +235,7 @@ def test_default_config_loads():
 # BVH
 # ---------------------------------------------------------------------------
 
-BVH_TEXT = """HIERARCHY
-ROOT Hips
-{
- OFFSET 0 0 0
- CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
- JOINT LeftUpLeg { OFFSET 10 0 0 CHANNELS 3 Zrotation Xrotation Yrotation
-  JOINT LeftLeg { OFFSET 0 -45 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 -45 0 } } }
- JOINT RightUpLeg { OFFSET -10 0 0 CHANNELS 3 Zrotation Xrotation Yrotation
-  JOINT RightLeg { OFFSET 0 -45 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 -45 0 } } }
- JOINT Spine { OFFSET 0 20 0 CHANNELS 3 Zrotation Xrotation Yrotation
-  JOINT Neck { OFFSET 0 40 0 CHANNELS 3 Zrotation Xrotation Yrotation
-   JOINT Head { OFFSET 0 10 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 15 0 } } } }
-}
-MOTION
-Frames: 2
+BVH_TEXT = BVH_HIERARCHY + """Frames: 2
 Frame Time: 0.033333
 """ + "\n".join(" ".join(str((7 * i + 3 * f) % 40 - 20) for i in range(27)) for f in range(2)) + "\n"
 

@@ -25,6 +25,7 @@ from depthskel.skeletons import Frame, Person, read_skeletons, write_skeletons
 from runtime import cli, track
 from runtime.config import RuntimeConfig
 from runtime.evaluation import evaluate
+from support.fixtures import BVH_CHANNELS, BVH_HIERARCHY
 from support.mannequin import Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
 N_FRAMES = 6
@@ -333,26 +334,10 @@ def test_no_readable_frame_at_all_is_an_error(recording, tmp_path):
 # BVH
 # ---------------------------------------------------------------------------
 
-BVH_HEAD = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 0 0 0
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-  JOINT LeftUpLeg { OFFSET 10 0 0 CHANNELS 3 Zrotation Xrotation Yrotation
-    JOINT LeftLeg { OFFSET 0 -45 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 -45 0 } } }
-  JOINT RightUpLeg { OFFSET -10 0 0 CHANNELS 3 Zrotation Xrotation Yrotation
-    JOINT RightLeg { OFFSET 0 -45 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 -45 0 } } }
-  JOINT Spine { OFFSET 0 20 0 CHANNELS 3 Zrotation Xrotation Yrotation
-    JOINT Neck { OFFSET 0 40 0 CHANNELS 3 Zrotation Xrotation Yrotation
-      JOINT Head { OFFSET 0 10 0 CHANNELS 3 Zrotation Xrotation Yrotation End Site { OFFSET 0 15 0 } } } }
-}
-MOTION
-"""
-BVH_CHANNELS = 6 + 3 * 7
 
 
 def _bvh(frames: str, motion_lines: list[str]) -> str:
-    return BVH_HEAD + frames + "\nFrame Time: 0.033333\n" + "\n".join(motion_lines) + "\n"
+    return BVH_HIERARCHY + frames + "\nFrame Time: 0.033333\n" + "\n".join(motion_lines) + "\n"
 
 
 def test_bvh_zero_frames_and_absurd_frame_counts(tmp_path):

@@ -3,15 +3,13 @@ they give at run time (runtime.votes)."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import onnx
 import pytest
 
 from depthskel.camera import points_from_pixels, transform_points
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
-from forest import classifier, features, model, onnx_export, testdata, votes
+from forest import classifier, testdata, votes
 from runtime.votes import joints_from_votes, strongest_mode
 from support.mannequin import Mannequin, Scene, render, ring_rig
 
@@ -68,22 +66,11 @@ def test_exact_votes_of_a_seen_body_put_every_joint_within_4_cm():
 @pytest.fixture(scope="module")
 def toy_forest(tmp_path_factory):
     """A tiny forest on toy images, exported, and a toy dataset whose joints are known in the camera frame."""
-    rng = np.random.default_rng(4)
     intr = testdata.TINY
-    off = features.draw_offsets(40, 129.0, 0.25, rng)
-    X, y = [], []
-    for _ in range(10):
-        d, lab = testdata.toy_image(intr, rng.uniform(1.5, 4.0), rng.uniform(10, 150), rng)
-        pix = np.argwhere(lab > 0)
-        X.append(features.depth_features(d, pix, off))
-        y.append(lab[pix[:, 0], pix[:, 1]])
-    f = model.PartForest(offsets=off, n_trees=2, max_depth=5, max_features=10, min_samples_leaf=2,
-                         random_state=0).fit(np.concatenate(X), np.concatenate(y))
-    view = {"distance_m": 2.5, "camera_height_m": 1.2, "pitch_deg": 10.0,
-            "intrinsics": {"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "width": 160, "height": 120}}
+    _, m = testdata.toy_forest(images=10, n_trees=2, max_depth=5)
     folder = tmp_path_factory.mktemp("votes")
     path = folder / "toy.onnx"
-    path.write_bytes(onnx_export.build_model(f.tables_, off, {"training_view": json.dumps(view)}).SerializeToString())
+    path.write_bytes(m.SerializeToString())
     arrays = testdata.toy_arrays(intr, 12, seed=5)
     # a "head joint" 10 cm behind the head's surface, on the body axis (world = camera frame here)
     for i in range(12):

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from depthskel import config as dconfig
+from depthskel.camera import is_reflection
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
 from depthskel.io import atomic_write_bytes, atomic_write_json, atomic_write_text, check_writable_dir
@@ -120,7 +121,7 @@ def _ideal(renderer, bodies, world_from_virtual, built_mask):
     A mirrored back view (``world_from_virtual`` a reflection, :mod:`runtime.frontalize`) is rendered
     from its unreflected camera and flipped (exact for the training intrinsics, cx = (width - 1) / 2).
     """
-    if np.linalg.det(world_from_virtual[:3, :3]) < 0:
+    if is_reflection(world_from_virtual):
         depth, labels, persons = renderer.render(bodies, world_from_virtual @ MIRROR_X, return_persons=True)
         depth, labels, persons = depth[:, ::-1], labels[:, ::-1], persons[:, ::-1]
     else:

@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 from depthskel import tolerances
 from depthskel.config import option
 from depthskel.errors import ConfigError, DataError, bad_value, check_shape
-from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS, TABLE1_GROUPS
+from depthskel.joints import JOINT_IDS, JOINT_NAMES, MIN_LINE_M, N_JOINTS, TABLE1_GROUPS, facing_direction
 from depthskel.rig import Rig, read_rig
 from depthskel.skeletons import Frame, Person, read_skeletons
 from depthskel.tolerances import YAW_BIN_EDGES_DEG
@@ -48,15 +48,11 @@ WITHIN_M = 0.1
 """metres: a joint closer than this to the truth counts as correct for ``map_0.1``."""
 
 
-MIN_LINE_M = 0.02
-"""metres: a shoulder (or hip) line shorter than this on the floor plane gives no yaw."""
 
 TRUE_RIG_FILE = "rig_true.json"
 """Side file of ``synth record`` with the un-perturbed camera poses (used for yaw when present)."""
 
 _TORSO = JOINT_IDS["torso"]
-_SHOULDERS = (JOINT_IDS["shoulder_left"], JOINT_IDS["shoulder_right"])
-_HIPS = (JOINT_IDS["hip_left"], JOINT_IDS["hip_right"])
 
 
 @dataclass
@@ -113,31 +109,6 @@ def person_floor_position(joints: np.ndarray) -> np.ndarray:
 FACING_OFF_DEG = 90.0
 """degrees: a matched person whose front is farther than this from the truth's faces the wrong way
 (``facing_off_fraction``)."""
-
-
-def facing_direction(joints: np.ndarray) -> np.ndarray:
-    """Horizontal unit vector the body's front faces, from its shoulder line.
-
-    The person's own left is to the left of their front, so with z up the front
-    is ``(left - right) x z`` (for a body facing +x, left is +y). The hip line is
-    used when a shoulder is missing or the shoulder line is vertical.
-
-    Parameters
-    ----------
-    joints : (15, 3) float64, metres, world frame
-
-    Returns
-    -------
-    (2,) float64, unit vector on the floor plane; NaN if neither line is usable
-    """
-    check_shape("joints", joints, (N_JOINTS, 3))
-    for left, right in (_SHOULDERS, _HIPS):
-        line = joints[left, :2] - joints[right, :2]
-        norm = np.linalg.norm(line)
-        if np.all(np.isfinite(line)) and norm > MIN_LINE_M:
-            # (lx, ly, 0) x (0, 0, 1) = (ly, -lx, 0)
-            return np.array([line[1], -line[0]]) / norm
-    return np.full(2, np.nan)
 
 
 def relative_yaw_deg(joints: np.ndarray, camera_position: np.ndarray) -> float:
