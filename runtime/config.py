@@ -338,16 +338,18 @@ class JointsConfig:
                                 "(runtime.joints.PART_HEIGHT_FRACTION)")
     vote_joints: list[str] = option(
         ["head", "neck", "shoulder_left", "shoulder_right", "elbow_left", "elbow_right", "hip_left", "hip_right",
-         "knee_left", "knee_right"],
+         "knee_left", "knee_right", "ankle_left", "ankle_right"],
         "joints taken from the forest's offset votes (runtime.votes) when the model has them, the others from the "
         "part blobs (the torso, when not listed, is the midpoint of the neck and the hips); names of "
         "depthskel.joints, or 'all' (the default: the joints the votes placed better on the 11 suite recordings "
-        "with the mirrored back view, RUNTIME.md)", choices=("all",) + JOINT_NAMES,
+        "with the mirrored back view, RUNTIME.md; the ankles since the vote stride of 3: 133 / 140 mm against the "
+        "blobs' 145 / 133, better on 7 recordings of 11)", choices=("all",) + JOINT_NAMES,
     )
     vote_bandwidth: float = option(0.06, "metres: mean-shift kernel of the joint votes", lo=0.01, hi=0.5)
-    vote_stride: int = option(2, "every k-th classified pixel (raster order) casts its votes: the mean shift's "
-                              "cost falls with k (2: the same mean joint error over the 11 suite recordings as 1, "
-                              "86.4 mm)", lo=1, hi=16)
+    vote_stride: int = option(3, "every k-th classified pixel (raster order) casts its votes: the mean shift's "
+                              "cost falls with k (mean joint error over the 11 suite recordings: 1 and 2 the same, "
+                              "86.4 mm, in an earlier round; now 2 / 3 / 4: 68.6 / 68.3 / 68.2 mm, 4 worse than 3 "
+                              "on 6 of the 11)", lo=1, hi=16)
     min_vote_share: float = option(0.05, "a voted joint whose mode holds less than this share of its votes' weight "
                                    "falls back to the blob rule", lo=0.0, hi=1.0)
 
@@ -364,6 +366,12 @@ class TrackConfig:
         "least this (0: off). Measured with the shipped model on seven suite recordings: people's views 0.42-0.80 "
         "(per recording means 0.52-0.62), the coat stand's 0.35-0.40 (mean 0.37); a model of your own wants it "
         "measured again; not applied to single-raw, whose view is the whole image", lo=0.0, hi=1.0,
+    )
+    sure_birth_confidence: float = option(
+        0.5, "a track whose views so far have a mean forest max-probability of at least this is reported from its "
+        "first hit, not after birth_hits (0: off). Measured on the suite's first frames with the shipped model: "
+        "people's first views 0.48-0.62, clutter 0.47-0.49 and a one-frame split of a person 0.47; clutter that "
+        "passes this would pass min_forest_confidence at its second hit anyway", lo=0.0, hi=1.0,
     )
     alpha: float = option(0.6, "alpha-beta filter position gain of the joints", lo=0.0, hi=1.0)
     beta: float = option(0.15, "alpha-beta filter velocity gain of the joints", lo=0.0, hi=2.0)

@@ -241,6 +241,34 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
     return out
 
 
+def _line_rms(xy: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> np.ndarray:
+    """RMS distance (metres) of each slice's points from their best-fitting line, all slices at once.
+
+    The square root of the smaller eigenvalue of each slice's 2 x 2 covariance
+    (what an SVD of each slice gives, from five sums a slice).
+
+    Parameters
+    ----------
+    xy : (m, 2) float, metres
+    slice_ids : (m,) int64 (outside [0, n_slices) is ignored)
+    n_slices : int
+
+    Returns
+    -------
+    (n_slices,) float64, metres; NaN for an empty slice
+    """
+    inside = (slice_ids >= 0) & (slice_ids < n_slices)
+    ids, pts = slice_ids[inside], xy[inside] - xy[inside].mean(axis=0) if inside.any() else xy[inside]
+    n = np.bincount(ids, minlength=n_slices).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx, my = (np.bincount(ids, weights=pts[:, a], minlength=n_slices) / n for a in (0, 1))
+        cxx = np.bincount(ids, weights=pts[:, 0] ** 2, minlength=n_slices) / n - mx**2
+        cyy = np.bincount(ids, weights=pts[:, 1] ** 2, minlength=n_slices) / n - my**2
+        cxy = np.bincount(ids, weights=pts[:, 0] * pts[:, 1], minlength=n_slices) / n - mx * my
+        smaller = 0.5 * (cxx + cyy) - np.sqrt(0.25 * (cxx - cyy) ** 2 + cxy**2)
+    return np.sqrt(np.maximum(smaller, 0.0))
+
+
 def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray | None = None) -> dict:
     """Measures of a cluster's shape for the person/object test.
 
@@ -308,12 +336,10 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
     n_torso = max(1, int(np.floor((band[1] - band[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
     torso = _slice_extents(uw[:, 0], tid, n_torso)
-    flat = []
-    for k in np.nonzero(np.isfinite(torso))[0]:
-        s = voxels[tid == k, :2]
-        sv = np.linalg.svd(s - s.mean(axis=0), compute_uv=False)
-        flat.append(sv[-1] / np.sqrt(len(s)) < config.flat_tolerance)  # RMS distance from the best line
-    torso = torso[np.isfinite(torso)]
+    measured = np.isfinite(torso)
+    rms = _line_rms(voxels[:, :2], tid, n_torso)[measured]
+    flat = rms < config.flat_tolerance
+    torso = torso[measured]
     return {
         "top": top,
         "head_top": head_top,
@@ -323,7 +349,7 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
         "torso_min_width": float(torso.min()) if len(torso) else np.nan,
         "leg_min_width": float(stem.min()) if len(stem) else np.nan,
         "width_variation": variation,
-        "flat_fraction": float(np.mean(flat)) if flat else np.nan,
+        "flat_fraction": float(np.mean(flat)) if len(flat) else np.nan,
     }
 
 

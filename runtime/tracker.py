@@ -55,6 +55,11 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
+SURE_BIRTH_CLEARANCE_M = 0.5
+"""metres: a track born this near a reported one waits for ``birth_hits`` however sure the forest is (the
+one-frame splits of a person seen on the suite were 0.12-0.16 m from it; two people side by side are more
+than a shoulder width, 0.45 m, apart)."""
+
 
 @dataclass
 class Track:
@@ -640,6 +645,8 @@ class Tracker:
             img[pixels[:, 0], pixels[:, 1]] = labels
         self.last_views.append(ViewResult(track.id, view, img, joints, conf, facing))
         gate = self.config.track.min_forest_confidence if min_confidence is None else min_confidence
+        if min_confidence is None:
+            track.confirmed |= sure_of_birth(track, self.tracks.tracks, self.config.track.sure_birth_confidence)
         if not track.confirmed or not track.looks_like_a_person(gate):
             return []
         return [Person(id=track.id, joints=smooth, confidence=sconf)]
@@ -669,6 +676,16 @@ class Tracker:
             (track,) = self.tracks.step(xy[None], dt)
         # the whole image is classified, floor and walls too: the forest's confidence says nothing of a body there
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2), min_confidence=0.0)
+
+
+def sure_of_birth(track: Track, tracks: list[Track], sure: float) -> bool:
+    """Whether a track not yet confirmed is reported now, before ``birth_hits``: the forest's mean confidence
+    over its views reaches ``sure`` (> 0) and no confirmed track is within :data:`SURE_BIRTH_CLEARANCE_M`
+    (a one-frame split of a reported person waits like any other track)."""
+    if track.confirmed or sure <= 0 or not track.looks_like_a_person(sure):
+        return False
+    return all(np.linalg.norm(np.asarray(t.xy) - track.xy) > SURE_BIRTH_CLEARANCE_M
+               for t in tracks if t is not track and t.confirmed)
 
 
 def _count_view(track: Track, probs: np.ndarray) -> None:

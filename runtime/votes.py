@@ -22,14 +22,15 @@ from depthskel.joints import N_JOINTS
 SEED_CELL = 0.10
 """metres: grid cell of the vote histogram whose heaviest cells seed the mean shift."""
 
-FINE_CELL = 0.03
+FINE_CELL = 0.05
 """metres: votes are first pooled into cells this size (weighted centroid and summed weight), and the mean
-shift runs on the cells: a third of the 6 cm kernel, the modes move by 0.1 mm (median; 3 mm at most) on the
-furnished bench recording against shifting every vote, at a quarter of the cost (benchmarks/bench_votes.py)."""
+shift runs on the cells. Against shifting on 3 cm cells, the joints of the furnished bench recording move by
+0.4 mm (median; 0.2 % of them more than 5 cm) at three quarters of the cost; suite 68.4 mm either way."""
 
-SEEDS = 6
+SEEDS = 4
 """Mean-shift seeds per joint: the heaviest cells (several modes: a left/right confusion, two candidate
-knees); the strongest converged mode wins."""
+knees); the strongest converged mode wins. Six moved 0.3 % of the bench recording's joints by more than
+5 cm against four, at a tenth more cost, and gave the same suite error (68.4 mm)."""
 
 ITERATIONS = 6
 """Most mean-shift steps (converged to well under a millimetre with the 6 cm kernel)."""
@@ -41,7 +42,7 @@ CONVERGED = 1e-3
 def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
                 world_from_view: np.ndarray,
                 wanted: list[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every pixel's votes, in the view's camera frame, sorted by joint.
+    """Every pixel's votes, in the view's camera frame.
 
     The mean shift runs in the view's frame (distances are the world's: the
     pose is rigid, or a reflection), so only the pixels' points are
@@ -59,7 +60,7 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
 
     Returns
     -------
-    positions : (m, 3) float64, metres, view frame; weight : (m,) float64; joint : (m,) int16, non-decreasing
+    positions : (m, 3) float64, metres, view frame; weight : (m,) float64; joint : (m,) int32
     """
     check_shape("points", points, (None, 3))
     n = len(points)
@@ -71,40 +72,127 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
     use = np.zeros(N_JOINTS + 1, bool)  # entry 0 is "no vote" (-1)
     use[1 + (np.arange(N_JOINTS) if wanted is None else np.asarray(wanted, dtype=np.int64))] = True
     live = np.flatnonzero(use[joint + 1] & (weight > 0))
-    # int16 keys: numpy's stable sort is a radix sort for them
-    keys = joint[live].astype(np.int16)
-    order = np.argsort(keys, kind="stable")
-    live = live[order]
     in_view = transform_points(np.linalg.inv(np.asarray(world_from_view, dtype=np.float64)), points)
-    return in_view[live // per_pixel] + offsets.reshape(-1, 3)[live], weight[live].astype(np.float64), keys[order]
+    return in_view[live // per_pixel] + offsets.reshape(-1, 3)[live], weight[live].astype(np.float64), joint[live]
 
 
-def _cell_keys(positions: np.ndarray, cell: float) -> np.ndarray:
-    """One int64 key per cell (21 bits an axis: +-100 km at 10 cm), so cells are a 1-D unique, not a row unique."""
-    cells = np.floor(positions / cell).astype(np.int64) + (1 << 20)
-    return (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+_AXIS_BITS = 16
+"""Bits of a cell key per axis (+-983 m at 3 cm; the view frame is metres around the person); the group
+(joint) takes the bits above the three axes."""
 
 
-def _pool(positions: np.ndarray, weight: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted centroids (c, 3) and summed weights (c,) of the occupied cells of size ``cell``."""
-    _, inverse = np.unique(_cell_keys(positions, cell), return_inverse=True)
+def _cell_keys(positions: np.ndarray, group: np.ndarray, cell: float) -> np.ndarray:
+    """One int64 key per (group, cell), groups first: one 1-D unique pools every joint's votes at once and
+    leaves the cells sorted by joint."""
+    half = 1 << (_AXIS_BITS - 1)
+    # truncation is the floor once shifted to positive (what stays negative is clipped to 0 either way)
+    cells = np.clip((positions * (1.0 / cell) + half).astype(np.int64), 0, 2 * half - 1)
+    return ((group.astype(np.int64) << (3 * _AXIS_BITS)) | (cells[:, 0] << (2 * _AXIS_BITS))
+            | (cells[:, 1] << _AXIS_BITS) | cells[:, 2])
+
+
+def _pool(positions: np.ndarray, weight: np.ndarray, group: np.ndarray,
+          cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted centroids (c, 3), summed weights (c,) and groups (c,) of the occupied (group, cell) pairs,
+    sorted by group."""
+    keys, inverse = np.unique(_cell_keys(positions, group, cell), return_inverse=True)
     mass = np.bincount(inverse, weights=weight)
     centroids = np.stack([np.bincount(inverse, weights=weight * positions[:, a]) for a in range(3)], axis=1)
-    return centroids / np.maximum(mass, 1e-300)[:, None], mass
+    return centroids / np.maximum(mass, 1e-300)[:, None], mass, keys >> (3 * _AXIS_BITS)
 
 
-def _kernel(seeds: np.ndarray, positions: np.ndarray, sq_norms: np.ndarray, weight: np.ndarray,
+def _padded(group: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Row and column of each group-sorted item in a (n_groups, longest) padded array, and the longest."""
+    counts = np.bincount(group, minlength=n_groups)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return group, np.arange(len(group)) - starts[group], int(counts.max()) if len(counts) else 0
+
+
+def _kernel(seeds: np.ndarray, cells_t: np.ndarray, sq_norms: np.ndarray, mass: np.ndarray,
             inv2: float) -> np.ndarray:
-    """(S, m) Gaussian kernel weights of every position for every seed (distances by one matrix product)."""
-    d2 = (seeds**2).sum(axis=1)[:, None] + sq_norms[None, :] - 2.0 * (seeds @ positions.T)
-    return weight[None, :] * np.exp(np.maximum(d2, 0.0) * inv2)
+    """(g, S, M) Gaussian kernel weights of every cell of a group for each of its seeds (distances by one
+    batched matrix product)."""
+    d2 = (seeds**2).sum(axis=2)[:, :, None] + sq_norms[:, None, :] - 2.0 * (seeds @ cells_t)
+    return mass[:, None, :] * np.exp(np.maximum(d2, 0.0) * inv2)
+
+
+def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray, n_groups: int,
+                    bandwidth: float) -> tuple[np.ndarray, np.ndarray]:
+    """The strongest mode of each group's weighted 3D votes by Gaussian mean shift, all groups at once.
+
+    The votes are pooled into :data:`FINE_CELL` cells; each group's seeds are
+    its heaviest :data:`SEED_CELL` cells; the groups shift together (padded
+    arrays, one batched product a step) and each stops once its seeds have
+    converged.
+
+    Parameters
+    ----------
+    positions : (m, 3) float, metres
+    weight : (m,) float, >= 0
+    group : (m,) int, in [0, n_groups): the joint each vote is for
+    n_groups : int
+    bandwidth : float, metres (kernel standard deviation)
+
+    Returns
+    -------
+    modes : (n_groups, 3) float64, metres (NaN for a group without votes)
+    share : (n_groups,) float64 in [0, 1], kernel-weighted share of the group's weight at its mode
+    """
+    check_shape("positions", positions, (None, 3))
+    check_shape("weight", weight, (len(positions),))
+    check_shape("group", group, (len(positions),))
+    modes, share = np.full((n_groups, 3), np.nan), np.zeros(n_groups)
+    live = weight > 0
+    if not live.any():
+        return modes, share
+    if not live.all():
+        positions, weight, group = positions[live], weight[live], np.asarray(group)[live]
+    total = np.bincount(group, weights=weight, minlength=n_groups)
+    cells, mass, cell_group = _pool(positions, weight, group, FINE_CELL)
+    seed_cells, seed_mass, seed_group = _pool(cells, mass, cell_group, SEED_CELL)
+    # the groups that have votes, renumbered 0..g-1 for the padded arrays
+    present = np.flatnonzero(total > 0)
+    dense = np.full(n_groups, -1, np.int64)
+    dense[present] = np.arange(len(present))
+    row, col, longest = _padded(dense[cell_group], len(present))
+    padded_cells = np.zeros((len(present), longest, 3), np.float32)
+    padded_mass = np.zeros((len(present), longest), np.float32)
+    padded_mass[row, col] = mass
+    order = np.lexsort((-seed_mass, seed_group))  # each group's heaviest cells first
+    srow, scol, _ = _padded(dense[seed_group[order]], len(present))
+    keep = scol < SEEDS
+    # float32 about each group's heaviest seed cell: a third of the cost, and no cancellation in the distances
+    origin = seed_cells[order][scol == 0]
+    padded_cells[row, col] = cells - origin[row]
+    seeds = np.zeros((len(present), SEEDS, 3), np.float32)
+    seeds[srow[keep], scol[keep]] = seed_cells[order][keep] - origin[srow[keep]]
+    # a group with fewer seed cells repeats its heaviest (a duplicate never wins over the original)
+    short = np.flatnonzero(np.bincount(srow[keep], minlength=len(present)) < SEEDS)
+    for g in short:
+        n = int((srow[keep] == g).sum())
+        seeds[g, n:] = seeds[g, 0]
+    inv2 = np.float32(-0.5 / bandwidth**2)
+    sq_norms = (padded_cells**2).sum(axis=2)
+    cells_t = padded_cells.transpose(0, 2, 1).copy()
+    active = np.ones(len(present), bool)
+    for _ in range(ITERATIONS):
+        # every group is shifted (cheaper than gathering the unconverged ones), only those still moving move
+        k = mass_k = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2)
+        moved = (mass_k @ padded_cells) / np.maximum(k.sum(axis=2), 1e-12)[:, :, None]
+        step = np.abs(moved - seeds).max(axis=(1, 2))
+        seeds[active] = moved[active]
+        active &= step >= CONVERGED
+        if not active.any():
+            break
+    strength = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2).sum(axis=2)
+    best = np.argmax(strength, axis=1)
+    modes[present] = seeds[np.arange(len(present)), best] + origin
+    share[present] = strength[np.arange(len(present)), best] / total[present]
+    return modes, share
 
 
 def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) -> tuple[np.ndarray, float]:
-    """The strongest mode of weighted 3D votes by Gaussian mean shift.
-
-    The votes are pooled into :data:`FINE_CELL` cells first; the seeds are
-    the heaviest :data:`SEED_CELL` cells.
+    """The strongest mode of weighted 3D votes by Gaussian mean shift (:func:`strongest_modes` of one group).
 
     Parameters
     ----------
@@ -125,24 +213,9 @@ def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) 
     ([0.003, 0.003, 1.0], 0.75)
     """
     check_shape("positions", positions, (None, 3))
-    total = float(weight.sum()) if len(weight) else 0.0
-    if len(positions) == 0 or total <= 0:
-        return np.full(3, np.nan), 0.0
-    cells, mass = _pool(positions, weight, FINE_CELL)
-    seed_cells, seed_mass = _pool(cells, mass, SEED_CELL)
-    seeds = seed_cells[np.argsort(-seed_mass)[:SEEDS]]
-    inv2 = -0.5 / bandwidth**2
-    sq_norms = (cells**2).sum(axis=1)
-    for _ in range(ITERATIONS):
-        k = _kernel(seeds, cells, sq_norms, mass, inv2)
-        moved = (k @ cells) / np.maximum(k.sum(axis=1), 1e-12)[:, None]
-        step = float(np.abs(moved - seeds).max())
-        seeds = moved
-        if step < CONVERGED:
-            break
-    strength = _kernel(seeds, cells, sq_norms, mass, inv2).sum(axis=1)
-    best = int(np.argmax(strength))
-    return seeds[best], float(strength[best] / total)
+    modes, share = strongest_modes(positions, np.asarray(weight, dtype=np.float64),
+                                   np.zeros(len(positions), np.int64), 1, bandwidth)
+    return modes[0], float(share[0])
 
 
 def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, joints: np.ndarray,
@@ -163,13 +236,7 @@ def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarr
     confidence : (15,) float64 in [0, 1]: the mode's share of the joint's vote weight
     """
     pos, w, j = joint_votes(points, offsets, weights, joints, world_from_view, wanted)
-    out = np.full((N_JOINTS, 3), np.nan)
-    conf = np.zeros(N_JOINTS)
-    bounds = np.searchsorted(j, np.arange(N_JOINTS + 1))
-    for k in range(N_JOINTS):
-        a, b = bounds[k], bounds[k + 1]
-        if b > a:
-            out[k], conf[k] = strongest_mode(pos[a:b], w[a:b], bandwidth)
+    out, conf = strongest_modes(pos, w, j, N_JOINTS, bandwidth)
     found = np.isfinite(out).all(axis=1)
     out[found] = transform_points(np.asarray(world_from_view, dtype=np.float64), out[found])
     return out, conf

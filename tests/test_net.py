@@ -57,7 +57,7 @@ def test_process_is_camera_stage_then_process_detections():
         for p, q in zip(a, b, strict=True):
             np.testing.assert_array_equal(p.joints, q.joints)
             seen += 1
-    assert seen == 4  # born after birth_hits = 2 frames
+    assert seen == 5  # the stand-in classifier is sure of the body: reported from the first frame
 
 
 def test_process_detections_needs_a_classifier_and_known_cameras(detections):

@@ -15,7 +15,7 @@ from runtime import cli, track
 from runtime.config import RuntimeConfig
 from runtime.evaluation import methods
 from runtime.fuse import fuse
-from runtime.tracker import Tracker
+from runtime.tracker import Track, Tracker, sure_of_birth
 from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig, write_recording
 
 
@@ -113,7 +113,7 @@ def test_two_people_keep_their_ids_while_walking():
             seen.setdefault(p.id, []).append(p.joints[JOINT_IDS["torso"], :2])
     assert len(seen) == 2
     for path in seen.values():
-        assert len(path) == 5  # confirmed from the second frame on
+        assert len(path) == 6  # the stand-in is sure of both bodies: confirmed from the first frame on
         assert np.max(np.linalg.norm(np.diff(path, axis=0), axis=1)) < 0.15
 
 
@@ -181,7 +181,7 @@ def test_track_main_writes_skeletons_config_and_video(recording, tmp_path):
     res = track.main(cfg, classifier=SilhouetteClassifier())
     frames = read_skeletons(res["skeletons"])
     assert [f.frame for f in frames] == [0, 1, 2, 3]
-    assert [len(f.persons) for f in frames] == [0, 1, 1, 1]
+    assert [len(f.persons) for f in frames] == [1, 1, 1, 1]  # sure of the body from the first frame
     gt = read_skeletons(recording / "gt.jsonl")
     err = np.linalg.norm(frames[3].persons[0].joints - gt[3].persons[0].joints, axis=1)
     assert np.nanmedian(err) < 0.08
@@ -289,10 +289,27 @@ def test_a_track_the_forest_does_not_recognise_as_a_body_is_not_reported():
         tracker = Tracker(rig, SilhouetteClassifier(confidence=confidence), load(RuntimeConfig, None))
         reported[confidence] = sum(len(tracker.process(frames, k, k / 30)) for k in range(4))
         assert len(tracker.tracks.tracks) == 1  # tracked either way: only what is reported differs
-    assert reported == {0.3: 0, 0.9: 3}  # confirmed from the second frame on
+    assert reported == {0.3: 0, 0.9: 4}  # 0.9 >= track.sure_birth_confidence: from the first frame on
     off = Tracker(rig, SilhouetteClassifier(confidence=0.3),
                   load(RuntimeConfig, None, {"track.min_forest_confidence": 0.0}))
-    assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 3
+    assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 3  # confirmed from the second frame on
+    unsure = Tracker(rig, SilhouetteClassifier(confidence=0.45), load(RuntimeConfig, None))  # a person, not sure
+    assert sum(len(unsure.process(frames, k, k / 30)) for k in range(4)) == 3
+
+
+def test_a_sure_track_is_confirmed_at_birth_unless_beside_a_reported_person():
+    """``track.sure_birth_confidence``: the suite's one-frame splits of a person lay 0.12-0.16 m from it."""
+    person = Track(id=0, position=None, joints=None, confirmed=True, xy=np.array([1.0, 2.0]))
+
+    def fresh(xy, confidence):
+        return Track(id=1, position=None, joints=None, xy=np.array(xy), forest_confidence=confidence, views=1)
+
+    assert sure_of_birth(fresh([3.0, 2.0], 0.6), [person], 0.5)  # alone: reported at once
+    assert not sure_of_birth(fresh([1.15, 2.0], 0.6), [person], 0.5)  # a split beside a reported person
+    assert not sure_of_birth(fresh([3.0, 2.0], 0.45), [person], 0.5)  # not sure enough: birth_hits
+    assert not sure_of_birth(fresh([3.0, 2.0], 0.6), [person], 0.0)  # off
+    unconfirmed = Track(id=2, position=None, joints=None, xy=np.array([3.1, 2.0]))
+    assert sure_of_birth(fresh([3.0, 2.0], 0.6), [unconfirmed], 0.5)  # two people seen in the same first frame
 
 
 class _FirstViewSwapped(SilhouetteClassifier):

@@ -10,7 +10,7 @@ import pytest
 from depthskel.camera import points_from_pixels, transform_points
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from forest import classifier, testdata, votes
-from runtime.votes import joints_from_votes, strongest_mode
+from runtime.votes import joints_from_votes, strongest_mode, strongest_modes
 from support.mannequin import Mannequin, Scene, render, ring_rig
 
 
@@ -36,6 +36,23 @@ def test_strongest_mode_takes_the_heavier_of_two_clusters():
     mode, share = strongest_mode(np.concatenate([a, b]), np.ones(100), 0.06)
     np.testing.assert_allclose(mode, [0.5, 0.2, 0.9], atol=0.01)
     assert 0.45 < share < 0.7
+
+
+def test_all_joints_at_once_are_each_joint_alone():
+    # three joints' votes shifted together (padded arrays) give what each gives alone; an empty one stays NaN
+    rng = np.random.default_rng(3)
+    centres = np.array([[0.1, 1.2, 3.0], [0.3, 0.4, 2.8], [-0.2, 0.5, 3.1]])
+    sizes = [150, 40, 7]  # unequal: padding, and fewer seed cells than seeds
+    pos = np.concatenate([c + 0.03 * rng.standard_normal((n, 3)) for c, n in zip(centres, sizes, strict=True)])
+    weight = rng.uniform(0.1, 1.0, len(pos))
+    group = np.repeat([0, 2, 3], sizes)
+    modes, share = strongest_modes(pos, weight, group, 4, 0.06)
+    assert np.isnan(modes[1]).all() and share[1] == 0
+    for g, c in zip([0, 2, 3], centres, strict=True):
+        alone, alone_share = strongest_mode(pos[group == g], weight[group == g], 0.06)
+        np.testing.assert_allclose(modes[g], alone, atol=1e-5)
+        assert share[g] == pytest.approx(alone_share, abs=1e-5)
+        assert np.linalg.norm(modes[g] - c) < 0.05  # 3 cm noise on as few as 7 votes
 
 
 def test_exact_votes_of_a_seen_body_put_every_joint_within_4_cm():
