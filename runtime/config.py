@@ -359,7 +359,10 @@ class TrackConfig:
     """Stage 8: identities and alpha-beta smoothing (Algorithm 1 of the paper)."""
 
     gate: float = option(0.8, "metres: farthest floor distance between a track and its detection", lo=0.05, hi=5.0)
-    birth_hits: int = option(2, "consecutive hits before a track is reported", lo=1, hi=100)
+    birth_hits: int = option(3, "consecutive hits before a track is reported, unless the forest is sure of it "
+                             "(sure_birth_confidence). Suite, 60 frames: 2 let through one spurious person-frame (an "
+                             "object near a wall the forest rated 0.47, detected for two frames) and missed 6, 3 "
+                             "none and 7", lo=1, hi=100)
     death_misses: int = option(10, "consecutive misses after which a track is dropped", lo=1, hi=1000)
     min_forest_confidence: float = option(
         0.4, "a track is reported only while the forest's mean max-probability over its views so far is at "

@@ -227,18 +227,31 @@ def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
     -------
     (n_slices,) float64, metres: spread between :data:`EXTENT_PERCENTILES`
     """
-    inside = (slice_ids >= 0) & (slice_ids < n_slices)
-    values, slice_ids = values[inside], slice_ids[inside]
+    return _many_slice_extents([(values, slice_ids, n_slices, min_points)])[0]
+
+
+def _many_slice_extents(measures: list[tuple[np.ndarray, np.ndarray, int, int]]) -> list[np.ndarray]:
+    """:func:`_slice_extents` of several (values, slice_ids, n_slices, min_points) with one sort: each
+    measure's slices are numbered after the previous measure's (a cluster's ten measures cost one call)."""
+    n = np.array([m[2] for m in measures], dtype=np.int64)
+    first = np.concatenate([[0], np.cumsum(n)[:-1]])
+    values, slice_ids = [], []
+    for (v, ids, n_slices, _), offset in zip(measures, first, strict=True):
+        inside = (ids >= 0) & (ids < n_slices)
+        values.append(np.asarray(v, dtype=np.float64)[inside])
+        slice_ids.append(ids[inside] + offset)
+    values, slice_ids = np.concatenate(values), np.concatenate(slice_ids).astype(np.int64)
+    total = int(n.sum())
     order = np.lexsort((values, slice_ids))
     values, slice_ids = values[order], slice_ids[order]
-    counts = np.bincount(slice_ids, minlength=n_slices)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    out = np.full(n_slices, np.nan)
-    ok = counts >= min_points
+    counts = np.bincount(slice_ids, minlength=total)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    out = np.full(total, np.nan)
+    ok = counts >= np.repeat([m[3] for m in measures], n)
     lo = starts[ok] + np.floor(EXTENT_PERCENTILES[0] / 100 * (counts[ok] - 1)).astype(np.int64)
     hi = starts[ok] + np.ceil(EXTENT_PERCENTILES[1] / 100 * (counts[ok] - 1)).astype(np.int64)
     out[ok] = values[hi] - values[lo]
-    return out
+    return np.split(out, np.cumsum(n)[:-1])
 
 
 def _line_rms(xy: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> np.ndarray:
@@ -310,32 +323,31 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
     xy = voxels[:, :2] - voxels[:, :2].mean(axis=0)
     _, _, vt = np.linalg.svd(xy, full_matrices=False)
     uw = xy @ vt.T  # coordinates along the main and second horizontal axes
-    whole = _slice_extents(np.concatenate([uw[:, 0], uw[:, 1]]), np.repeat([0, 1], len(uw)), 2)
     below = head_top - z
-
-    def both_axes(ids, n, min_points=MIN_SLICE_POINTS):
-        # the larger of the two horizontal extents (a side view shows the depth of the body)
-        return np.fmax(_slice_extents(uw[:, 0], ids, n, min_points), _slice_extents(uw[:, 1], ids, n, min_points))
-
     in_head = np.nonzero((below >= config.head_slice[0]) & (below <= config.head_slice[1]))[0]
     head_ids = np.full(len(z), -1)
     head_ids[in_head[_connected_to(voxels[in_head, :2], head_pt[:2], HEAD_LINK_CELL)]] = 0
-    head = both_axes(head_ids, 1)[0]
     sh_ids = np.where((below >= config.shoulder_slice[0]) & (below < config.shoulder_slice[1]), 0, -1)
-    shoulder = both_axes(sh_ids, 1)[0]
     n_prof = max(0, int(np.floor((top - PROFILE_LIMITS[1] - PROFILE_LIMITS[0]) / PROFILE_STEP)))
-    profile = _slice_extents(uw[:, 0], np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64), n_prof)
-    profile = profile[np.isfinite(profile)]
-    variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
+    prof_ids = np.floor((z - PROFILE_LIMITS[0]) / PROFILE_STEP).astype(np.int64)
     feet = config.feet_height
     n_stem = max(0, int(np.floor((config.stem_top * head_top - feet) / STEM_SLICE)))
-    stem = both_axes(np.floor((z - feet) / STEM_SLICE).astype(np.int64), n_stem, MIN_STEM_POINTS)
-    stem = stem[np.isfinite(stem)]
+    stem_ids = np.floor((z - feet) / STEM_SLICE).astype(np.int64)
     band = config.torso_band
     t0 = band[0] * head_top
     n_torso = max(1, int(np.floor((band[1] - band[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
-    torso = _slice_extents(uw[:, 0], tid, n_torso)
+    u, w, m = uw[:, 0], uw[:, 1], MIN_SLICE_POINTS
+    # head, shoulders and stem: the larger of the two horizontal extents (a side view shows the body's depth)
+    (whole, head_u, head_w, sh_u, sh_w, profile, stem_u, stem_w, torso) = _many_slice_extents([
+        (np.concatenate([u, w]), np.repeat([0, 1], len(uw)), 2, m), (u, head_ids, 1, m), (w, head_ids, 1, m),
+        (u, sh_ids, 1, m), (w, sh_ids, 1, m), (u, prof_ids, n_prof, m), (u, stem_ids, n_stem, MIN_STEM_POINTS),
+        (w, stem_ids, n_stem, MIN_STEM_POINTS), (u, tid, n_torso, m)])
+    head, shoulder = np.fmax(head_u, head_w)[0], np.fmax(sh_u, sh_w)[0]
+    profile = profile[np.isfinite(profile)]
+    variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
+    stem = np.fmax(stem_u, stem_w)
+    stem = stem[np.isfinite(stem)]
     measured = np.isfinite(torso)
     rms = _line_rms(voxels[:, :2], tid, n_torso)[measured]
     flat = rms < config.flat_tolerance

@@ -62,8 +62,8 @@ def test_eval_writes_one_row_per_method(recording, tmp_path):
         assert len(read_skeletons(tmp_path / "rep" / "skeletons" / f"{m}.jsonl")) == N_FRAMES
         # the stand-in classifier is sure of the body: reported from frame 0 (track.sure_birth_confidence),
         # except by single-raw (its whole-image view has no forest gate) and multi-skeleton (its tracks are
-        # of skeletons, not views): birth after 2 hits, frame 0 missed
-        late = 1 if m in ("single-raw", "multi-skeleton") else 0
+        # of skeletons, not views): birth after birth_hits
+        late = min(N_FRAMES, RuntimeConfig().track.birth_hits - 1) if m in ("single-raw", "multi-skeleton") else 0
         assert (s["matched"], s["missed"], s["spurious"]) == (N_FRAMES - late, late, 0), m
     # two views of a still mannequin with the stand-in classifier: the fused skeleton is near the truth
     assert result["scores"]["multi-fused"]["overall_error_mm"] < 100.0

@@ -292,9 +292,9 @@ def test_a_track_the_forest_does_not_recognise_as_a_body_is_not_reported():
     assert reported == {0.3: 0, 0.9: 4}  # 0.9 >= track.sure_birth_confidence: from the first frame on
     off = Tracker(rig, SilhouetteClassifier(confidence=0.3),
                   load(RuntimeConfig, None, {"track.min_forest_confidence": 0.0}))
-    assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 3  # confirmed from the second frame on
+    assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 2  # confirmed at birth_hits (3)
     unsure = Tracker(rig, SilhouetteClassifier(confidence=0.45), load(RuntimeConfig, None))  # a person, not sure
-    assert sum(len(unsure.process(frames, k, k / 30)) for k in range(4)) == 3
+    assert sum(len(unsure.process(frames, k, k / 30)) for k in range(4)) == 2
 
 
 def test_a_sure_track_is_confirmed_at_birth_unless_beside_a_reported_person():
