@@ -345,6 +345,13 @@ class JointsConfig:
         "with the mirrored back view, RUNTIME.md; the ankles since the vote stride of 3: 133 / 140 mm against the "
         "blobs' 145 / 133, better on 7 recordings of 11)", choices=("all",) + JOINT_NAMES,
     )
+    blend_joints: list[str] = option(
+        [], "voted joints whose blob-rule estimate is kept beside the vote's: both go into the per-joint "
+        "combination of the views (weighted median, fuse.camera_views_outlier_m outliers), so that where the two "
+        "disagree the views decide; names of depthskel.joints (the ankles, measured on the suite with "
+        "feet_above_floor: 65.4 -> 65.1 mm, better on 3 recordings by up to 6 mm, worse on 6 by up to 3; off)",
+        choices=JOINT_NAMES,
+    )
     vote_bandwidth: float = option(0.06, "metres: mean-shift kernel of the joint votes", lo=0.01, hi=0.5)
     vote_stride: int = option(3, "every k-th classified pixel (raster order) casts its votes: the mean shift's "
                               "cost falls with k (mean joint error over the 11 suite recordings: 1 and 2 the same, "
@@ -384,6 +391,10 @@ class TrackConfig:
                                lo=0.01, hi=5.0)
     skeleton: bool = option(True, "a skeleton per track (runtime.skeleton): bone lengths held, left/right of "
                             "limbs kept, implausible frames refused")
+    feet_above_floor: bool = option(True, "ankles fitted below the floor are raised to their standing height "
+                                    "(runtime.skeleton.feet_above_floor): straight up, or along the floor behind "
+                                    "a kneeling knee; needs limb_prior (suite: 66.5 -> 65.4 mm, ankles 133/140 -> "
+                                    "124/131, cameras_2 71.2 -> 62.4)")
     hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
                                    "seconds, then held", lo=0.0, hi=60.0)
     emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "

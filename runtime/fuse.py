@@ -111,6 +111,14 @@ class FusedPerson:
         return float(self.cloud[:, 2].max())
 
     @property
+    def head_top(self) -> float:
+        """metres: the highest head top of the detections (:func:`runtime.detect.shape_descriptors`), which raised
+        hands do not lift as they lift :attr:`height`; :attr:`height` where no detection measured one."""
+        tops = [d.descriptors.get("head_top", np.nan) for d in self.detections]
+        tops = [t for t in tops if np.isfinite(t)]
+        return float(max(tops)) if tops else self.height
+
+    @property
     def cameras(self) -> list[str]:
         return [d.camera for d in self.detections]
 

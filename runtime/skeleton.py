@@ -60,6 +60,73 @@ def limb_prior(stature: float) -> np.ndarray:
     return _BONE_FRACTIONS * stature
 
 
+ANKLE_HEIGHT_FRACTION = 0.039
+"""Height of the ankle joint above the floor, standing, as a fraction of stature (Winter 2009, fig. 4.1)."""
+
+KNEELING_FRACTION = 0.6
+"""A knee lower than this fraction of its shin's length above the ankle's floor height is kneeling: the shin
+lies back along the floor (the suite's kneeling frames: knees 0.18-0.20 m up, shins 0.40-0.43 m long)."""
+
+_LEGS = tuple((JOINT_IDS[f"knee_{s}"], JOINT_IDS[f"ankle_{s}"]) for s in ("left", "right"))
+_SHINS = [BONES.index(leg) for leg in _LEGS]
+
+
+def feet_above_floor(joints: np.ndarray, shin_lengths: np.ndarray, stature: float,
+                     backward: np.ndarray | None = None) -> np.ndarray:
+    """Ankles that the fit put below the floor, put back on it.
+
+    Offset votes learnt mostly from standing people point down from a shin,
+    and the held shin length then pushes the ankle of a kneeling person
+    through the floor. An ankle below its standing height
+    (:data:`ANKLE_HEIGHT_FRACTION` of stature) is raised to it: straight up
+    when the knee is high (the leg is too long for this frame), or, when the
+    knee is kneeling-low (:data:`KNEELING_FRACTION`), along the floor at the
+    shin's length, in the shin's own horizontal direction or else behind the
+    person.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world frame, floor at z = 0; NaN where unknown
+    shin_lengths : (2,) float, metres, left and right (NaN: the frame's own)
+    stature : float, metres
+    backward : (2,) float, optional, unit floor direction behind the person
+
+    Returns
+    -------
+    (15, 3) float64, metres
+
+    Examples
+    --------
+    >>> j = np.full((15, 3), np.nan)
+    >>> j[JOINT_IDS["knee_left"]], j[JOINT_IDS["ankle_left"]] = [0.0, 0.0, 0.2], [0.0, 0.0, -0.2]
+    >>> out = feet_above_floor(j, np.array([0.4, np.nan]), 1.7, np.array([-1.0, 0.0]))
+    >>> np.round(out[JOINT_IDS["ankle_left"]], 2).tolist()
+    [-0.38, 0.0, 0.07]
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    out = np.asarray(joints, dtype=np.float64).copy()
+    floor_z = ANKLE_HEIGHT_FRACTION * stature
+    for (knee, ankle), length in zip(_LEGS, shin_lengths, strict=True):
+        k, a = out[knee], out[ankle]
+        if not (np.isfinite(k).all() and np.isfinite(a).all()) or a[2] >= floor_z:
+            continue
+        shin = float(length) if np.isfinite(length) else float(np.linalg.norm(a - k))
+        drop = k[2] - floor_z
+        if drop >= KNEELING_FRACTION * shin or shin <= 0:
+            out[ankle, 2] = floor_z
+            continue
+        flat = a[:2] - k[:2]
+        if np.linalg.norm(flat) < 0.25 * shin and backward is not None:
+            flat = np.asarray(backward, dtype=np.float64)
+        if np.linalg.norm(flat) < 1e-9:
+            out[ankle, 2] = floor_z
+            continue
+        reach = np.sqrt(max(shin**2 - max(drop, 0.0) ** 2, 0.0))
+        out[ankle, :2] = k[:2] + reach * flat / np.linalg.norm(flat)
+        out[ankle, 2] = floor_z
+    return out
+
+
 AGE_TOLERANCE_S = 1e-3
 """seconds: a track's age within this of ``hold_after_s`` still learns lengths. Frame times on a Unix-time
 base (the camera network's) carry ~1e-7 s of rounding, and a sum of frame periods landing just either side
@@ -237,7 +304,7 @@ class TrackSkeleton:
                 self.torso_length = float(np.median(self._torsos))
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
-             stature: float = float("nan")):
+             stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -253,6 +320,9 @@ class TrackSkeleton:
         stature : float, metres, optional
             The person's standing height: limbs are fitted to lengths within :data:`LIMB_BOUNDS` of their
             anthropometric length (the prior stands in until a length is learnt)
+        backward : (2,) float, optional, unit floor direction behind the person
+        floor : bool
+            Ankles fitted below the floor are put back on it (:func:`feet_above_floor`; needs ``stature``)
 
         Returns
         -------
@@ -277,6 +347,8 @@ class TrackSkeleton:
                                     LIMB_BOUNDS[0] * prior[limb], LIMB_BOUNDS[1] * prior[limb])
         known = np.isfinite(joints).all(axis=1)
         fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, lengths)
+        if floor and np.isfinite(stature) and stature > 0:
+            fitted = feet_above_floor(fitted, lengths[_SHINS], stature, backward)
         return np.where(known[:, None], fitted, np.nan), conf
 
 

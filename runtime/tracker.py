@@ -55,6 +55,15 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
+HEAD = JOINT_IDS["head"]
+
+HEAD_JOINT_BELOW_TOP = 0.07
+"""The head joint (the centre of the head) lies this fraction of stature below the top of the head (the suite's
+bodies: 0.12 m at 1.55-1.67 m, 0.072-0.077)."""
+
+HEAD_TOP_SLACK_M = 0.05
+"""metres: a head top may lie this much above where the track's head joint puts it (the joint's error)."""
+
 SURE_BIRTH_CLEARANCE_M = 0.5
 """metres: a track born this near a reported one waits for ``birth_hits`` however sure the forest is (the
 one-frame splits of a person seen on the suite were 0.12-0.16 m from it; two people side by side are more
@@ -94,12 +103,26 @@ class Track:
     against_s: float = 0.0
     since_recheck_s: float = 0.0
     standing_height: float = 0.0
+    """metres: the person's stature, the tallest head top seen (see :meth:`Track.see_head_top`)."""
     forest_confidence: float = 0.0
     """Sum over the track's classified views of the forest's mean max-probability."""
     views: int = 0
     """Views of the track classified so far."""
     skeleton: TrackSkeleton | None = None
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def see_head_top(self, head_top: float) -> None:
+        """Raise :attr:`standing_height` to a frame's head top, no higher than the track's head joint allows.
+
+        The tallest, so that a person crouching or kneeling keeps their stature; capped by the smoothed head
+        joint (:data:`HEAD_JOINT_BELOW_TOP` and :data:`HEAD_TOP_SLACK_M`), because the head search takes hands
+        raised over the head for the head: a 1.55 m person had measured 1.88 m, and the limb prior then pushed
+        the knees and ankles 14 cm too low (close_pair).
+        """
+        cap = np.inf
+        if self.joints is not None and self.joints.x is not None and self.joints.live[HEAD]:
+            cap = float(self.joints.x[HEAD, 2]) / (1.0 - HEAD_JOINT_BELOW_TOP) + HEAD_TOP_SLACK_M
+        self.standing_height = max(self.standing_height, min(float(head_top), cap))
 
     def looks_like_a_person(self, min_confidence: float) -> bool:
         """Whether the forest's mean confidence over the track's views reaches ``min_confidence`` (0: always)."""
@@ -474,7 +497,7 @@ class Tracker:
             if track.since_recheck_s >= fcfg.recheck_s:
                 track.since_recheck_s, recheck = 0.0, True
         if track is not None:
-            track.standing_height = max(track.standing_height, person.height)
+            track.see_head_top(person.head_top)
         heading = None if track is None else track.heading
         with self.times("frontalize"):
             decision = decide_facing(
@@ -501,7 +524,7 @@ class Tracker:
         averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`): one
         view's wrong blob is outvoted by the others.
         """
-        all_joints, all_conf = [joints], [conf]
+        all_joints, all_conf = list(joints), list(conf)
         floor = self.config.fuse.camera_views_side_weight
         for det in person.detections:
             alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
@@ -509,20 +532,29 @@ class Tracker:
             _, view, pixels, labels, probs, votes = self._render_and_classify(
                 alone, facing, stride=self.config.fuse.camera_views_stride or None)
             with self.times("joints"):
-                j, c = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes)
-            all_joints.append(j)
+                j, c = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes,
+                                              both=True)
+            all_joints.extend(j)
             # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
             along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
-            all_conf.append(c * (floor + (1.0 - floor) * along))
+            all_conf.extend(c * (floor + (1.0 - floor) * along))
         with self.times("joints"):
             return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
                                         self.config.fuse.camera_views_outlier_m)
 
-    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None):
+    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False):
+        """The view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for ``joints.vote_joints``.
+
+        With ``both``, (k, 15, 3) and (k, 15) estimates instead: the first row as above, then one row with the blob
+        rules' estimates of the voted ``joints.blend_joints`` (NaN elsewhere), for
+        :func:`runtime.skeleton.fuse_joint_estimates` to combine with the others.
+        """
         world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
         joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
         jcfg = self.config.joints
+        blob_joints, blob_conf = joints.copy(), conf.copy()
+        blended = np.zeros(N_JOINTS, bool)
         if votes is not None and jcfg.vote_joints:
             names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
             every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
@@ -532,10 +564,26 @@ class Tracker:
             for name in names:
                 k = JOINT_IDS[name]
                 if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:
+                    blended[k] = name in jcfg.blend_joints
                     joints[k], conf[k] = voted[k], max(conf[k], vconf[k])
             if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
                 set_torso(joints, conf)
-        return joints, conf
+        if not both:
+            return joints, conf
+        extra = np.where(blended[:, None], blob_joints, np.nan)
+        return np.stack([joints, extra]), np.stack([conf, np.where(blended, blob_conf, 0.0)])
+
+    def _blend(self, joints: np.ndarray, conf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One view's estimates of :meth:`_joints_from_view` (``both``) combined for ``joints.blend_joints`` only
+        (the others as the first row has them: the combination drops the least sure estimates)."""
+        out, out_conf = joints[0].copy(), conf[0].copy()
+        blend = [JOINT_IDS[n] for n in self.config.joints.blend_joints]
+        if len(joints) > 1 and blend:
+            fused, fused_conf = fuse_joint_estimates(joints, conf, self.config.fuse.camera_views_outlier_m)
+            ok = np.isfinite(fused[blend]).all(axis=1)
+            idx = np.asarray(blend)[ok]
+            out[idx], out_conf[idx] = fused[idx], fused_conf[idx]
+        return out, out_conf
 
     # -- the frame ------------------------------------------------------------------------------
     def process(self, depth_by_camera: dict[str, np.ndarray], frame_index: int, time: float) -> list[Person]:
@@ -611,9 +659,12 @@ class Tracker:
             _count_view(track, probs)
             with self.times("joints"):
                 joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
-                                                      votes)
+                                                      votes, both=True)
             if self.config.fuse.camera_views and len(person.detections) > 1:
                 joints, conf = self._with_camera_views(person, facing, joints, conf)
+            else:
+                with self.times("joints"):
+                    joints, conf = self._blend(joints, conf)
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons
@@ -629,9 +680,12 @@ class Tracker:
                 predicted = track.joints.predict(dt)
                 if predicted.shape != joints.shape:
                     predicted = np.full(joints.shape, np.nan)
+                heading = np.asarray(facing, dtype=np.float64)
+                backward = -heading / np.linalg.norm(heading) if np.linalg.norm(heading) > 0 else None
                 fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1,
                                              stature=track.standing_height if self.config.track.limb_prior
-                                             and track.standing_height > 0 else float("nan"))
+                                             and track.standing_height > 0 else float("nan"),
+                                             backward=backward, floor=self.config.track.feet_above_floor)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

@@ -18,18 +18,18 @@ from depthskel.skeletons import read_skeletons
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
-MAX_MEAN_ERROR_M = 0.06
+MAX_MEAN_ERROR_M = 0.055
 # metres: mean error of each joint over the 12 frames, measured on this round's final pipeline (offset votes
 # for head, neck, shoulders, elbows, hips, knees and ankles, with tables for mirrored back views; the fused view
 # combined with each camera's own; the track skeleton with the limb prior; the background model; the points
-# renderer) plus 2 cm: head 41, neck 32, torso 26, shoulders 21/25, elbows 15/37, wrists 24/39, hips 31/28, knees
-# 64/66, ankles 64/64 mm (mean 38.5 mm; last round 44 with the ankles from the blobs at 102/100; the round before
-# 97 with the knees at 409/405: the forest labels the trousered lower legs thigh in the fused view, and the
-# cameras' own views outvote it).
+# renderer; ankles kept above the floor) plus 2 cm: head 41, neck 32, torso 26, shoulders 21/25, elbows 15/37,
+# wrists 24/39, hips 31/28, knees 64/66, ankles 44/37 mm (mean 35.3 mm; last round 44 with the ankles from the
+# blobs at 102/100; the round before 97 with the knees at 409/405: the forest labels the trousered lower legs
+# thigh in the fused view, and the cameras' own views outvote it).
 JOINT_BOUNDS_M = {
     "head": 0.061, "neck": 0.052, "torso": 0.046, "shoulder_left": 0.041, "shoulder_right": 0.045,
     "elbow_left": 0.035, "elbow_right": 0.057, "wrist_left": 0.044, "wrist_right": 0.059, "hip_left": 0.051,
-    "hip_right": 0.048, "knee_left": 0.084, "knee_right": 0.086, "ankle_left": 0.084, "ankle_right": 0.084,
+    "hip_right": 0.048, "knee_left": 0.084, "knee_right": 0.086, "ankle_left": 0.064, "ankle_right": 0.057,
 }
 
 

@@ -12,6 +12,7 @@ from depthskel.parts import PART_IDS
 from depthskel.rig import frame_path, read_rig
 from depthskel.skeletons import read_skeletons
 from runtime import cli, track
+from runtime.alphabeta import AlphaBetaFilter
 from runtime.config import RuntimeConfig
 from runtime.evaluation import methods
 from runtime.fuse import fuse
@@ -295,6 +296,19 @@ def test_a_track_the_forest_does_not_recognise_as_a_body_is_not_reported():
     assert sum(len(off.process(frames, k, k / 30)) for k in range(4)) == 2  # confirmed at birth_hits (3)
     unsure = Tracker(rig, SilhouetteClassifier(confidence=0.45), load(RuntimeConfig, None))  # a person, not sure
     assert sum(len(unsure.process(frames, k, k / 30)) for k in range(4)) == 2
+
+
+def test_a_tracks_stature_is_the_tallest_head_top_its_head_joint_allows():
+    # a head top 30 cm over the head joint (hands over the head, which the head search can take for the head)
+    # does not make the person taller; kneeling (lower head tops) does not make them shorter
+    track = Track(id=0, position=None, joints=AlphaBetaFilter(np.full(15, 0.6), np.full(15, 0.15)))
+    truth = Mannequin(0.0, 0.0, 0.0, height=1.60).joints()
+    track.see_head_top(1.60)  # no head joint yet: taken as it is
+    track.joints.update(truth, np.ones(15), 1 / 30)
+    track.see_head_top(1.90)
+    assert track.standing_height == pytest.approx(1.60, abs=0.07)
+    track.see_head_top(1.20)
+    assert track.standing_height == pytest.approx(1.60, abs=0.07)
 
 
 def test_a_sure_track_is_confirmed_at_birth_unless_beside_a_reported_person():

@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from depthskel.joints import BONES, JOINT_IDS, MIRROR
-from runtime.skeleton import TrackSkeleton, bone_lengths, plausible, swap_limbs
+from runtime.skeleton import (
+    ANKLE_HEIGHT_FRACTION,
+    TrackSkeleton,
+    bone_lengths,
+    feet_above_floor,
+    plausible,
+    swap_limbs,
+)
 from support.mannequin import Mannequin
 
 FPS = 30.0
@@ -105,3 +113,26 @@ def test_limb_prior_is_winters_fractions_of_stature():
     assert names[(JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"])] == 2.0 * 0.246
     assert names[(JOINT_IDS["shoulder_right"], JOINT_IDS["elbow_right"])] == 2.0 * 0.186
     assert np.isnan(names[(JOINT_IDS["neck"], JOINT_IDS["head"])])
+
+
+def test_an_ankle_through_the_floor_is_put_back_on_it():
+    # a 1.70 m person facing +x: the fit left both ankles 0.2 m below the floor (votes learnt standing point down)
+    stature, shin = 1.70, 0.246 * 1.70
+    floor_z = ANKLE_HEIGHT_FRACTION * stature
+    j = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    kl, al, kr, ar = (JOINT_IDS[n] for n in ("knee_left", "ankle_left", "knee_right", "ankle_right"))
+    j[kl] = [0.0, 0.1, 0.19]  # kneeling: the left knee on the floor
+    j[al] = [0.02, 0.1, 0.19 - shin]
+    j[kr] = [0.0, -0.1, 0.35]  # standing, the leg fitted too long for this frame
+    j[ar] = [0.03, -0.1, 0.35 - shin]
+    out = feet_above_floor(j, np.array([shin, shin]), stature, backward=np.array([-1.0, 0.0]))
+    # the kneeling shin lies back along the floor at its length, behind the person
+    assert out[al][2] == pytest.approx(floor_z)
+    assert np.linalg.norm(out[al] - out[kl]) == pytest.approx(shin, abs=1e-6)
+    assert out[al][0] < -0.3 and out[al][1] == pytest.approx(0.1)
+    # the standing one is raised straight up
+    np.testing.assert_allclose(out[ar], [0.03, -0.1, floor_z])
+    # every other joint as it was; an ankle above the floor is left alone
+    others = [k for k in range(15) if k not in (al, ar)]
+    np.testing.assert_array_equal(out[others], j[others])
+    assert (feet_above_floor(out, np.array([shin, shin]), stature) == out).all()
