@@ -395,6 +395,9 @@ class TrackConfig:
                                     "(runtime.skeleton.feet_above_floor): straight up, or along the floor behind "
                                     "a kneeling knee; needs limb_prior (suite: 66.5 -> 65.4 mm, ankles 133/140 -> "
                                     "124/131, cameras_2 71.2 -> 62.4)")
+    level_hips: bool = option(True, "a hip more than runtime.skeleton.HIPS_LEVEL_M above or below the other is "
+                              "moved beside it where the track's prediction has it (runtime.skeleton.level_hips; "
+                              "suite 65.4 -> 64.9 mm, no recording worse)")
     hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
                                    "seconds, then held", lo=0.0, hi=60.0)
     emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "

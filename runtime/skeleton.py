@@ -201,6 +201,44 @@ def swap_limbs(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> t
     return out, c, swaps
 
 
+HIPS_LEVEL_M = 0.12
+"""metres: the two hip joints of a person differ in height by less than this (a pelvis 0.2 m wide tilted 20
+degrees: 7 cm); the suite's wrong hips (a hand's votes) stood 15-30 cm above the other."""
+
+_HIPS = (JOINT_IDS["hip_left"], JOINT_IDS["hip_right"])
+
+
+def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A hip far above or below the other (:data:`HIPS_LEVEL_M`) moved beside it.
+
+    The wrong one is the farther from its prediction; it is put where the prediction has it relative to the
+    other hip, with half the lesser of their confidences; without a prediction it is dropped (NaN).
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world; conf : (15,) float
+    predicted : (15, 3) float, metres, the track's prediction (NaN where none)
+
+    Returns
+    -------
+    joints, conf : copies, the hips levelled
+    """
+    out, c = np.array(joints, dtype=np.float64), np.array(conf, dtype=np.float64)
+    left, right = _HIPS
+    if not (np.isfinite(out[[left, right]]).all() and abs(out[left, 2] - out[right, 2]) > HIPS_LEVEL_M):
+        return out, c
+    pred = np.asarray(predicted, dtype=np.float64)
+    known = np.isfinite(pred[[left, right]]).all()
+    if known:
+        off = np.linalg.norm(out[[left, right]] - pred[[left, right]], axis=1)
+        bad, good = (left, right) if off[0] >= off[1] else (right, left)
+        out[bad] = out[good] + (pred[bad] - pred[good])
+        c[bad] = 0.5 * min(c[bad], c[good])
+    else:
+        out[[left, right]], c[[left, right]] = np.nan, 0.0
+    return out, c
+
+
 def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
     """Move joints so that every bone has its length, confident joints the least.
 
@@ -304,7 +342,8 @@ class TrackSkeleton:
                 self.torso_length = float(np.median(self._torsos))
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
-             stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False):
+             stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
+             level: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -323,6 +362,8 @@ class TrackSkeleton:
         backward : (2,) float, optional, unit floor direction behind the person
         floor : bool
             Ankles fitted below the floor are put back on it (:func:`feet_above_floor`; needs ``stature``)
+        level : bool
+            A hip far above or below the other is moved beside it (:func:`level_hips`)
 
         Returns
         -------
@@ -332,6 +373,8 @@ class TrackSkeleton:
         if swaps:
             joints, conf, n = swap_limbs(joints, conf, predicted)
             self.swaps += n
+        if level:
+            joints, conf = level_hips(joints, conf, predicted)
         if not plausible(joints, self.torso_length):
             self.refused += 1
             return None

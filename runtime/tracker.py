@@ -45,7 +45,7 @@ from runtime.virtual import (
     render_surfaces,
     render_virtual,
 )
-from runtime.votes import joints_from_votes
+from runtime.votes import joints_from_votes_of_views
 
 log = logging.getLogger(__name__)
 
@@ -513,65 +513,89 @@ class Tracker:
             done = None  # classified without culling: render the chosen side again as the pipeline does
         return decision.facing, done
 
-    def _with_camera_views(self, person: FusedPerson, facing: np.ndarray, joints: np.ndarray,
-                           conf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
+                           fused_view: tuple) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
-        when that camera is behind the person), classified and given joints;
-        per joint, estimates farther than ``fuse.camera_views_outlier_m`` from
-        the confidence-weighted median of all of them are dropped and the rest
-        averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`): one
-        view's wrong blob is outvoted by the others.
+        when that camera is behind the person) and classified; all the views'
+        joints are found at once (:meth:`_joints_of_views`); per joint,
+        estimates farther than ``fuse.camera_views_outlier_m`` from the
+        confidence-weighted median of all of them are dropped and the rest
+        averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`):
+        one view's wrong blob is outvoted by the others.
+
+        Parameters
+        ----------
+        fused_view : (view, pixels, labels, probs, votes) of the fused view
         """
-        all_joints, all_conf = list(joints), list(conf)
+        views, weights = [fused_view], [1.0]
         floor = self.config.fuse.camera_views_side_weight
         for det in person.detections:
             alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
                                 {det.camera: person.corrections.get(det.camera, np.eye(4))})
             _, view, pixels, labels, probs, votes = self._render_and_classify(
                 alone, facing, stride=self.config.fuse.camera_views_stride or None)
-            with self.times("joints"):
-                j, c = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes,
-                                              both=True)
-            all_joints.extend(j)
+            views.append((view, pixels, labels, probs, votes))
             # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
             along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
-            all_conf.extend(c * (floor + (1.0 - floor) * along))
+            weights.append(floor + (1.0 - floor) * along)
         with self.times("joints"):
-            return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
-                                        self.config.fuse.camera_views_outlier_m)
+            found = self._joints_of_views(views, person.height / REFERENCE_HEIGHT, both=True)
+            all_joints = np.concatenate([j for j, _ in found])
+            all_conf = np.concatenate([c * w for (_, c), w in zip(found, weights, strict=True)])
+            return fuse_joint_estimates(all_joints, all_conf, self.config.fuse.camera_views_outlier_m)
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False):
-        """The view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for ``joints.vote_joints``.
+        """The view's 15 joints (15, 3) and confidences (15,) (:meth:`_joints_of_views` of one view)."""
+        return self._joints_of_views([(view, pixels, labels, probs, votes)], scale, both)[0]
 
-        With ``both``, (k, 15, 3) and (k, 15) estimates instead: the first row as above, then one row with the blob
-        rules' estimates of the voted ``joints.blend_joints`` (NaN elsewhere), for
+    def _joints_of_views(self, views: list[tuple], scale: float, both: bool = False) -> list[tuple]:
+        """Each view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for
+        ``joints.vote_joints`` (one mean shift for every view's votes:
+        :func:`runtime.votes.joints_from_votes_of_views`).
+
+        With ``both``, (k, 15, 3) and (k, 15) estimates a view instead: the first row as above, then one row with
+        the blob rules' estimates of the voted ``joints.blend_joints`` (NaN elsewhere), for
         :func:`runtime.skeleton.fuse_joint_estimates` to combine with the others.
+
+        Parameters
+        ----------
+        views : list of (view, pixels, labels, probs, votes); votes None where the model has none
+        scale : float, the person's height over the reference height
+        both : bool
         """
-        world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
-        joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], self.config.joints, scale)
         jcfg = self.config.joints
-        blob_joints, blob_conf = joints.copy(), conf.copy()
-        blended = np.zeros(N_JOINTS, bool)
-        if votes is not None and jcfg.vote_joints:
-            names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
-            every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
-            voted, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
-                                             votes.joints[every], view.world_from_virtual, jcfg.vote_bandwidth,
-                                             [JOINT_IDS[n] for n in names])
-            for name in names:
-                k = JOINT_IDS[name]
-                if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:
-                    blended[k] = name in jcfg.blend_joints
-                    joints[k], conf[k] = voted[k], max(conf[k], vconf[k])
-            if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
-                set_torso(joints, conf)
-        if not both:
-            return joints, conf
-        extra = np.where(blended[:, None], blob_joints, np.nan)
-        return np.stack([joints, extra]), np.stack([conf, np.where(blended, blob_conf, 0.0)])
+        names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
+        every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
+        blobs, vote_inputs = [], []
+        for view, pixels, labels, probs, votes in views:
+            world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
+            blobs.append(extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], jcfg, scale))
+            if votes is not None and jcfg.vote_joints:
+                vote_inputs.append((world[every], votes.offsets[every], votes.weights[every], votes.joints[every],
+                                    view.world_from_virtual))
+        voted = iter(joints_from_votes_of_views(vote_inputs, jcfg.vote_bandwidth, [JOINT_IDS[n] for n in names]))
+        out = []
+        for (joints, conf), (_, _, _, _, votes) in zip(blobs, views, strict=True):
+            blob_joints, blob_conf = joints.copy(), conf.copy()
+            blended = np.zeros(N_JOINTS, bool)
+            if votes is not None and jcfg.vote_joints:
+                vjoints, vconf = next(voted)
+                for name in names:
+                    k = JOINT_IDS[name]
+                    if np.all(np.isfinite(vjoints[k])) and vconf[k] >= jcfg.min_vote_share:
+                        blended[k] = name in jcfg.blend_joints
+                        joints[k], conf[k] = vjoints[k], max(conf[k], vconf[k])
+                if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
+                    set_torso(joints, conf)
+            if not both:
+                out.append((joints, conf))
+                continue
+            extra = np.where(blended[:, None], blob_joints, np.nan)
+            out.append((np.stack([joints, extra]), np.stack([conf, np.where(blended, blob_conf, 0.0)])))
+        return out
 
     def _blend(self, joints: np.ndarray, conf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One view's estimates of :meth:`_joints_from_view` (``both``) combined for ``joints.blend_joints`` only
@@ -657,14 +681,12 @@ class Tracker:
             track.heading = facing
             frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)
             _count_view(track, probs)
-            with self.times("joints"):
-                joints, conf = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT,
-                                                      votes, both=True)
             if self.config.fuse.camera_views and len(person.detections) > 1:
-                joints, conf = self._with_camera_views(person, facing, joints, conf)
+                joints, conf = self._with_camera_views(person, facing, (view, pixels, labels, probs, votes))
             else:
                 with self.times("joints"):
-                    joints, conf = self._blend(joints, conf)
+                    joints, conf = self._blend(*self._joints_from_view(
+                        view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes, both=True))
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons
@@ -685,7 +707,8 @@ class Tracker:
                 fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1,
                                              stature=track.standing_height if self.config.track.limb_prior
                                              and track.standing_height > 0 else float("nan"),
-                                             backward=backward, floor=self.config.track.feet_above_floor)
+                                             backward=backward, floor=self.config.track.feet_above_floor,
+                                             level=self.config.track.level_hips)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

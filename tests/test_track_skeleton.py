@@ -11,6 +11,7 @@ from runtime.skeleton import (
     TrackSkeleton,
     bone_lengths,
     feet_above_floor,
+    level_hips,
     plausible,
     swap_limbs,
 )
@@ -136,3 +137,21 @@ def test_an_ankle_through_the_floor_is_put_back_on_it():
     others = [k for k in range(15) if k not in (al, ar)]
     np.testing.assert_array_equal(out[others], j[others])
     assert (feet_above_floor(out, np.array([shin, shin]), stature) == out).all()
+
+
+def test_a_hip_far_above_the_other_is_moved_beside_it():
+    # the left hip voted 25 cm up (a hand's votes): moved where the prediction has it beside the right one
+    truth = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    hl, hr = JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]
+    measured, conf = truth.copy(), np.full(15, 0.8)
+    measured[hl] += [0.05, -0.1, 0.25]
+    measured[hr] += [0.02, 0.0, 0.0]
+    out, c = level_hips(measured, conf, truth)
+    np.testing.assert_allclose(out[hl], measured[hr] + (truth[hl] - truth[hr]))
+    np.testing.assert_array_equal(out[hr], measured[hr])
+    assert c[hl] == pytest.approx(0.4) and c[hr] == pytest.approx(0.8)
+    # without a prediction neither can be trusted; level hips are left alone
+    out, c = level_hips(measured, conf, np.full((15, 3), np.nan))
+    assert np.isnan(out[[hl, hr]]).all() and (c[[hl, hr]] == 0).all()
+    out, c = level_hips(truth, conf, np.full((15, 3), np.nan))
+    np.testing.assert_array_equal(out, truth)
