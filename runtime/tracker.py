@@ -45,7 +45,7 @@ from runtime.virtual import (
     render_surfaces,
     render_virtual,
 )
-from runtime.votes import joints_from_votes_of_views
+from runtime.votes import joints_from_votes
 
 log = logging.getLogger(__name__)
 
@@ -553,8 +553,7 @@ class Tracker:
 
     def _joints_of_views(self, views: list[tuple], scale: float, both: bool = False) -> list[tuple]:
         """Each view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for
-        ``joints.vote_joints`` (one mean shift for every view's votes:
-        :func:`runtime.votes.joints_from_votes_of_views`).
+        ``joints.vote_joints``.
 
         With ``both``, (k, 15, 3) and (k, 15) estimates a view instead: the first row as above, then one row with
         the blob rules' estimates of the voted ``joints.blend_joints`` (NaN elsewhere), for
@@ -569,20 +568,18 @@ class Tracker:
         jcfg = self.config.joints
         names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
         every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
-        blobs, vote_inputs = [], []
+        out = []
         for view, pixels, labels, probs, votes in views:
             world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
-            blobs.append(extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], jcfg, scale))
-            if votes is not None and jcfg.vote_joints:
-                vote_inputs.append((world[every], votes.offsets[every], votes.weights[every], votes.joints[every],
-                                    view.world_from_virtual))
-        voted = iter(joints_from_votes_of_views(vote_inputs, jcfg.vote_bandwidth, [JOINT_IDS[n] for n in names]))
-        out = []
-        for (joints, conf), (_, _, _, _, votes) in zip(blobs, views, strict=True):
+            joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], jcfg, scale)
             blob_joints, blob_conf = joints.copy(), conf.copy()
             blended = np.zeros(N_JOINTS, bool)
             if votes is not None and jcfg.vote_joints:
-                vjoints, vconf = next(voted)
+                # one view at a time: shifting all of a person-frame's views at once (padded to the longest
+                # joint) measured no faster with 2 cameras and slower with 4 (benchmarks/bench_votes.py)
+                vjoints, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
+                                                   votes.joints[every], view.world_from_virtual,
+                                                   jcfg.vote_bandwidth, [JOINT_IDS[n] for n in names])
                 for name in names:
                     k = JOINT_IDS[name]
                     if np.all(np.isfinite(vjoints[k])) and vconf[k] >= jcfg.min_vote_share:

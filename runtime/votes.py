@@ -235,37 +235,8 @@ def joints_from_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarr
     positions : (15, 3) float64, metres, world; NaN for a joint without votes
     confidence : (15,) float64 in [0, 1]: the mode's share of the joint's vote weight
     """
-    return joints_from_votes_of_views([(points, offsets, weights, joints, world_from_view)], bandwidth, wanted)[0]
-
-
-def joints_from_votes_of_views(views: list[tuple], bandwidth: float,
-                               wanted: list[int] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """:func:`joints_from_votes` of several views of one person at once (one mean shift for all their joints).
-
-    A person-frame has the fused view and one per camera (``fuse.camera_views``); shifting every view's
-    joints together costs about what one view's did alone (the cost is numpy's per-call overhead).
-
-    Parameters
-    ----------
-    views : list of (points, offsets, weights, joints, world_from_view), each as :func:`joint_votes`
-    bandwidth : float, metres
-    wanted : list of int, optional
-
-    Returns
-    -------
-    list of (positions (15, 3), confidence (15,)), one per view, as :func:`joints_from_votes`
-    """
-    parts = [joint_votes(*view, wanted) for view in views]
-    if not parts:
-        return []
-    pos = np.concatenate([p for p, _, _ in parts])
-    w = np.concatenate([w for _, w, _ in parts])
-    group = np.concatenate([j.astype(np.int64) + N_JOINTS * v for v, (_, _, j) in enumerate(parts)])
-    modes, share = strongest_modes(pos, w, group, N_JOINTS * len(views), bandwidth)
-    out = []
-    for v, view in enumerate(views):
-        joints, conf = modes[v * N_JOINTS:(v + 1) * N_JOINTS].copy(), share[v * N_JOINTS:(v + 1) * N_JOINTS].copy()
-        found = np.isfinite(joints).all(axis=1)
-        joints[found] = transform_points(np.asarray(view[4], dtype=np.float64), joints[found])
-        out.append((joints, conf))
-    return out
+    pos, w, j = joint_votes(points, offsets, weights, joints, world_from_view, wanted)
+    out, conf = strongest_modes(pos, w, j, N_JOINTS, bandwidth)
+    found = np.isfinite(out).all(axis=1)
+    out[found] = transform_points(np.asarray(world_from_view, dtype=np.float64), out[found])
+    return out, conf
