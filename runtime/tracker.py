@@ -518,8 +518,8 @@ class Tracker:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
-        when that camera is behind the person) and classified; all the views'
-        joints are found at once (:meth:`_joints_of_views`); per joint,
+        when that camera is behind the person) and classified; every view is
+        given joints (:meth:`_joints_of_views`); per joint,
         estimates farther than ``fuse.camera_views_outlier_m`` from the
         confidence-weighted median of all of them are dropped and the rest
         averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`):
