@@ -398,6 +398,10 @@ class TrackConfig:
     level_hips: bool = option(True, "a hip more than runtime.skeleton.HIPS_LEVEL_M above or below the other is "
                               "moved beside it where the track's prediction has it (runtime.skeleton.level_hips; "
                               "suite 65.4 -> 64.9 mm, no recording worse)")
+    ankles_under_knees: bool = option(True, "an ankle more than runtime.skeleton.ANKLE_OVER_KNEE_M above its knee "
+                                      "is replaced by its prediction, or dropped (runtime.skeleton."
+                                      "ankles_under_knees; suite 64.9 -> 64.4 mm, oblique 103.9 -> 99.0, crouch "
+                                      "57.8 -> 58.5)")
     hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
                                    "seconds, then held", lo=0.0, hi=60.0)
     emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "

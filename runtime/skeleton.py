@@ -239,6 +239,35 @@ def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> t
     return out, c
 
 
+ANKLE_OVER_KNEE_M = 0.1
+"""metres: an ankle this far above its own knee is taken for a wrong vote (the suite's: an ankle at 0.96-1.02 m over
+a knee at 0.6, on a hand's pixels); a foot is that high over the knee only in a kick or a hurdler's stretch."""
+
+
+def ankles_under_knees(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An ankle far above its knee (:data:`ANKLE_OVER_KNEE_M`) replaced by its prediction (half its confidence),
+    or dropped (NaN) without one.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world; conf : (15,) float
+    predicted : (15, 3) float, metres, the track's prediction (NaN where none)
+
+    Returns
+    -------
+    joints, conf : copies
+    """
+    out, c = np.array(joints, dtype=np.float64), np.array(conf, dtype=np.float64)
+    pred = np.asarray(predicted, dtype=np.float64)
+    for knee, ankle in _LEGS:
+        if np.isfinite(out[[knee, ankle], 2]).all() and out[ankle, 2] > out[knee, 2] + ANKLE_OVER_KNEE_M:
+            if np.isfinite(pred[ankle]).all() and pred[ankle, 2] <= out[knee, 2] + ANKLE_OVER_KNEE_M:
+                out[ankle], c[ankle] = pred[ankle], 0.5 * c[ankle]
+            else:
+                out[ankle], c[ankle] = np.nan, 0.0
+    return out, c
+
+
 def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
     """Move joints so that every bone has its length, confident joints the least.
 
@@ -343,7 +372,7 @@ class TrackSkeleton:
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
              stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
-             level: bool = False):
+             level: bool = False, under: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -364,6 +393,8 @@ class TrackSkeleton:
             Ankles fitted below the floor are put back on it (:func:`feet_above_floor`; needs ``stature``)
         level : bool
             A hip far above or below the other is moved beside it (:func:`level_hips`)
+        under : bool
+            An ankle far above its knee is replaced by its prediction (:func:`ankles_under_knees`)
 
         Returns
         -------
@@ -375,6 +406,8 @@ class TrackSkeleton:
             self.swaps += n
         if level:
             joints, conf = level_hips(joints, conf, predicted)
+        if under:
+            joints, conf = ankles_under_knees(joints, conf, predicted)
         if not plausible(joints, self.torso_length):
             self.refused += 1
             return None

@@ -705,7 +705,8 @@ class Tracker:
                                              stature=track.standing_height if self.config.track.limb_prior
                                              and track.standing_height > 0 else float("nan"),
                                              backward=backward, floor=self.config.track.feet_above_floor,
-                                             level=self.config.track.level_hips)
+                                             level=self.config.track.level_hips,
+                                             under=self.config.track.ankles_under_knees)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

@@ -9,6 +9,7 @@ from depthskel.joints import BONES, JOINT_IDS, MIRROR
 from runtime.skeleton import (
     ANKLE_HEIGHT_FRACTION,
     TrackSkeleton,
+    ankles_under_knees,
     bone_lengths,
     feet_above_floor,
     level_hips,
@@ -154,4 +155,21 @@ def test_a_hip_far_above_the_other_is_moved_beside_it():
     out, c = level_hips(measured, conf, np.full((15, 3), np.nan))
     assert np.isnan(out[[hl, hr]]).all() and (c[[hl, hr]] == 0).all()
     out, c = level_hips(truth, conf, np.full((15, 3), np.nan))
+    np.testing.assert_array_equal(out, truth)
+
+
+def test_an_ankle_above_its_knee_takes_its_prediction():
+    # the right ankle voted at hip height (a hand's pixels): the prediction stands in; without one it is dropped
+    truth = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    kr, ar = JOINT_IDS["knee_right"], JOINT_IDS["ankle_right"]
+    measured = truth.copy()
+    measured[ar] = truth[kr] + [0.05, -0.1, 0.4]
+    out, c = ankles_under_knees(measured, np.full(15, 0.8), truth)
+    np.testing.assert_array_equal(out[ar], truth[ar])
+    assert c[ar] == pytest.approx(0.4)
+    others = [k for k in range(15) if k != ar]
+    np.testing.assert_array_equal(out[others], measured[others])
+    out, c = ankles_under_knees(measured, np.full(15, 0.8), np.full((15, 3), np.nan))
+    assert np.isnan(out[ar]).all() and c[ar] == 0
+    out, _ = ankles_under_knees(truth, np.full(15, 0.8), np.full((15, 3), np.nan))  # feet below the knees: kept
     np.testing.assert_array_equal(out, truth)
