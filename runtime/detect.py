@@ -271,7 +271,9 @@ def _line_rms(xy: np.ndarray, slice_ids: np.ndarray, n_slices: int) -> np.ndarra
     (n_slices,) float64, metres; NaN for an empty slice
     """
     inside = (slice_ids >= 0) & (slice_ids < n_slices)
-    ids, pts = slice_ids[inside], xy[inside] - xy[inside].mean(axis=0) if inside.any() else xy[inside]
+    ids, pts = slice_ids[inside], xy[inside]
+    if len(pts):
+        pts = pts - pts.mean(axis=0)  # sums of squares about the middle: no cancellation far from the origin
     n = np.bincount(ids, minlength=n_slices).astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         mx, my = (np.bincount(ids, weights=pts[:, a], minlength=n_slices) / n for a in (0, 1))

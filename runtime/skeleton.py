@@ -445,8 +445,6 @@ TIE_RTOL = 1e-9
 """Relative tolerance on the cumulative weight for a tie at the weighted median."""
 
 
-
-
 def weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Per-column weighted median.
 

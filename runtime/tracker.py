@@ -519,7 +519,7 @@ class Tracker:
 
         Each camera's detection alone is frontalized (its mirrored back view
         when that camera is behind the person) and classified; every view is
-        given joints (:meth:`_joints_of_views`); per joint,
+        given joints (:meth:`_joints_from_view`); per joint,
         estimates farther than ``fuse.camera_views_outlier_m`` from the
         confidence-weighted median of all of them are dropped and the rest
         averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`):
@@ -529,77 +529,72 @@ class Tracker:
         ----------
         fused_view : (view, pixels, labels, probs, votes) of the fused view
         """
-        views, weights = [fused_view], [1.0]
+        scale = person.height / REFERENCE_HEIGHT
+        with self.times("joints"):
+            fused_joints, fused_conf = self._joints_from_view(*fused_view[:4], scale, fused_view[4], both=True)
+        all_joints, all_conf = list(fused_joints), list(fused_conf)
         floor = self.config.fuse.camera_views_side_weight
         for det in person.detections:
             alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
                                 {det.camera: person.corrections.get(det.camera, np.eye(4))})
             _, view, pixels, labels, probs, votes = self._render_and_classify(
                 alone, facing, stride=self.config.fuse.camera_views_stride or None)
-            views.append((view, pixels, labels, probs, votes))
+            with self.times("joints"):
+                j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True)
+            all_joints.extend(j)
             # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
             along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
-            weights.append(floor + (1.0 - floor) * along)
+            all_conf.extend(c * (floor + (1.0 - floor) * along))
         with self.times("joints"):
-            found = self._joints_of_views(views, person.height / REFERENCE_HEIGHT, both=True)
-            all_joints = np.concatenate([j for j, _ in found])
-            all_conf = np.concatenate([c * w for (_, c), w in zip(found, weights, strict=True)])
-            return fuse_joint_estimates(all_joints, all_conf, self.config.fuse.camera_views_outlier_m)
+            return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
+                                        self.config.fuse.camera_views_outlier_m)
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False):
-        """The view's 15 joints (15, 3) and confidences (15,) (:meth:`_joints_of_views` of one view)."""
-        return self._joints_of_views([(view, pixels, labels, probs, votes)], scale, both)[0]
+        """The view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for ``joints.vote_joints``.
 
-    def _joints_of_views(self, views: list[tuple], scale: float, both: bool = False) -> list[tuple]:
-        """Each view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for
-        ``joints.vote_joints``.
-
-        With ``both``, (k, 15, 3) and (k, 15) estimates a view instead: the first row as above, then one row with
-        the blob rules' estimates of the voted ``joints.blend_joints`` (NaN elsewhere), for
-        :func:`runtime.skeleton.fuse_joint_estimates` to combine with the others.
+        With ``both``, (k, 15, 3) and (k, 15) estimates instead, for :func:`runtime.skeleton.fuse_joint_estimates`:
+        the first row as above, then, when one of ``joints.blend_joints`` was voted, a row with the blob rules'
+        estimates of those (NaN elsewhere).
 
         Parameters
         ----------
-        views : list of (view, pixels, labels, probs, votes); votes None where the model has none
+        view : VirtualView; pixels, labels, probs : its classified pixels
         scale : float, the person's height over the reference height
+        votes : the classifier's votes, None where the model has none
         both : bool
         """
+        world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
         jcfg = self.config.joints
-        names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
-        every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
-        out = []
-        for view, pixels, labels, probs, votes in views:
-            world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
-            joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], jcfg, scale)
-            blob_joints, blob_conf = joints.copy(), conf.copy()
-            blended = np.zeros(N_JOINTS, bool)
-            if votes is not None and jcfg.vote_joints:
-                # one view at a time: shifting all of a person-frame's views at once (padded to the longest
-                # joint) measured no faster with 2 cameras and slower with 4 (benchmarks/bench_votes.py)
-                vjoints, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
-                                                   votes.joints[every], view.world_from_virtual,
-                                                   jcfg.vote_bandwidth, [JOINT_IDS[n] for n in names])
-                for name in names:
-                    k = JOINT_IDS[name]
-                    if np.all(np.isfinite(vjoints[k])) and vconf[k] >= jcfg.min_vote_share:
-                        blended[k] = name in jcfg.blend_joints
-                        joints[k], conf[k] = vjoints[k], max(conf[k], vconf[k])
-                if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
-                    set_torso(joints, conf)
-            if not both:
-                out.append((joints, conf))
-                continue
-            extra = np.where(blended[:, None], blob_joints, np.nan)
-            out.append((np.stack([joints, extra]), np.stack([conf, np.where(blended, blob_conf, 0.0)])))
-        return out
+        joints, conf = extract_joints(world, labels, probs, view.world_from_virtual[:3, 3], jcfg, scale)
+        blob_joints, blob_conf = joints.copy(), conf.copy()
+        blended = np.zeros(N_JOINTS, bool)
+        if votes is not None and jcfg.vote_joints:
+            names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
+            every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
+            voted, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
+                                             votes.joints[every], view.world_from_virtual, jcfg.vote_bandwidth,
+                                             [JOINT_IDS[n] for n in names])
+            for name in names:
+                k = JOINT_IDS[name]
+                if np.all(np.isfinite(voted[k])) and vconf[k] >= jcfg.min_vote_share:
+                    blended[k] = name in jcfg.blend_joints
+                    joints[k], conf[k] = voted[k], max(conf[k], vconf[k])
+            if "torso" not in names:  # the spec's midpoint of whatever neck and hips are now
+                set_torso(joints, conf)
+        if not both:
+            return joints, conf
+        if not blended.any():
+            return joints[None], conf[None]
+        extra = np.where(blended[:, None], blob_joints, np.nan)
+        return np.stack([joints, extra]), np.stack([conf, np.where(blended, blob_conf, 0.0)])
 
     def _blend(self, joints: np.ndarray, conf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One view's estimates of :meth:`_joints_from_view` (``both``) combined for ``joints.blend_joints`` only
         (the others as the first row has them: the combination drops the least sure estimates)."""
         out, out_conf = joints[0].copy(), conf[0].copy()
         blend = [JOINT_IDS[n] for n in self.config.joints.blend_joints]
-        if len(joints) > 1 and blend:
+        if len(joints) > 1:  # a second row only where a blended joint was voted
             fused, fused_conf = fuse_joint_estimates(joints, conf, self.config.fuse.camera_views_outlier_m)
             ok = np.isfinite(fused[blend]).all(axis=1)
             idx = np.asarray(blend)[ok]
@@ -699,8 +694,8 @@ class Tracker:
                 predicted = track.joints.predict(dt)
                 if predicted.shape != joints.shape:
                     predicted = np.full(joints.shape, np.nan)
-                heading = np.asarray(facing, dtype=np.float64)
-                backward = -heading / np.linalg.norm(heading) if np.linalg.norm(heading) > 0 else None
+                length = float(np.linalg.norm(facing))
+                backward = -np.asarray(facing, dtype=np.float64) / length if length > 0 else None
                 fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1,
                                              stature=track.standing_height if self.config.track.limb_prior
                                              and track.standing_height > 0 else float("nan"),

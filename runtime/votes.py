@@ -77,8 +77,8 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
 
 
 _AXIS_BITS = 16
-"""Bits of a cell key per axis (+-983 m at 3 cm; the view frame is metres around the person); the group
-(joint) takes the bits above the three axes."""
+"""Bits of a cell key per axis (+-1.6 km at :data:`FINE_CELL`; the view frame is metres around the person); the
+group (joint) takes the bits above the three axes."""
 
 
 def _cell_keys(positions: np.ndarray, group: np.ndarray, cell: float) -> np.ndarray:
@@ -101,11 +101,12 @@ def _pool(positions: np.ndarray, weight: np.ndarray, group: np.ndarray,
     return centroids / np.maximum(mass, 1e-300)[:, None], mass, keys >> (3 * _AXIS_BITS)
 
 
-def _padded(group: np.ndarray, n_groups: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Row and column of each group-sorted item in a (n_groups, longest) padded array, and the longest."""
+def _padded(group: np.ndarray, n_groups: int) -> tuple[np.ndarray, int]:
+    """Column of each group-sorted item in a (n_groups, longest) padded array (its row is its group), and the
+    longest."""
     counts = np.bincount(group, minlength=n_groups)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return group, np.arange(len(group)) - starts[group], int(counts.max()) if len(counts) else 0
+    return np.arange(len(group)) - starts[group], int(counts.max()) if len(counts) else 0
 
 
 def _kernel(seeds: np.ndarray, cells_t: np.ndarray, sq_norms: np.ndarray, mass: np.ndarray,
@@ -154,31 +155,29 @@ def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray
     present = np.flatnonzero(total > 0)
     dense = np.full(n_groups, -1, np.int64)
     dense[present] = np.arange(len(present))
-    row, col, longest = _padded(dense[cell_group], len(present))
+    row = dense[cell_group]
+    col, longest = _padded(row, len(present))
     padded_cells = np.zeros((len(present), longest, 3), np.float32)
     padded_mass = np.zeros((len(present), longest), np.float32)
     padded_mass[row, col] = mass
     order = np.lexsort((-seed_mass, seed_group))  # each group's heaviest cells first
-    srow, scol, _ = _padded(dense[seed_group[order]], len(present))
+    srow = dense[seed_group[order]]
+    scol, _ = _padded(srow, len(present))
     keep = scol < SEEDS
     # float32 about each group's heaviest seed cell: a third of the cost, and no cancellation in the distances
     origin = seed_cells[order][scol == 0]
     padded_cells[row, col] = cells - origin[row]
+    # seeds a group lacks stay at 0, its heaviest cell (a duplicate never wins over the original)
     seeds = np.zeros((len(present), SEEDS, 3), np.float32)
     seeds[srow[keep], scol[keep]] = seed_cells[order][keep] - origin[srow[keep]]
-    # a group with fewer seed cells repeats its heaviest (a duplicate never wins over the original)
-    short = np.flatnonzero(np.bincount(srow[keep], minlength=len(present)) < SEEDS)
-    for g in short:
-        n = int((srow[keep] == g).sum())
-        seeds[g, n:] = seeds[g, 0]
     inv2 = np.float32(-0.5 / bandwidth**2)
     sq_norms = (padded_cells**2).sum(axis=2)
     cells_t = padded_cells.transpose(0, 2, 1).copy()
     active = np.ones(len(present), bool)
     for _ in range(ITERATIONS):
         # every group is shifted (cheaper than gathering the unconverged ones), only those still moving move
-        k = mass_k = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2)
-        moved = (mass_k @ padded_cells) / np.maximum(k.sum(axis=2), 1e-12)[:, :, None]
+        k = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2)
+        moved = (k @ padded_cells) / np.maximum(k.sum(axis=2), 1e-12)[:, :, None]
         step = np.abs(moved - seeds).max(axis=(1, 2))
         seeds[active] = moved[active]
         active &= step >= CONVERGED
