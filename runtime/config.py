@@ -209,10 +209,18 @@ class FuseConfig:
                                              "from this (seeing the person side-on) to 1 (front or back on); on "
                                              "the 10 multi-camera suite recordings 1 (no weighting) 66.7 mm, 0.5 "
                                              "68.7, 0.2 69.7", lo=0.0, hi=1.0)
-    camera_views_stride: int = option(0, "with camera_views, classify every k-th pixel of the cameras' views "
-                                      "(0: classify.stride, as the fused view). 4 is a speed setting: furnished "
-                                      "room, two cameras, 9.4 -> 12.2 fps; 10 multi-camera suite recordings 66.7 "
-                                      "-> 67.7 mm", lo=0, hi=8)
+    camera_views_stride: int = option(4, "with camera_views, classify every k-th pixel of the cameras' views "
+                                      "(0: classify.stride, as the fused view; they only add votes and blobs to "
+                                      "the fused view's, so a coarser grid does; 11 suite recordings 64.4 mm at "
+                                      "2 with every third pixel voting, 63.7 at 4 with every second, RUNTIME.md)",
+                                      lo=0, hi=8)
+    camera_views_vote_stride: int = option(2, "with camera_views, every k-th classified pixel of a camera's "
+                                           "view casts its votes (0: joints.vote_stride, as the fused view; 2 "
+                                           "on the camera_views_stride grid of 4 is every 32nd pixel)",
+                                           lo=0, hi=16)
+    separate_feet: bool = option(True, "with camera_views, two ankles combined onto one foot take the other "
+                                 "foot where a view saw it (runtime.skeleton.separate_feet; 11 suite recordings "
+                                 "63.7 -> 61.3 mm, ankles 129 -> 113)")
     camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
                                            "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 

@@ -73,16 +73,22 @@ _SHINS = [BONES.index(leg) for leg in _LEGS]
 
 def feet_above_floor(joints: np.ndarray, shin_lengths: np.ndarray, stature: float,
                      backward: np.ndarray | None = None) -> np.ndarray:
-    """Ankles that the fit put below the floor, put back on it.
+    """Ankles that the fit put below the floor put back on it; the shins of kneeling knees laid on the floor.
 
     Offset votes learnt mostly from standing people point down from a shin,
     and the held shin length then pushes the ankle of a kneeling person
     through the floor. An ankle below its standing height
-    (:data:`ANKLE_HEIGHT_FRACTION` of stature) is raised to it: straight up
-    when the knee is high (the leg is too long for this frame), or, when the
-    knee is kneeling-low (:data:`KNEELING_FRACTION`), along the floor at the
-    shin's length, in the shin's own horizontal direction or else behind the
-    person.
+    (:data:`ANKLE_HEIGHT_FRACTION` of stature) under a high knee is raised to
+    it, straight up (the leg is too long for this frame). Under a
+    kneeling-low knee (:data:`KNEELING_FRACTION`) the shin lies on the floor,
+    so the ankle is level with the knee (the suite's kneeling frames: knees
+    0.18-0.25 m up, ankles 0.20-0.26), at the shin's length behind the person
+    (in the votes' horizontal direction when the facing is not known), not
+    where the votes put it (they point down, as from a standing shin).
+    Measured on the 11 suite recordings (multi-fused, 60 frames): 61.3 mm
+    with the earlier rule (only ankles through the floor, laid at the standing
+    ankle height in the votes' direction), 60.2 level with the knee, 59.6
+    level and behind; ankles 113, 105, 100.
 
     Parameters
     ----------
@@ -101,29 +107,30 @@ def feet_above_floor(joints: np.ndarray, shin_lengths: np.ndarray, stature: floa
     >>> j[JOINT_IDS["knee_left"]], j[JOINT_IDS["ankle_left"]] = [0.0, 0.0, 0.2], [0.0, 0.0, -0.2]
     >>> out = feet_above_floor(j, np.array([0.4, np.nan]), 1.7, np.array([-1.0, 0.0]))
     >>> np.round(out[JOINT_IDS["ankle_left"]], 2).tolist()
-    [-0.38, 0.0, 0.07]
+    [-0.4, 0.0, 0.2]
     """
     check_shape("joints", joints, (N_JOINTS, 3))
     out = np.asarray(joints, dtype=np.float64).copy()
     floor_z = ANKLE_HEIGHT_FRACTION * stature
     for (knee, ankle), length in zip(_LEGS, shin_lengths, strict=True):
         k, a = out[knee], out[ankle]
-        if not (np.isfinite(k).all() and np.isfinite(a).all()) or a[2] >= floor_z:
+        if not (np.isfinite(k).all() and np.isfinite(a).all()):
             continue
         shin = float(length) if np.isfinite(length) else float(np.linalg.norm(a - k))
-        drop = k[2] - floor_z
-        if drop >= KNEELING_FRACTION * shin or shin <= 0:
-            out[ankle, 2] = floor_z
+        kneeling = shin > 0 and k[2] - floor_z < KNEELING_FRACTION * shin
+        if not kneeling:
+            if a[2] < floor_z:
+                out[ankle, 2] = floor_z
             continue
-        flat = a[:2] - k[:2]
-        if np.linalg.norm(flat) < 0.25 * shin and backward is not None:
-            flat = np.asarray(backward, dtype=np.float64)
+        flat = np.asarray(backward, dtype=np.float64) if backward is not None else a[:2] - k[:2]
         if np.linalg.norm(flat) < 1e-9:
-            out[ankle, 2] = floor_z
+            out[ankle, 2] = max(a[2], floor_z)
             continue
-        reach = np.sqrt(max(shin**2 - max(drop, 0.0) ** 2, 0.0))
+        # the shin lies on the floor: the ankle level with the knee (not below the standing ankle height)
+        z = max(k[2], floor_z)
+        reach = np.sqrt(max(shin**2 - (z - k[2]) ** 2, 0.0))
         out[ankle, :2] = k[:2] + reach * flat / np.linalg.norm(flat)
-        out[ankle, 2] = floor_z
+        out[ankle, 2] = z
     return out
 
 
@@ -530,3 +537,89 @@ def fuse_joint_estimates(
         fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
         fused_conf[j] = float(np.clip(w[keep].max(), 0.0, 1.0))
     return fused, fused_conf
+
+
+FEET_TOGETHER_M = 0.08
+"""metres: combined ankles closer than this are one foot taken for both (each view sees one foot well and
+calls both ankles there: cameras_2, frames 26-56, one ankle 0.3-0.64 m off); standing with the feet together
+leaves the ankle centres some 0.1 m apart."""
+
+OTHER_FOOT_M = 0.2
+"""metres: a view's ankle estimate at least this far from a foot taken twice is a candidate for the other."""
+
+OTHER_FOOT_SLACK_M = 0.15
+"""metres: the other foot is taken only when it lies no farther from its knee than the kept foot from its own
+knee plus this (a wrong estimate across the room is not a foot)."""
+
+_ANKLES = (JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"])
+_KNEES = (JOINT_IDS["knee_left"], JOINT_IDS["knee_right"])
+
+
+def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray, confidence: np.ndarray,
+                  outlier_m: float = OUTLIER_M,
+                  min_confidence: float = MIN_ESTIMATE_CONFIDENCE) -> tuple[np.ndarray, np.ndarray]:
+    """Two ankles combined onto one foot: the other foot, where some view saw it, goes to the ankle it fits.
+
+    When the combined left and right ankles lie within :data:`FEET_TOGETHER_M`
+    of each other, the views' ankle estimates (of either side) at least
+    :data:`OTHER_FOOT_M` from that foot are the other foot's candidates; their
+    confidence-weighted median, averaged over the candidates within
+    ``outlier_m`` of it, is the other foot. The two feet are given to the
+    ankles by the knees (the assignment with the shorter sum of knee-to-ankle
+    distances), unless the other foot lies farther from its knee than
+    :data:`OTHER_FOOT_SLACK_M` beyond the kept foot's distance from its own.
+
+    Parameters
+    ----------
+    fused : (15, 3) float64, metres, world; fused_conf : (15,) float64, as :func:`fuse_joint_estimates` returns
+    joints : (k, 15, 3) float64, metres, world: the estimates it combined; confidence : (k, 15) float64
+    outlier_m : float, metres
+    min_confidence : float
+
+    Returns
+    -------
+    fused : (15, 3) float64; fused_conf : (15,) float64 (copies)
+
+    Examples
+    --------
+    >>> views = np.full((2, 15, 3), np.nan)
+    >>> views[:, JOINT_IDS["knee_left"]], views[:, JOINT_IDS["knee_right"]] = [0.0, 0.1, 0.5], [0.0, -0.1, 0.5]
+    >>> views[0, JOINT_IDS["ankle_left"]] = views[0, JOINT_IDS["ankle_right"]] = [0.0, 0.1, 0.1]
+    >>> views[1, JOINT_IDS["ankle_left"]] = views[1, JOINT_IDS["ankle_right"]] = [0.0, -0.1, 0.1]
+    >>> conf = np.full((2, 15), 0.5); conf[0, JOINT_IDS["ankle_right"]] = 0.9
+    >>> fused = views[0].copy(); fused[JOINT_IDS["knee_right"]] = [0.0, -0.1, 0.5]
+    >>> out, _ = separate_feet(fused, conf[0], views, conf)
+    >>> np.round(out[JOINT_IDS["ankle_right"]], 2).tolist()
+    [0.0, -0.1, 0.1]
+    """
+    check_shape("fused", fused, (N_JOINTS, 3))
+    check_shape("joints", joints, (None, N_JOINTS, 3))
+    check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
+    out, out_conf = np.array(fused, dtype=np.float64), np.array(fused_conf, dtype=np.float64)
+    ankles, knees = out[list(_ANKLES)], out[list(_KNEES)]
+    if not (np.isfinite(ankles).all() and np.isfinite(knees).all()):
+        return out, out_conf
+    if np.linalg.norm(ankles[0] - ankles[1]) >= FEET_TOGETHER_M:
+        return out, out_conf
+    foot = ankles.mean(axis=0)
+    p = joints[:, list(_ANKLES)].reshape(-1, 3)
+    w = confidence[:, list(_ANKLES)].reshape(-1)
+    cand = np.isfinite(p).all(axis=1) & np.isfinite(w) & (w > min_confidence)
+    cand[cand] = np.linalg.norm(p[cand] - foot, axis=1) >= OTHER_FOOT_M
+    if not cand.any():
+        return out, out_conf
+    p, w = p[cand], w[cand]
+    near = np.linalg.norm(p - weighted_median(p, w), axis=1) <= outlier_m
+    other = (w[near, None] * p[near]).sum(axis=0) / w[near].sum()
+    # reach[option, side]: knee-to-ankle distance of each side when the foot goes to the left ankle and the
+    # other to the right (option 0), or the reverse (1); the shorter pair of shins wins
+    reach = np.linalg.norm(np.array([[foot, other], [other, foot]]) - knees[None], axis=2)
+    option = int(reach[1].sum() < reach[0].sum())
+    kept_side, moved_side = option, 1 - option
+    if reach[option, moved_side] > reach[option, kept_side] + OTHER_FOOT_SLACK_M:
+        return out, out_conf
+    out[_ANKLES[kept_side]], out[_ANKLES[moved_side]] = foot, other
+    out_conf[_ANKLES[moved_side]] = float(np.clip(w[near].max(), 0.0, 1.0))
+    out_conf[_ANKLES[kept_side]] = float(out_conf[list(_ANKLES)].max())
+    return out, out_conf
+

@@ -36,7 +36,7 @@ from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
-from runtime.skeleton import TrackSkeleton, fuse_joint_estimates
+from runtime.skeleton import TrackSkeleton, fuse_joint_estimates, separate_feet
 from runtime.timing import StageTimes
 from runtime.virtual import (
     SurfacePatch,
@@ -540,17 +540,23 @@ class Tracker:
             _, view, pixels, labels, probs, votes = self._render_and_classify(
                 alone, facing, stride=self.config.fuse.camera_views_stride or None)
             with self.times("joints"):
-                j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True)
+                j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True,
+                                              vote_stride=self.config.fuse.camera_views_vote_stride or None)
             all_joints.extend(j)
             # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
             along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
             all_conf.extend(c * (floor + (1.0 - floor) * along))
         with self.times("joints"):
-            return fuse_joint_estimates(np.array(all_joints), np.array(all_conf),
-                                        self.config.fuse.camera_views_outlier_m)
+            estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
+            joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
+            if self.config.fuse.separate_feet:
+                joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
+                                             self.config.fuse.camera_views_outlier_m)
+            return joints, conf
 
-    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False):
+    def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False,
+                          vote_stride: int | None = None):
         """The view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for ``joints.vote_joints``.
 
         With ``both``, (k, 15, 3) and (k, 15) estimates instead, for :func:`runtime.skeleton.fuse_joint_estimates`:
@@ -563,6 +569,8 @@ class Tracker:
         scale : float, the person's height over the reference height
         votes : the classifier's votes, None where the model has none
         both : bool
+        vote_stride : int, optional
+            Every k-th classified pixel votes (default ``joints.vote_stride``).
         """
         world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
         jcfg = self.config.joints
@@ -571,7 +579,7 @@ class Tracker:
         blended = np.zeros(N_JOINTS, bool)
         if votes is not None and jcfg.vote_joints:
             names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
-            every = slice(None, None, jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
+            every = slice(None, None, vote_stride or jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
             voted, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
                                              votes.joints[every], view.world_from_virtual, jcfg.vote_bandwidth,
                                              [JOINT_IDS[n] for n in names])

@@ -113,8 +113,15 @@ def _kernel(seeds: np.ndarray, cells_t: np.ndarray, sq_norms: np.ndarray, mass: 
             inv2: float) -> np.ndarray:
     """(g, S, M) Gaussian kernel weights of every cell of a group for each of its seeds (distances by one
     batched matrix product)."""
-    d2 = (seeds**2).sum(axis=2)[:, :, None] + sq_norms[:, None, :] - 2.0 * (seeds @ cells_t)
-    return mass[:, None, :] * np.exp(np.maximum(d2, 0.0) * inv2)
+    k = seeds @ cells_t  # in place from here: the (g, S, M) temporaries were a third of the cost
+    k *= -2.0
+    k += (seeds**2).sum(axis=2)[:, :, None]
+    k += sq_norms[:, None, :]
+    np.maximum(k, 0.0, out=k)
+    k *= inv2
+    np.exp(k, out=k)
+    k *= mass[:, None, :]
+    return k
 
 
 def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray, n_groups: int,
@@ -160,7 +167,9 @@ def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray
     padded_cells = np.zeros((len(present), longest, 3), np.float32)
     padded_mass = np.zeros((len(present), longest), np.float32)
     padded_mass[row, col] = mass
-    order = np.lexsort((-seed_mass, seed_group))  # each group's heaviest cells first
+    # each group's heaviest cells first: one stable argsort of the group plus a fraction that falls with the mass
+    # (below 1; cheaper than a lexsort of the two)
+    order = np.argsort(seed_group + (1.0 - seed_mass / (2.0 * seed_mass.max())), kind="stable")
     srow = dense[seed_group[order]]
     scol, _ = _padded(srow, len(present))
     keep = scol < SEEDS

@@ -128,16 +128,29 @@ def test_an_ankle_through_the_floor_is_put_back_on_it():
     j[kr] = [0.0, -0.1, 0.35]  # standing, the leg fitted too long for this frame
     j[ar] = [0.03, -0.1, 0.35 - shin]
     out = feet_above_floor(j, np.array([shin, shin]), stature, backward=np.array([-1.0, 0.0]))
-    # the kneeling shin lies back along the floor at its length, behind the person
-    assert out[al][2] == pytest.approx(floor_z)
+    # the kneeling shin lies back along the floor at its length, behind the person, the ankle level with the knee
+    assert out[al][2] == pytest.approx(0.19)
     assert np.linalg.norm(out[al] - out[kl]) == pytest.approx(shin, abs=1e-6)
     assert out[al][0] < -0.3 and out[al][1] == pytest.approx(0.1)
     # the standing one is raised straight up
     np.testing.assert_allclose(out[ar], [0.03, -0.1, floor_z])
-    # every other joint as it was; an ankle above the floor is left alone
+    # every other joint as it was; a standing ankle above the floor and a shin already on it are left alone
     others = [k for k in range(15) if k not in (al, ar)]
     np.testing.assert_array_equal(out[others], j[others])
-    assert (feet_above_floor(out, np.array([shin, shin]), stature) == out).all()
+    np.testing.assert_allclose(feet_above_floor(out, np.array([shin, shin]), stature), out, atol=1e-12)
+
+
+def test_a_kneeling_ankle_voted_in_front_is_laid_behind_the_knee_level_with_it():
+    # kneeling (knee 0.2 m up, facing +x) with the ankle voted forward and down, as from a standing shin: the shin
+    # is put on the floor behind the person, at its length; without a facing, in the votes' horizontal direction
+    stature, shin = 1.70, 0.246 * 1.70
+    j = np.full((15, 3), np.nan)
+    kl, al = JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"]
+    j[kl], j[al] = [0.0, 0.0, 0.2], [0.3, 0.0, 0.1]
+    out = feet_above_floor(j, np.array([shin, np.nan]), stature, backward=np.array([-1.0, 0.0]))
+    np.testing.assert_allclose(out[al], [-shin, 0.0, 0.2], atol=1e-9)
+    out = feet_above_floor(j, np.array([shin, np.nan]), stature)
+    np.testing.assert_allclose(out[al], [shin, 0.0, 0.2], atol=1e-9)
 
 
 def test_a_hip_far_above_the_other_is_moved_beside_it():
@@ -172,4 +185,42 @@ def test_an_ankle_above_its_knee_takes_its_prediction():
     out, c = ankles_under_knees(measured, np.full(15, 0.8), np.full((15, 3), np.nan))
     assert np.isnan(out[ar]).all() and c[ar] == 0
     out, _ = ankles_under_knees(truth, np.full(15, 0.8), np.full((15, 3), np.nan))  # feet below the knees: kept
+    np.testing.assert_array_equal(out, truth)
+
+
+def test_two_ankles_on_one_foot_take_the_other_foot_a_view_saw():
+    # a 1.70 m person facing +x with the right foot trailing 0.45 m behind: the fused view and the second camera
+    # see the left foot only and put both ankles on it, the first camera sees the right foot and puts both there
+    from runtime.skeleton import fuse_joint_estimates, separate_feet
+
+    truth = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    kl, al, kr, ar = (JOINT_IDS[n] for n in ("knee_left", "ankle_left", "knee_right", "ankle_right"))
+    truth[kr] = truth[kr] + [-0.12, 0.0, 0.0]
+    truth[ar] = truth[kr] + [-0.35, 0.0, -0.3]
+    views = np.repeat(truth[None], 3, axis=0)
+    views[[0, 2], ar] = truth[al]
+    views[1, al] = truth[ar]
+    conf = np.array([[0.7] * 15, [0.45] * 15, [0.4] * 15])
+    fused, fused_conf = fuse_joint_estimates(views, conf)
+    assert np.linalg.norm(fused[ar] - truth[al]) < 1e-9  # the weighted median: two views against one
+    out, out_conf = separate_feet(fused, fused_conf, views, conf)
+    np.testing.assert_allclose(out[[al, ar]], truth[[al, ar]], atol=1e-9)
+    assert out_conf[ar] == pytest.approx(0.45)
+    others = [k for k in range(15) if k not in (al, ar)]
+    np.testing.assert_array_equal(out[others], fused[others])
+
+
+def test_feet_together_with_no_view_of_another_foot_stay_together():
+    from runtime.skeleton import separate_feet
+
+    truth = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    al, ar = JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"]
+    truth[ar] = truth[al] + [0.0, -0.05, 0.0]  # feet together, 5 cm apart
+    views = np.repeat(truth[None], 2, axis=0) + np.random.default_rng(0).normal(0.0, 0.01, (2, 15, 3))
+    conf = np.full((2, 15), 0.6)
+    out, _ = separate_feet(truth, conf[0], views, conf)
+    np.testing.assert_array_equal(out, truth)
+    # a far-off estimate that no knee could reach is not taken for a foot either
+    views[1, ar] = truth[ar] + [1.5, 0.0, 0.0]
+    out, _ = separate_feet(truth, conf[0], views, conf)
     np.testing.assert_array_equal(out, truth)
