@@ -579,7 +579,8 @@ class Tracker:
         blended = np.zeros(N_JOINTS, bool)
         if votes is not None and jcfg.vote_joints:
             names = JOINT_NAMES if "all" in jcfg.vote_joints else jcfg.vote_joints
-            every = slice(None, None, vote_stride or jcfg.vote_stride)  # pixels in raster order: every k-th of them votes
+            # pixels in raster order: every k-th of them votes
+            every = slice(None, None, vote_stride or jcfg.vote_stride)
             voted, vconf = joints_from_votes(world[every], votes.offsets[every], votes.weights[every],
                                              votes.joints[every], view.world_from_virtual, jcfg.vote_bandwidth,
                                              [JOINT_IDS[n] for n in names])
