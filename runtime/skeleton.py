@@ -548,8 +548,8 @@ OTHER_FOOT_M = 0.2
 """metres: a view's ankle estimate at least this far from a foot taken twice is a candidate for the other."""
 
 OTHER_FOOT_SLACK_M = 0.15
-"""metres: the other foot is taken only when it lies no farther from its knee than the kept foot from its own
-knee plus this (a wrong estimate across the room is not a foot)."""
+"""metres: the other foot is taken only when its distance from its knee and the kept foot's from its own differ
+by at most this (11 suite recordings: 59.5 mm two-sided, 59.6 with only the farther side bounded)."""
 
 _ANKLES = (JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"])
 _KNEES = (JOINT_IDS["knee_left"], JOINT_IDS["knee_right"])
@@ -564,10 +564,12 @@ def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray,
     of each other, the views' ankle estimates (of either side) at least
     :data:`OTHER_FOOT_M` from that foot are the other foot's candidates; their
     confidence-weighted median, averaged over the candidates within
-    ``outlier_m`` of it, is the other foot. The two feet are given to the
-    ankles by the knees (the assignment with the shorter sum of knee-to-ankle
-    distances), unless the other foot lies farther from its knee than
-    :data:`OTHER_FOOT_SLACK_M` beyond the kept foot's distance from its own.
+    ``outlier_m`` of it (the surest candidate when none is), is the other
+    foot. The two feet are given to the ankles by the knees (the assignment
+    with the shorter sum of knee-to-ankle distances), unless the two
+    knee-to-ankle distances differ by more than :data:`OTHER_FOOT_SLACK_M`
+    (the shins are of a length: a stray estimate across the room, or a hand
+    at knee height, is not a foot).
 
     Parameters
     ----------
@@ -610,16 +612,17 @@ def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray,
         return out, out_conf
     p, w = p[cand], w[cand]
     near = np.linalg.norm(p - weighted_median(p, w), axis=1) <= outlier_m
+    if not near.any():  # candidates scattered about their per-coordinate median: the surest of them
+        near = np.arange(len(w)) == int(np.argmax(w))
     other = (w[near, None] * p[near]).sum(axis=0) / w[near].sum()
     # reach[option, side]: knee-to-ankle distance of each side when the foot goes to the left ankle and the
     # other to the right (option 0), or the reverse (1); the shorter pair of shins wins
     reach = np.linalg.norm(np.array([[foot, other], [other, foot]]) - knees[None], axis=2)
     option = int(reach[1].sum() < reach[0].sum())
     kept_side, moved_side = option, 1 - option
-    if reach[option, moved_side] > reach[option, kept_side] + OTHER_FOOT_SLACK_M:
+    if abs(reach[option, moved_side] - reach[option, kept_side]) > OTHER_FOOT_SLACK_M:
         return out, out_conf
     out[_ANKLES[kept_side]], out[_ANKLES[moved_side]] = foot, other
     out_conf[_ANKLES[moved_side]] = float(np.clip(w[near].max(), 0.0, 1.0))
     out_conf[_ANKLES[kept_side]] = float(out_conf[list(_ANKLES)].max())
     return out, out_conf
-

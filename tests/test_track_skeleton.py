@@ -220,7 +220,29 @@ def test_feet_together_with_no_view_of_another_foot_stay_together():
     conf = np.full((2, 15), 0.6)
     out, _ = separate_feet(truth, conf[0], views, conf)
     np.testing.assert_array_equal(out, truth)
-    # a far-off estimate that no knee could reach is not taken for a foot either
-    views[1, ar] = truth[ar] + [1.5, 0.0, 0.0]
-    out, _ = separate_feet(truth, conf[0], views, conf)
-    np.testing.assert_array_equal(out, truth)
+    # a far-off estimate that no knee could reach is not taken for a foot either, nor one up at the knee
+    for stray in ([1.5, 0.0, 0.0], [0.0, 0.0, 0.45]):
+        views[1, ar] = truth[ar] + stray
+        out, _ = separate_feet(truth, conf[0], views, conf)
+        np.testing.assert_array_equal(out, truth)
+
+
+def test_scattered_candidates_for_the_other_foot_give_the_surest_of_them():
+    # both ankles on the left foot, the right one trailing 0.3 m behind; three views saw a second foot at three
+    # places 0.3 m apart (their per-coordinate median lies 0.3 m from each): the surest one is the other foot
+    from runtime.skeleton import separate_feet
+
+    truth = Mannequin(x=0.0, y=0.0, yaw_deg=0.0).joints()
+    al, ar = JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"]
+    truth[ar] = truth[ar] + [-0.3, 0.0, 0.1]
+    fused = truth.copy()
+    fused[ar] = truth[al]
+    views = np.repeat(fused[None], 4, axis=0)
+    views[1, ar] = truth[ar]
+    views[2, ar] = truth[ar] + [-0.3, -0.3, 0.0]
+    views[3, ar] = truth[ar] + [0.3, -0.3, 0.0]
+    conf = np.full((4, 15), 0.5)
+    conf[1:, ar] = [0.6, 0.35, 0.35]
+    out, out_conf = separate_feet(fused, conf[0], views, conf, outlier_m=0.15)
+    np.testing.assert_allclose(out[ar], truth[ar], atol=1e-9)
+    assert out_conf[ar] == pytest.approx(0.6)
