@@ -410,6 +410,12 @@ class TrackConfig:
                                       "is replaced by its prediction, or dropped (runtime.skeleton."
                                       "ankles_under_knees; suite 64.9 -> 64.4 mm, oblique 103.9 -> 99.0, crouch "
                                       "57.8 -> 58.5)")
+    knee_limit_deg: float = option(20.0, "degrees: an ankle that would bend its knee forward (the wrong way) by "
+                                   "more than this is not taken: with camera_views the views' such ankle "
+                                   "estimates are left out of the combination, and the track skeleton replaces "
+                                   "such an ankle by its prediction (runtime.skeleton.knees_within_limit); 0 "
+                                   "turns both off. 11 suite recordings 59.5 -> 56.7 mm, ankles 100 -> 82",
+                                   lo=0.0, hi=180.0)
     hold_lengths_s: float = option(2.0, "seconds: bone lengths are measured over a track's first this many "
                                    "seconds, then held", lo=0.0, hi=60.0)
     emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "

@@ -67,6 +67,7 @@ KNEELING_FRACTION = 0.6
 """A knee lower than this fraction of its shin's length above the ankle's floor height is kneeling: the shin
 lies back along the floor (the suite's kneeling frames: knees 0.18-0.20 m up, shins 0.40-0.43 m long)."""
 
+_LEG_CHAINS = tuple(tuple(JOINT_IDS[f"{n}_{s}"] for n in ("hip", "knee", "ankle")) for s in ("left", "right"))
 _LEGS = tuple((JOINT_IDS[f"knee_{s}"], JOINT_IDS[f"ankle_{s}"]) for s in ("left", "right"))
 _SHINS = [BONES.index(leg) for leg in _LEGS]
 
@@ -275,6 +276,121 @@ def ankles_under_knees(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarr
     return out, c
 
 
+KNEE_LIMIT_DEG = 20.0
+"""degrees: how far a shin may swing forward of its thigh's line (the knee bending the wrong way) before the
+ankle is taken for a wrong one. A knee hyperextends by 5-10 degrees at most; the rest is the estimates' noise
+(7 cm on a 0.4 m thigh is 10 degrees). 11 suite recordings, multi-fused: 59.5 mm without the limit; 57.3, 57.0,
+57.0, 57.0, 57.5 and 58.0 at 5, 10, 15, 20, 35 and 50 degrees (the views' ankles only)."""
+
+
+def sagittal_angle(v: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Angle of vectors in the person's sagittal plane, from straight down, positive forward.
+
+    Parameters
+    ----------
+    v : (..., 3) float, metres, world frame (z up)
+    forward : (2,) float, unit floor direction the person faces
+
+    Returns
+    -------
+    (...) float64, radians in (-pi, pi]
+    """
+    v = np.asarray(v, dtype=np.float64)
+    return np.arctan2(v[..., 0] * forward[0] + v[..., 1] * forward[1], -v[..., 2])
+
+
+def knee_bent_forward(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """How far the shin swings forward of the thigh's line, radians (negative: the knee bends as knees do).
+
+    Parameters
+    ----------
+    hip, knee : (3,) float, metres, world; ankle : (..., 3) float, metres, world
+    forward : (2,) float, unit floor direction the person faces
+
+    Returns
+    -------
+    (...) float64, radians (NaN where the ankle is NaN)
+    """
+    return sagittal_angle(np.asarray(ankle) - knee, forward) - sagittal_angle(np.asarray(knee) - hip, forward)
+
+
+def _unit(forward: np.ndarray) -> np.ndarray:
+    f = np.asarray(forward, dtype=np.float64)[:2]
+    return f / max(float(np.linalg.norm(f)), 1e-12)
+
+
+def views_within_knee_limit(joints: np.ndarray, confidence: np.ndarray, fused: np.ndarray, forward: np.ndarray,
+                            limit_deg: float = KNEE_LIMIT_DEG) -> np.ndarray:
+    """The views' ankle estimates that would bend the combined knee forward past ``limit_deg``, confidence 0.
+
+    A view that takes the trailing foot for the leading one (cameras_2 frames
+    42-50: the left ankle 0.3-0.8 m off, at the right foot's depth) bends the
+    knee the wrong way; dropped, the views that saw the foot decide.
+
+    Parameters
+    ----------
+    joints : (k, 15, 3) float, metres, world: the views' estimates; confidence : (k, 15) float
+    fused : (15, 3) float, metres, world: their combination (its hips and knees are used)
+    forward : (2,) float, floor direction the person faces
+    limit_deg : float, degrees
+
+    Returns
+    -------
+    (k, 15) float64, the confidences (a copy)
+    """
+    check_shape("joints", joints, (None, N_JOINTS, 3))
+    check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
+    check_shape("fused", fused, (N_JOINTS, 3))
+    out = np.array(confidence, dtype=np.float64)
+    f = _unit(forward)
+    for hip, knee, ankle in _LEG_CHAINS:
+        if np.isfinite(fused[[hip, knee]]).all():
+            bent = knee_bent_forward(fused[hip], fused[knee], joints[:, ankle], f)
+            out[np.isfinite(bent) & (bent > np.radians(limit_deg)), ankle] = 0.0
+    return out
+
+
+def knees_within_limit(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, forward: np.ndarray,
+                       limit_deg: float = KNEE_LIMIT_DEG) -> tuple[np.ndarray, np.ndarray]:
+    """An ankle that bends its knee forward past ``limit_deg`` replaced by its prediction (half its confidence)
+    when that bends it less, else dropped (NaN).
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world; conf : (15,) float
+    predicted : (15, 3) float, metres, the track's prediction (NaN where none)
+    forward : (2,) float, floor direction the person faces
+    limit_deg : float, degrees
+
+    Returns
+    -------
+    joints, conf : copies
+
+    Examples
+    --------
+    >>> j = np.full((15, 3), np.nan)
+    >>> j[JOINT_IDS["hip_left"]], j[JOINT_IDS["knee_left"]] = [0.0, 0.1, 0.9], [0.0, 0.1, 0.5]
+    >>> j[JOINT_IDS["ankle_left"]] = [0.3, 0.1, 0.2]  # 45 degrees forward of a vertical thigh
+    >>> out, _ = knees_within_limit(j, np.ones(15), np.full((15, 3), np.nan), np.array([1.0, 0.0]))
+    >>> out[JOINT_IDS["ankle_left"]].tolist()
+    [nan, nan, nan]
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    out, c = np.array(joints, dtype=np.float64), np.array(conf, dtype=np.float64)
+    pred = np.asarray(predicted, dtype=np.float64)
+    f, limit = _unit(forward), np.radians(limit_deg)
+    for hip, knee, ankle in _LEG_CHAINS:
+        if not np.isfinite(out[[hip, knee, ankle]]).all():
+            continue
+        if knee_bent_forward(out[hip], out[knee], out[ankle], f) <= limit:
+            continue
+        if np.isfinite(pred[ankle]).all() and knee_bent_forward(out[hip], out[knee], pred[ankle], f) <= limit:
+            out[ankle], c[ankle] = pred[ankle], 0.5 * c[ankle]
+        else:
+            out[ankle], c[ankle] = np.nan, 0.0
+    return out, c
+
+
 def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
     """Move joints so that every bone has its length, confident joints the least.
 
@@ -379,7 +495,7 @@ class TrackSkeleton:
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
              stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
-             level: bool = False, under: bool = False):
+             level: bool = False, under: bool = False, knee_limit_deg: float = 0.0):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -402,6 +518,9 @@ class TrackSkeleton:
             A hip far above or below the other is moved beside it (:func:`level_hips`)
         under : bool
             An ankle far above its knee is replaced by its prediction (:func:`ankles_under_knees`)
+        knee_limit_deg : float, degrees
+            An ankle whose knee would bend forward by more than this is replaced by its prediction
+            (:func:`knees_within_limit`; 0: not checked; needs ``backward``)
 
         Returns
         -------
@@ -415,6 +534,8 @@ class TrackSkeleton:
             joints, conf = level_hips(joints, conf, predicted)
         if under:
             joints, conf = ankles_under_knees(joints, conf, predicted)
+        if knee_limit_deg > 0 and backward is not None:
+            joints, conf = knees_within_limit(joints, conf, predicted, -np.asarray(backward), knee_limit_deg)
         if not plausible(joints, self.torso_length):
             self.refused += 1
             return None
@@ -626,3 +747,4 @@ def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray,
     out_conf[_ANKLES[moved_side]] = float(np.clip(w[near].max(), 0.0, 1.0))
     out_conf[_ANKLES[kept_side]] = float(out_conf[list(_ANKLES)].max())
     return out, out_conf
+

@@ -36,7 +36,7 @@ from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
-from runtime.skeleton import TrackSkeleton, fuse_joint_estimates, separate_feet
+from runtime.skeleton import TrackSkeleton, fuse_joint_estimates, separate_feet, views_within_knee_limit
 from runtime.timing import StageTimes
 from runtime.virtual import (
     SurfacePatch,
@@ -550,6 +550,10 @@ class Tracker:
         with self.times("joints"):
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
+            limit = self.config.track.knee_limit_deg
+            if limit > 0:  # again without the views' ankles that bend the combined knee the wrong way
+                estimates_conf = views_within_knee_limit(estimates, estimates_conf, joints, facing, limit)
+                joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
             if self.config.fuse.separate_feet:
                 joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
                                              self.config.fuse.camera_views_outlier_m)
@@ -710,7 +714,8 @@ class Tracker:
                                              and track.standing_height > 0 else float("nan"),
                                              backward=backward, floor=self.config.track.feet_above_floor,
                                              level=self.config.track.level_hips,
-                                             under=self.config.track.ankles_under_knees)
+                                             under=self.config.track.ankles_under_knees,
+                                             knee_limit_deg=self.config.track.knee_limit_deg)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

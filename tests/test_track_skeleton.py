@@ -246,3 +246,66 @@ def test_scattered_candidates_for_the_other_foot_give_the_surest_of_them():
     out, out_conf = separate_feet(fused, conf[0], views, conf, outlier_m=0.15)
     np.testing.assert_allclose(out[ar], truth[ar], atol=1e-9)
     assert out_conf[ar] == pytest.approx(0.6)
+
+
+def _leg_pose(thigh_deg: float, knee_flexion_deg: float, forward=(1.0, 0.0)) -> np.ndarray:
+    """A 1.70 m mannequin's joints with the left leg posed in its sagittal plane: the thigh swung forward by
+    ``thigh_deg`` from straight down, the knee bent back (flexion) by ``knee_flexion_deg``."""
+    j = Mannequin(x=0.0, y=0.0, yaw_deg=float(np.degrees(np.arctan2(forward[1], forward[0])))).joints()
+    hip, knee, ankle = (JOINT_IDS[n] for n in ("hip_left", "knee_left", "ankle_left"))
+    f = np.array([forward[0], forward[1], 0.0])
+    down = np.array([0.0, 0.0, -1.0])
+
+    def along(deg):
+        return np.cos(np.radians(deg)) * down + np.sin(np.radians(deg)) * f
+
+    j[knee] = j[hip] + 0.42 * along(thigh_deg)
+    j[ankle] = j[knee] + 0.42 * along(thigh_deg - knee_flexion_deg)
+    return j
+
+
+@pytest.mark.parametrize("thigh, flexion", [(0, 0), (25, 5), (-20, 40), (10, 60), (0, 95), (80, 90), (70, 0)])
+def test_knees_bent_as_knees_bend_are_left_alone(thigh, flexion):
+    # standing, heel strike, push-off, swing, kneeling, sitting, a straight-legged kick: none bends a knee forward
+    from runtime.skeleton import knees_within_limit
+
+    for forward in ((1.0, 0.0), (0.0, -1.0), (np.sqrt(0.5), np.sqrt(0.5))):
+        j = _leg_pose(thigh, flexion, forward)
+        out, c = knees_within_limit(j, np.ones(15), np.full((15, 3), np.nan), np.array(forward))
+        np.testing.assert_array_equal(out, j)
+
+
+def test_a_view_that_takes_the_trailing_foot_for_the_leading_one_is_left_out():
+    # walking along -y: the left leg trails (thigh 15 degrees back, knee bent 45); two views see its foot, one puts
+    # it forward of the knee (the leading foot's depth, the knee bent 60 degrees the wrong way)
+    from runtime.skeleton import fuse_joint_estimates, views_within_knee_limit
+
+    forward = np.array([0.0, -1.0])
+    truth = _leg_pose(-15, 45, forward)
+    wrong = _leg_pose(-15, -60, forward)
+    ankle = JOINT_IDS["ankle_left"]
+    views = np.repeat(truth[None], 3, axis=0)
+    views[0, ankle] = wrong[ankle]
+    conf = np.array([[0.6] * 15, [0.4] * 15, [0.2] * 15])
+    fused, _ = fuse_joint_estimates(views, conf)
+    kept = views_within_knee_limit(views, conf, fused, forward)
+    assert kept[0, ankle] == 0.0 and (kept[1:, ankle] > 0).all()
+    assert (np.delete(kept, ankle, axis=1) == np.delete(conf, ankle, axis=1)).all()
+    again, _ = fuse_joint_estimates(views, kept)
+    np.testing.assert_allclose(again[ankle], truth[ankle], atol=1e-9)
+
+
+def test_an_ankle_bent_the_wrong_way_takes_its_prediction():
+    from runtime.skeleton import knees_within_limit
+
+    forward = np.array([1.0, 0.0])
+    truth, wrong = _leg_pose(-15, 45, forward), _leg_pose(-15, -60, forward)
+    ankle = JOINT_IDS["ankle_left"]
+    frame = truth.copy()
+    frame[ankle] = wrong[ankle]
+    out, c = knees_within_limit(frame, np.ones(15), truth, forward)
+    np.testing.assert_allclose(out[ankle], truth[ankle])
+    assert c[ankle] == 0.5
+    # a prediction bent the wrong way too is no better: the ankle is dropped
+    out, c = knees_within_limit(frame, np.ones(15), wrong, forward)
+    assert np.isnan(out[ankle]).all() and c[ankle] == 0.0
