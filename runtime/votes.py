@@ -113,7 +113,7 @@ def _kernel(seeds: np.ndarray, cells_t: np.ndarray, sq_norms: np.ndarray, mass: 
             inv2: float) -> np.ndarray:
     """(g, S, M) Gaussian kernel weights of every cell of a group for each of its seeds (distances by one
     batched matrix product)."""
-    k = seeds @ cells_t  # in place from here: the (g, S, M) temporaries were a third of the cost
+    k = seeds @ cells_t  # in place from here: no (g, S, M) temporaries (with the argsort below, 1.79 -> 1.75 ms a view)
     k *= -2.0
     k += (seeds**2).sum(axis=2)[:, :, None]
     k += sq_norms[:, None, :]
