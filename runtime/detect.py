@@ -211,28 +211,22 @@ def _connected_to(xy: np.ndarray, seed: np.ndarray, cell: float) -> np.ndarray:
     return lab[ij[:, 0], ij[:, 1]] == lab[s[0], s[1]]
 
 
-def _slice_extents(values: np.ndarray, slice_ids: np.ndarray, n_slices: int,
-                   min_points: int = MIN_SLICE_POINTS) -> np.ndarray:
-    """Robust extent of ``values`` within each slice (NaN for sparse slices).
+def _many_slice_extents(measures: list[tuple[np.ndarray, np.ndarray, int, int]]) -> list[np.ndarray]:
+    """Robust extent of values within each slice (NaN for sparse slices), for several measures with one sort.
+
+    Each measure's slices are numbered after the previous measure's, so a
+    cluster's ten measures cost one call.
 
     Parameters
     ----------
-    values : (m,) float, metres
-    slice_ids : (m,) int64, slice of each value (outside [0, n_slices) is ignored)
-    n_slices : int
-    min_points : int
-        Fewest values of a slice that is measured.
+    measures : list of (values, slice_ids, n_slices, min_points)
+        values (m,) float, metres; slice_ids (m,) int64, slice of each value (outside [0, n_slices) is ignored);
+        n_slices int; min_points int, fewest values of a slice that is measured
 
     Returns
     -------
-    (n_slices,) float64, metres: spread between :data:`EXTENT_PERCENTILES`
+    list of (n_slices,) float64, metres: spread between :data:`EXTENT_PERCENTILES`, one per measure
     """
-    return _many_slice_extents([(values, slice_ids, n_slices, min_points)])[0]
-
-
-def _many_slice_extents(measures: list[tuple[np.ndarray, np.ndarray, int, int]]) -> list[np.ndarray]:
-    """:func:`_slice_extents` of several (values, slice_ids, n_slices, min_points) with one sort: each
-    measure's slices are numbered after the previous measure's (a cluster's ten measures cost one call)."""
     n = np.array([m[2] for m in measures], dtype=np.int64)
     first = np.concatenate([[0], np.cumsum(n)[:-1]])
     values, slice_ids = [], []

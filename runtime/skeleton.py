@@ -67,8 +67,10 @@ KNEELING_FRACTION = 0.6
 """A knee lower than this fraction of its shin's length above the ankle's floor height is kneeling: the shin
 lies back along the floor (the suite's kneeling frames: knees 0.18-0.20 m up, shins 0.40-0.43 m long)."""
 
-_LEG_CHAINS = tuple(tuple(JOINT_IDS[f"{n}_{s}"] for n in ("hip", "knee", "ankle")) for s in ("left", "right"))
-_LEGS = tuple((JOINT_IDS[f"knee_{s}"], JOINT_IDS[f"ankle_{s}"]) for s in ("left", "right"))
+_LEG_CHAINS = tuple(tuple(JOINT_IDS[n] for n in chain) for chain in LIMBS[1])
+"""(hip, knee, ankle) joint indices of the left and the right leg."""
+_HIPS, _KNEES, _ANKLES = zip(*_LEG_CHAINS, strict=True)  # each (left, right)
+_LEGS = tuple(zip(_KNEES, _ANKLES, strict=True))
 _SHINS = [BONES.index(leg) for leg in _LEGS]
 
 
@@ -213,9 +215,6 @@ HIPS_LEVEL_M = 0.12
 """metres: the two hip joints of a person differ in height by less than this (a pelvis 0.2 m wide tilted 20
 degrees: 7 cm); the suite's wrong hips (a hand's votes) stood 15-30 cm above the other."""
 
-_HIPS = (JOINT_IDS["hip_left"], JOINT_IDS["hip_right"])
-
-
 def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A hip far above or below the other (:data:`HIPS_LEVEL_M`) moved beside it.
 
@@ -252,6 +251,15 @@ ANKLE_OVER_KNEE_M = 0.1
 a knee at 0.6, on a hand's pixels); a foot is that high over the knee only in a kick or a hurdler's stretch."""
 
 
+def _take_prediction(out: np.ndarray, c: np.ndarray, pred: np.ndarray, joint: int, acceptable: bool) -> None:
+    """In place: a rejected joint takes its prediction at half its confidence when there is one and it is
+    ``acceptable`` to the rule that rejected the joint, else it is dropped (NaN, confidence 0)."""
+    if acceptable and np.isfinite(pred[joint]).all():
+        out[joint], c[joint] = pred[joint], 0.5 * c[joint]
+    else:
+        out[joint], c[joint] = np.nan, 0.0
+
+
 def ankles_under_knees(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An ankle far above its knee (:data:`ANKLE_OVER_KNEE_M`) replaced by its prediction (half its confidence),
     or dropped (NaN) without one.
@@ -269,10 +277,7 @@ def ankles_under_knees(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarr
     pred = np.asarray(predicted, dtype=np.float64)
     for knee, ankle in _LEGS:
         if np.isfinite(out[[knee, ankle], 2]).all() and out[ankle, 2] > out[knee, 2] + ANKLE_OVER_KNEE_M:
-            if np.isfinite(pred[ankle]).all() and pred[ankle, 2] <= out[knee, 2] + ANKLE_OVER_KNEE_M:
-                out[ankle], c[ankle] = pred[ankle], 0.5 * c[ankle]
-            else:
-                out[ankle], c[ankle] = np.nan, 0.0
+            _take_prediction(out, c, pred, ankle, bool(pred[ankle, 2] <= out[knee, 2] + ANKLE_OVER_KNEE_M))
     return out, c
 
 
@@ -382,12 +387,8 @@ def knees_within_limit(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarr
     for hip, knee, ankle in _LEG_CHAINS:
         if not np.isfinite(out[[hip, knee, ankle]]).all():
             continue
-        if knee_bent_forward(out[hip], out[knee], out[ankle], f) <= limit:
-            continue
-        if np.isfinite(pred[ankle]).all() and knee_bent_forward(out[hip], out[knee], pred[ankle], f) <= limit:
-            out[ankle], c[ankle] = pred[ankle], 0.5 * c[ankle]
-        else:
-            out[ankle], c[ankle] = np.nan, 0.0
+        if knee_bent_forward(out[hip], out[knee], out[ankle], f) > limit:
+            _take_prediction(out, c, pred, ankle, bool(knee_bent_forward(out[hip], out[knee], pred[ankle], f) <= limit))
     return out, c
 
 
@@ -671,10 +672,6 @@ OTHER_FOOT_M = 0.2
 OTHER_FOOT_SLACK_M = 0.15
 """metres: the other foot is taken only when its distance from its knee and the kept foot's from its own differ
 by at most this (11 suite recordings: 59.5 mm two-sided, 59.6 with only the farther side bounded)."""
-
-_ANKLES = (JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"])
-_KNEES = (JOINT_IDS["knee_left"], JOINT_IDS["knee_right"])
-
 
 def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray, confidence: np.ndarray,
                   outlier_m: float = OUTLIER_M,

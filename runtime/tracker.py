@@ -55,6 +55,9 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
+ANKLE_JOINTS = [JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"]]
+"""Joints the knee limit re-combines (:func:`runtime.skeleton.views_within_knee_limit` changes only theirs)."""
+
 HEAD = JOINT_IDS["head"]
 
 HEAD_JOINT_BELOW_TOP = 0.07
@@ -541,7 +544,7 @@ class Tracker:
                 alone, facing, stride=self.config.fuse.camera_views_stride or None)
             with self.times("joints"):
                 j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True,
-                                              vote_stride=self.config.fuse.camera_views_vote_stride or None)
+                                              vote_stride=self.config.fuse.camera_views_vote_stride)
             all_joints.extend(j)
             # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
             d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
@@ -551,16 +554,19 @@ class Tracker:
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
             limit = self.config.track.knee_limit_deg
-            if limit > 0:  # again without the views' ankles that bend the combined knee the wrong way
-                estimates_conf = views_within_knee_limit(estimates, estimates_conf, joints, facing, limit)
-                joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
+            if limit > 0:
+                kept = views_within_knee_limit(estimates, estimates_conf, joints, facing, limit)
+                if (kept != estimates_conf).any():  # the ankles again without the views' that bend a knee forward
+                    estimates_conf = kept
+                    again, again_conf = fuse_joint_estimates(estimates, kept, self.config.fuse.camera_views_outlier_m)
+                    joints[ANKLE_JOINTS], conf[ANKLE_JOINTS] = again[ANKLE_JOINTS], again_conf[ANKLE_JOINTS]
             if self.config.fuse.separate_feet:
                 joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
                                              self.config.fuse.camera_views_outlier_m)
             return joints, conf
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False,
-                          vote_stride: int | None = None):
+                          vote_stride: int = 0):
         """The view's 15 joints (15, 3) and confidences (15,): the blob rules, the votes for ``joints.vote_joints``.
 
         With ``both``, (k, 15, 3) and (k, 15) estimates instead, for :func:`runtime.skeleton.fuse_joint_estimates`:
@@ -573,8 +579,8 @@ class Tracker:
         scale : float, the person's height over the reference height
         votes : the classifier's votes, None where the model has none
         both : bool
-        vote_stride : int, optional
-            Every k-th classified pixel votes (default ``joints.vote_stride``).
+        vote_stride : int
+            Every k-th classified pixel votes (0: ``joints.vote_stride``).
         """
         world = transform_points(view.world_from_virtual, points_from_pixels(view.depth, pixels, view.intrinsics))
         jcfg = self.config.joints
