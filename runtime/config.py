@@ -266,6 +266,12 @@ class FrontalizeConfig:
         0.02, "a recheck votes only when the two views' mean max-probabilities differ by at least this",
         lo=0.0, hi=1.0,
     )
+    confirm_flip: bool = option(
+        True, "a flip that walking backwards did not call for (the feet, the rechecks) is made only if the "
+        "forest, classifying both candidate views, is not surer of the carried front by forest_margin: the feet "
+        "of a person standing still are seen at 8-18 points of the fused cloud, mostly behind the ankle, and on "
+        "the freshly rendered suite turned the frontal recording round for its last 18 frames (99.3 -> 66.4 mm)",
+    )
 
 
 @dataclass

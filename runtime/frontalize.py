@@ -25,7 +25,9 @@ straight backwards (within :data:`WALK_AGREEMENT_DEG`) or, for fused
 clouds and when not walking along the facing axis, feet pointing
 backwards, count against it; walking forwards or feet pointing forwards
 count for it. Once the evidence against adds up to ``flip_s`` seconds, the
-front was wrong and is turned round."""
+front was wrong and is turned round, unless walking did not call for it and
+the forest, shown both candidate views, is surer of the carried front
+(``confirm_flip``)."""
 
 from __future__ import annotations
 
@@ -194,6 +196,19 @@ def choose_by_confidence(scores: np.ndarray) -> int:
     return int(np.argmax(scores))
 
 
+def forest_prefers(scores, index: int, margin: float) -> bool:
+    """Whether the forest is surer of candidate ``index`` than of the other by at least ``margin``.
+
+    Parameters
+    ----------
+    scores : (2,) float, mean max-probability of each candidate's classified view
+    index : int, 0 or 1
+    margin : float
+    """
+    scores = np.asarray(scores, dtype=np.float64)
+    return bool(scores[index] - scores[1 - index] >= margin)
+
+
 def virtual_pose(centre: np.ndarray, facing: np.ndarray, view: dict) -> np.ndarray:
     """Pose of the virtual camera in front of a person.
 
@@ -359,7 +374,7 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
             side = choose_by_feet(cloud, cands)
             feet = None if side is None else (1 if side == k else -1)
         vote = front_evidence(walking, feet)
-        forest_choice = None
+        forest_choice, scores = None, None
         if not vote and recheck and forest_scores is not None:
             scores = np.asarray(forest_scores(cands), dtype=np.float64)
             if abs(scores[0] - scores[1]) >= config.forest_margin:
@@ -370,6 +385,10 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
                 vote = 0
         against_s = max(0.0, against_s - vote * dt)
         if config.flip_s > 0 and against_s >= config.flip_s:
+            confirm = config.confirm_flip and walking >= 0 and forest_scores is not None
+            if confirm and forest_prefers(forest_scores(cands) if scores is None else scores, k, config.forest_margin):
+                # the feet (or rechecks) said back, the forest's two views say front: keep it, start afresh
+                return FacingDecision(turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt), 0.0)
             return FacingDecision(-nearest, 0.0)
         return FacingDecision(turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt), against_s)
     birth = config.birth_facing

@@ -76,3 +76,20 @@ def test_the_feet_vote_only_while_upright():
                               np.zeros(2), 30 + f, standing, 1.0 / FPS, fcfg, None, False)
             heading, against = d.facing, d.against_s
         assert (heading @ truth > 0) == expect_flip
+
+
+def test_the_forest_confirms_a_flip_the_feet_call_for():
+    # two cameras, the feet pointing +x, the track carrying -x: the feet vote against it for flip_s; the flip is
+    # made when the forest's two views agree with the feet or say nothing, and not when they prefer the carried side
+    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, 0.0), cameras=2)
+    feet_side = np.array([1.0, 0.0])
+    for preferred, expect_flip in ((feet_side, True), (None, True), (-feet_side, False)):
+        def scores(cands, preferred=preferred):
+            return [0.5 if preferred is None else 0.6 if c @ preferred > 0 else 0.4 for c in cands]
+
+        heading, against = -feet_side, 0.0
+        for f in range(30):
+            d = decide_facing(cloud, 2, np.zeros(2), rig.cameras[0].world_from_camera[:2, 3], heading, against,
+                              np.zeros(2), 30 + f, float(cloud[:, 2].max()), 1.0 / FPS, fcfg, scores, False)
+            heading, against = d.facing, d.against_s
+        assert (heading @ feet_side > 0) == expect_flip, preferred
