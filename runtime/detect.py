@@ -4,8 +4,9 @@ Floor removal (the floor is z = 0 once :func:`runtime.cloud.fit_floor`'s
 correction is applied), a 2 cm voxel grid, Euclidean clustering of the
 voxels (connected components of an occupancy grid whose cell is the
 clustering tolerance), height and width limits, head-based sub-clustering
-(maxima of the height map on the floor plane, each voxel going to its
-nearest head so that two people standing close are two detections) and a
+(maxima of the height map on the floor plane within a disc of
+``head_separation``, each voxel going to its nearest head so that two
+people standing close are two detections) and a
 shape test that rejects person-sized objects from their depth alone.
 
 The shape test measures the cluster in horizontal slices, in the frame of its
@@ -165,7 +166,11 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     np.maximum.at(hmap, flat, voxels[:, 2])
     hmap = hmap.reshape(shape)
     window = max(1, int(round(config.head_separation / config.head_cell)))
-    peaks = (hmap == ndimage.maximum_filter(hmap, size=2 * window + 1, mode="constant", cval=-np.inf))
+    # a disc, not a square: two heads head_separation apart along a diagonal are
+    # 1.4 times that apart on the square's corner, and the taller one's crown hid the other's
+    di, dj = np.mgrid[-window:window + 1, -window:window + 1]
+    disc = di * di + dj * dj <= window * window
+    peaks = (hmap == ndimage.maximum_filter(hmap, footprint=disc, mode="constant", cval=-np.inf))
     peaks &= hmap >= voxels[:, 2].max() - config.head_drop
     pi, pj = np.nonzero(peaks)
     order = np.argsort(-hmap[pi, pj])

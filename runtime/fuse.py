@@ -1,7 +1,7 @@
 """Stage 3: associate detections of one person across cameras and fuse their clouds.
 
 Detections are matched on the floor plane, camera after camera (the reference
-camera first), by :func:`scipy.optimize.linear_sum_assignment` on the
+camera first), by :func:`runtime.assignment.gated_assignment` on the
 distance between a group's mean floor position and each new detection, with
 a gate. A group's clouds, already in the world frame, are united (equation 2
 of the paper) and voxelized again. Optional ICP (:func:`icp_point_to_point`)
@@ -16,11 +16,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from depthskel.camera import transform_points
 from depthskel.errors import check_shape
+from runtime.assignment import gated_assignment
 from runtime.cloud import voxel_downsample
 from runtime.config import FuseConfig
 from runtime.detect import Detection
@@ -148,12 +148,10 @@ def associate(detections: dict[str, list[Detection]], order: list[str], gate: fl
             continue
         centres = np.array([np.mean([d.floor_xy for d in g], axis=0) for g in groups])
         cost = np.linalg.norm(centres[:, None, :] - np.array([d.floor_xy for d in dets])[None], axis=2)
-        rows, cols = linear_sum_assignment(cost)
         matched = set()
-        for r, c in zip(rows, cols, strict=True):
-            if cost[r, c] <= gate:
-                groups[r].append(dets[c])
-                matched.add(c)
+        for r, c in gated_assignment(cost, gate):
+            groups[r].append(dets[c])
+            matched.add(c)
         groups.extend([d] for k, d in enumerate(dets) if k not in matched)
     return groups
 

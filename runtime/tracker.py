@@ -19,7 +19,6 @@ from pathlib import Path
 from time import perf_counter, thread_time
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
@@ -28,6 +27,7 @@ from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from runtime.alphabeta import AlphaBetaFilter
+from runtime.assignment import gated_assignment
 from runtime.background import BackgroundModel, load_models, save_models
 from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
 from runtime.cloud import camera_cloud, fit_floor
@@ -184,9 +184,8 @@ class TrackSet:
         if self.tracks and len(positions):
             pred = np.array([t.position.predict(dt)[0] if t.position.live[0] else t.xy for t in self.tracks])
             cost = np.linalg.norm(pred[:, None] - positions[None], axis=2)
-            for r, c in zip(*linear_sum_assignment(cost), strict=True):
-                if cost[r, c] <= self.config.gate:
-                    out[c] = self.tracks[r]
+            for r, c in gated_assignment(cost, self.config.gate):
+                out[c] = self.tracks[r]
         matched = {id(t) for t in out if t is not None}
         for t in self.tracks:
             if id(t) not in matched:

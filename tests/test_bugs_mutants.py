@@ -457,3 +457,23 @@ def test_see_through_test_and_gate_with_near_depths_and_exact_limits():
     f.update(np.zeros((1, 3)), None, 0.1)
     x, _ = f.update(np.array([[0.5, 0.0, 0.0]]), None, 0.1)  # exactly at the gate: accepted
     assert x[0, 0] == 0.5
+
+
+def test_a_far_detection_does_not_cost_the_near_ones_their_match():
+    """Bug: the gate was applied after the assignment. The close_pair recording's frame 0: cam0 sees an object
+    far off and person 1, cam1 both people, cam2 both and another object; the cheapest complete assignment paired
+    each person with an object (both beyond the gate) and left the cameras' detections of the people unfused."""
+    from runtime.assignment import gated_assignment
+    from runtime.fuse import associate
+
+    at = {"cam0": [(-1.09, 1.68), (0.56, 0.17)], "cam1": [(0.36, 0.15), (-0.31, 0.53)],
+          "cam2": [(-0.18, 0.65), (0.46, 0.27), (1.31, -1.51)]}
+    dets = {cam: [_detection(cam, _body_points() + [x, y, 0.0]) for x, y in xys] for cam, xys in at.items()}
+    groups = associate(dets, ["cam0", "cam1", "cam2"], 0.6)
+    sizes = sorted(len(g) for g in groups)
+    assert sizes == [1, 1, 2, 3], sizes  # the two objects alone, person 2 from cam1 and cam2, person 1 from all
+    # the rule itself: of two complete assignments the one with more pairs within the gate wins, then the cheaper
+    cost = np.array([[1.4, 2.0, 4.0], [0.8, 0.11, 1.9], [0.18, 0.81, 2.7]])
+    assert gated_assignment(cost, 0.6) == [(1, 1), (2, 0)]
+    assert gated_assignment(np.array([[np.nan, 0.2]]), 0.6) == [(0, 1)]
+    assert gated_assignment(np.zeros((0, 3)), 0.6) == []

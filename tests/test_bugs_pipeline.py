@@ -171,3 +171,17 @@ def test_joints_of_a_labelled_view_within_per_joint_bounds(cfg, yaw, height):
     assert not over, over
     # the neck joint is at the base of the neck, level with the shoulders' top
     assert abs(joints[JOINT_IDS["neck"], 2] - gt[JOINT_IDS["neck"], 2]) < 0.04
+
+
+def test_two_heads_on_a_diagonal_are_two_people(cfg):
+    """Bug: the height map's peaks were maxima of a square window, whose corners reach 1.4 x head_separation:
+    two people 0.46 m apart along a diagonal (0.33 m in x and in y, as in the close_pair recording), the shorter
+    one's crown was not a peak beside the taller one's and the pair was one detection in every camera."""
+    cam = CameraSpec("c", KINECT_V1, world_from_camera_look_at([2.2, -2.2, 2.3], [0, 0, 1.0]))
+    tall, short = Mannequin(-0.165, -0.165, 135.0, height=1.75), Mannequin(0.165, 0.165, 135.0, height=1.56)
+    depth, _ = render(Scene(people=[tall, short]), cam)
+    cloud = camera_cloud(depth, "c", cam.intrinsics, cam.world_from_camera, cfg.cloud)
+    dets = sorted(detect_people(cloud, cfg.detect), key=lambda d: -d.height)
+    assert len(dets) == 2, [d.height for d in dets]
+    for det, m in zip(dets, (tall, short), strict=True):
+        assert np.linalg.norm(det.floor_xy - [m.x, m.y]) < 0.12

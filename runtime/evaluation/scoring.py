@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from depthskel import tolerances
 from depthskel.config import option
@@ -37,6 +36,7 @@ from depthskel.joints import JOINT_IDS, JOINT_NAMES, MIN_LINE_M, N_JOINTS, TABLE
 from depthskel.rig import Rig, read_rig
 from depthskel.skeletons import Frame, Person, read_skeletons
 from depthskel.tolerances import YAW_BIN_EDGES_DEG
+from runtime.assignment import gated_assignment
 
 MATCH_GATE_M = 0.5
 """metres: largest floor-plane torso distance at which a prediction can match a ground-truth person."""
@@ -152,13 +152,7 @@ def match_persons(pred: list[Person], gt: list[Person], gate_m: float) -> list[t
         return []
     p = np.array([person_floor_position(x.joints) for x in pred])
     g = np.array([person_floor_position(x.joints) for x in gt])
-    dist = np.linalg.norm(p[:, None, :] - g[None, :, :], axis=2)
-    allowed = np.isfinite(dist) & (dist <= gate_m)
-    # Gated pairs get a cost above any sum of allowed ones so the assignment never trades them in.
-    big = gate_m * (len(pred) + len(gt) + 1) + 1.0
-    cost = np.where(allowed, np.nan_to_num(dist, nan=big), big)
-    rows, cols = linear_sum_assignment(cost)
-    return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed[r, c]]
+    return gated_assignment(np.linalg.norm(p[:, None, :] - g[None, :, :], axis=2), gate_m)
 
 
 class _Tally:
