@@ -422,7 +422,9 @@ def hip_rule(f: _Frame, side: str) -> Estimate:
     if b is None:
         return None
     p = f.pts(b)
-    band = np.abs(p[:, 2] - np.median(p[:, 2])) <= f.config.hip_band * f.scale
+    off = np.abs(p[:, 2] - np.median(p[:, 2]))
+    # of an even count of sparse points the median may fall in a gap wider than the band: then the nearest one(s)
+    band = off <= max(f.config.hip_band * f.scale, float(off.min()))
     return p[band].mean(axis=0), f.confidence(b)
 
 

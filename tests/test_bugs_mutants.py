@@ -477,3 +477,21 @@ def test_a_far_detection_does_not_cost_the_near_ones_their_match():
     assert gated_assignment(cost, 0.6) == [(1, 1), (2, 0)]
     assert gated_assignment(np.array([[np.nan, 0.2]]), 0.6) == [(0, 1)]
     assert gated_assignment(np.zeros((0, 3)), 0.6) == []
+
+
+def test_a_sparse_hip_blob_split_by_its_median_still_gives_a_hip():
+    """Bug: the hip rule averaged the points within hip_band of the blob's median height; of two points 0.2 m
+    apart in height the median lies midway, 0.1 m from each (band 0.08): an empty mean, NaN and a warning."""
+    import warnings
+
+    from depthskel.parts import PART_IDS
+    from runtime.joints import Blob, _Frame, hip_rule
+
+    cfg = load(RuntimeConfig, None).joints
+    pts = np.array([[0.1, 2.0, 0.85], [0.12, 2.0, 1.05]])
+    blob = Blob(PART_IDS["hip_left"], np.arange(2), pts.mean(axis=0), 0.9)
+    frame = _Frame(pts, {PART_IDS["hip_left"]: blob}, cfg, 1.0, np.zeros(3), np.full((15, 3), np.nan), np.zeros(15))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        hip, conf = hip_rule(frame, "left")
+    assert np.isfinite(hip).all() and 0.85 <= hip[2] <= 1.05 and conf > 0  # the point(s) nearest the median
