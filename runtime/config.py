@@ -153,7 +153,10 @@ class DetectConfig:
         lo=0.0, hi=3.0, length=2,
     )
     max_head_shoulder_ratio: float = option(
-        0.8, "head extent / shoulder extent above this is not a person (boxes, plants)", lo=0.1, hi=2.0
+        0.85, "head extent / shoulder extent above this is not a person (boxes, plants). Seen from the side a "
+        "person's head is 20-22 cm deep against 27-30 cm of shoulders: 0.8 rejected such views in the freshly "
+        "rendered suite's first frames (cameras_1/2 missed 6 and 5 person-frames, 3 and 2 at 0.85); 0.85 and 0.9 "
+        "added no spurious person on either suite nor in the bench's furnished room", lo=0.1, hi=2.0,
     )
     min_torso_width: float = option(0.15, "metres: narrowest torso slice (rejects poles and stands)", lo=0.0, hi=1.0)
     min_leg_width: float = option(
