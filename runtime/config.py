@@ -429,8 +429,9 @@ class TrackConfig:
                                    "seconds, then held", lo=0.0, hi=60.0)
     emit_implausible: bool = option(False, "once the filters have coasted out (max_coast frames), a frame whose "
                                     "skeleton the track skeleton refuses as implausible is emitted as measured, "
-                                    "not as a person without joints (oblique suite recording: 6 -> 3 persons "
-                                    "unmatched, mean error 109.9 -> 117.9 mm)")
+                                    "not left out of the frame (a person without a single joint is never "
+                                    "reported) (oblique suite recording: 6 -> 3 persons unmatched, mean error "
+                                    "109.9 -> 117.9 mm)")
     limb_prior: bool = option(True, "limbs are fitted to lengths within 15 % of their anthropometric share of the "
                               "track's standing height (runtime.skeleton.LIMB_FRACTION_OF_STATURE; off for "
                               "bodies far from adult proportions, e.g. small children)")

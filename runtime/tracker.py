@@ -738,6 +738,10 @@ class Tracker:
             track.confirmed |= sure_of_birth(track, self.tracks.tracks, self.config.track.sure_birth_confidence)
         if not track.confirmed or not track.looks_like_a_person(gate):
             return []
+        if not np.isfinite(smooth).any():
+            # the fit was implausible and the filters have coasted out: a person without a single joint
+            # tells a user nothing (fresh oblique frames 32-33: scored as one spurious and one missed each)
+            return []
         return [Person(id=track.id, joints=smooth, confidence=sconf)]
 
     def _process_raw(self, depth_by_camera, dt) -> list[Person]:

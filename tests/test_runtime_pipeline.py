@@ -362,3 +362,26 @@ def test_each_cameras_own_view_outvotes_a_wrong_fused_view():
     arms = [JOINT_IDS[n] for n in ("shoulder_left", "shoulder_right", "elbow_left", "elbow_right")]
     assert errors[False][arms].min() > 0.2  # the fused view alone: arms swapped
     assert errors[True][arms].max() < 0.1  # two right views of three outvote it
+
+
+def test_a_confirmed_track_without_a_single_joint_is_not_reported():
+    """Bug: once the fit was refused as implausible and the joint filters had coasted out, the track was
+    reported as a person whose 15 joints were all null (the fresh oblique recording's frames 32-33: each scored
+    as one spurious and one missed person)."""
+    from depthskel.camera import KINECT_V1
+    from runtime.virtual import VirtualView
+
+    rig = ring_rig(2)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"track.skeleton": False,
+                                                                               "track.min_forest_confidence": 0.0}))
+    (track,) = tracker.tracks.step(np.array([[0.0, 0.0]]), 1 / 30)
+    track.confirmed = True
+    view = VirtualView(np.zeros((KINECT_V1.height, KINECT_V1.width), np.float32), KINECT_V1, np.eye(4),
+                       (0, KINECT_V1.height, 0, KINECT_V1.width))
+    no_pixels = np.zeros((0, 2), np.int64)
+    facing = np.array([1.0, 0.0])
+    assert tracker._emit(track, np.full((15, 3), np.nan), np.zeros(15), 1 / 30, view, no_pixels,
+                         np.zeros(0, np.uint8), facing) == []
+    seen = np.tile([0.0, 0.0, 1.0], (15, 1))
+    (person,) = tracker._emit(track, seen, np.ones(15), 1 / 30, view, no_pixels, np.zeros(0, np.uint8), facing)
+    assert np.isfinite(person.joints).all()
