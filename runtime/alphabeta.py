@@ -4,7 +4,11 @@ Each row of the state is one filtered point with its own alpha and beta (the
 runtime gives the wrists their own pair: hands move faster than the body).
 A row without a measurement is predicted (coasting) for up to ``max_coast``
 frames, its confidence shrinking, then dropped until measured again; a
-measurement farther than ``gate`` from the prediction is treated as missing.
+measurement farther than ``gate`` from the prediction is treated as missing,
+unless it lies within ``reset`` of the row's measurement of the frame before,
+rejected too: two measurements that agree with each other and not with the
+prediction say the prediction is what went wrong (a foot swinging faster
+than the filter's velocity followed), and the row restarts from them.
 """
 
 from __future__ import annotations
@@ -30,15 +34,23 @@ class AlphaBetaFilter:
         Frames a row is predicted without measurement before it is dropped.
     coast_confidence : float
         Factor on a coasting row's confidence per frame.
+    reset : float, metres
+        Largest distance between a rejected measurement and the previous
+        frame's rejected measurement of the row for the row to restart from
+        them (0: never).
     """
 
-    def __init__(self, alpha, beta, gate: float = np.inf, max_coast: int = 3, coast_confidence: float = 0.5):
+    def __init__(self, alpha, beta, gate: float = np.inf, max_coast: int = 3, coast_confidence: float = 0.5,
+                 reset: float = 0.0):
         self.alpha = np.asarray(alpha, dtype=np.float64)
         self.beta = np.asarray(beta, dtype=np.float64)
         check_shape("beta", self.beta, self.alpha.shape)
         self.gate = gate
         self.max_coast = max_coast
         self.coast_confidence = coast_confidence
+        self.reset = reset
+        self.rejected: np.ndarray | None = None
+        """(n, d) the previous frame's measurements the gate rejected (NaN rows: none)."""
         self.x: np.ndarray | None = None
         self.v: np.ndarray | None = None
         self.live = np.zeros(len(self.alpha), dtype=bool)
@@ -78,15 +90,25 @@ class AlphaBetaFilter:
         pred = self.x + self.v * dt
         resid = np.where(measured[:, None], z - pred, 0.0)
         ok = measured & self.live & (np.linalg.norm(resid, axis=1) <= self.gate)
-        new = measured & ~self.live
+        rejected = measured & self.live & ~ok
+        previous = self.rejected if self.rejected is not None and self.rejected.shape == z.shape \
+            else np.full(z.shape, np.nan)
+        restart = np.zeros(len(z), dtype=bool)
+        if self.reset > 0:
+            with np.errstate(invalid="ignore"):
+                restart = rejected & (np.linalg.norm(z - previous, axis=1) <= self.reset)
+        self.rejected = np.where((rejected & ~restart)[:, None], z, np.nan)
+        new = measured & (~self.live | restart)
         a, b = self.alpha[ok, None], self.beta[ok, None]
         self.x[ok] = pred[ok] + a * resid[ok]
         self.v[ok] = self.v[ok] + (b / dt) * resid[ok]
         self.x[new] = z[new]
         self.v[new] = 0.0
+        # a restart keeps the motion its two agreeing measurements show
+        self.v[restart] = (z[restart] - previous[restart]) / dt
         self.conf[ok | new] = c[ok | new]
         self.coast[ok | new] = 0
-        coasting = self.live & ~ok
+        coasting = self.live & ~ok & ~restart
         self.x[coasting] = pred[coasting]
         self.coast[coasting] += 1
         self.conf[coasting] *= self.coast_confidence

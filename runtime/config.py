@@ -436,6 +436,15 @@ class TrackConfig:
                               "track's standing height (runtime.skeleton.LIMB_FRACTION_OF_STATURE; off for "
                               "bodies far from adult proportions, e.g. small children)")
     max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
+    outlier_restart_m: float = option(
+        0.0, "metres: a joint measurement beyond joint_gate of its prediction that lies within this of the "
+        "previous frame's, rejected too, restarts the joint's filter from the two (the prediction was wrong: a "
+        "foot swinging faster than the filter's velocity followed); 0: never. Measured at 0.2 m, 60 frames, "
+        "multi-fused: the freshly rendered suite 55.3 -> 54.6 mm (frontal 66.7 -> 63.9, turn_arms 97.7 -> 94.5, "
+        "cameras_1 47.1 -> 49.0), the old renders 56.3 -> 56.8 (oblique 85.9 -> 90.4: a hand voting for a "
+        "joint agrees with itself too); 0.3 m, or the restart without the two's velocity, no better: off",
+        lo=0.0, hi=2.0,
+    )
     coast_confidence: float = option(0.5, "confidence factor per frame of prediction without measurement",
                                      lo=0.0, hi=1.0)
 

@@ -495,3 +495,29 @@ def test_a_sparse_hip_blob_split_by_its_median_still_gives_a_hip():
         warnings.simplefilter("error")
         hip, conf = hip_rule(frame, "left")
     assert np.isfinite(hip).all() and 0.85 <= hip[2] <= 1.05 and conf > 0  # the point(s) nearest the median
+
+
+def test_two_agreeing_outliers_restart_the_filter_and_one_does_not():
+    """A foot that swings off faster than the filter's velocity: its measurements leave the gate and agree with
+    each other; the second of them restarts the row there, moving as they move. A lone outlier still coasts."""
+    dt = 1 / 30
+    f = AlphaBetaFilter([0.6], [0.15], gate=0.5, max_coast=3, reset=0.3)
+    for _ in range(10):
+        f.update(np.array([[0.0, 0.0, 0.1]]), [1.0], dt)
+    swing = [np.array([[0.6, 0.0, 0.1]]), np.array([[0.8, 0.0, 0.1]])]  # 0.6 m out, then 0.2 m on
+    x, c = f.update(swing[0], [1.0], dt)
+    assert x[0, 0] == pytest.approx(0.0, abs=1e-9) and f.coast[0] == 1  # rejected: coasting
+    x, c = f.update(swing[1], [1.0], dt)
+    assert np.allclose(x[0], swing[1][0]) and c[0] == 1.0 and f.coast[0] == 0  # restarted on the measurement
+    assert f.v[0, 0] == pytest.approx(0.2 / dt)  # with the motion the two showed
+    # a lone outlier between good measurements coasts as before, and the next good one is accepted
+    g = AlphaBetaFilter([0.6], [0.15], gate=0.5, max_coast=3, reset=0.3)
+    for _ in range(10):
+        g.update(np.array([[0.0, 0.0, 0.1]]), [1.0], dt)
+    g.update(np.array([[0.7, 0.0, 0.1]]), [1.0], dt)
+    x, _ = g.update(np.array([[0.0, 0.0, 0.1]]), [1.0], dt)
+    assert np.allclose(x[0], [0.0, 0.0, 0.1]) and g.coast[0] == 0
+    # two outliers that disagree (a jump one way, then the other) do not restart it
+    g.update(np.array([[0.7, 0.0, 0.1]]), [1.0], dt)
+    x, _ = g.update(np.array([[-0.7, 0.0, 0.1]]), [1.0], dt)
+    assert np.allclose(x[0], [0.0, 0.0, 0.1]) and g.coast[0] == 2
