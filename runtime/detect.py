@@ -166,13 +166,7 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     np.maximum.at(hmap, flat, voxels[:, 2])
     hmap = hmap.reshape(shape)
     window = max(1, int(round(config.head_separation / config.head_cell)))
-    # a disc, not a square: two heads head_separation apart along a diagonal are
-    # 1.4 times that apart on the square's corner, and the taller one's crown hid the other's
-    di, dj = np.mgrid[-window:window + 1, -window:window + 1]
-    disc = di * di + dj * dj <= window * window
-    peaks = (hmap == ndimage.maximum_filter(hmap, footprint=disc, mode="constant", cval=-np.inf))
-    peaks &= hmap >= voxels[:, 2].max() - config.head_drop
-    pi, pj = np.nonzero(peaks)
+    pi, pj = _disc_peaks(hmap, window, voxels[:, 2].max() - config.head_drop)
     order = np.argsort(-hmap[pi, pj])
     heads: list[np.ndarray] = []
     def head_at(cell: int):
@@ -190,6 +184,34 @@ def find_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
     if not heads:  # nothing passed the support test: the top is the only head
         heads.append(voxels[np.argmax(voxels[:, 2])])
     return np.array(heads)
+
+
+def _disc_peaks(hmap: np.ndarray, radius: int, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cells of ``hmap`` (h, w) at least ``floor`` that are the highest within a disc of ``radius`` cells.
+
+    A disc, not a square: two heads ``head_separation`` apart along a diagonal
+    are 1.4 times that apart on a square's corner, and the taller one's crown
+    hid the other's (the freshly rendered close_pair recording). A disc filter
+    costs 5-10 times a square one (it is not separable), so the candidates are
+    the peaks of the square inscribed in the disc (a superset) and only those
+    at least ``floor`` high are checked against their disc.
+
+    Returns
+    -------
+    (rows, cols) : two (k,) int64 arrays
+    """
+    inner = max(1, int(radius / np.sqrt(2.0)))
+    cand = (hmap == ndimage.maximum_filter(hmap, size=2 * inner + 1, mode="constant", cval=-np.inf))
+    ci, cj = np.nonzero(cand & (hmap >= floor))
+    if len(ci) == 0:
+        return ci, cj
+    di, dj = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    disc = di * di + dj * dj <= radius * radius
+    padded = np.pad(hmap, radius, mode="constant", constant_values=-np.inf)
+    side = 2 * radius + 1
+    keep = np.array([hmap[i, j] >= padded[i:i + side, j:j + side][disc].max() for i, j in zip(ci, cj, strict=True)],
+                    dtype=bool)
+    return ci[keep], cj[keep]
 
 
 def _horizontal_extent(points: np.ndarray) -> float:
