@@ -441,7 +441,7 @@ class TrackConfig:
         "previous frame's, rejected too, restarts the joint's filter from the two (the prediction was wrong: a "
         "foot swinging faster than the filter's velocity followed); 0: never. Measured at 0.2 m, 60 frames, "
         "multi-fused: the freshly rendered suite 55.3 -> 54.6 mm (frontal 66.7 -> 63.9, turn_arms 97.7 -> 94.5, "
-        "cameras_1 47.1 -> 49.0), the old renders 56.3 -> 56.8 (oblique 85.9 -> 90.4: a hand voting for a "
+        "cameras_1 47.1 -> 49.0), the old renders 56.4 -> 56.8 (oblique 85.9 -> 90.4: a hand voting for a "
         "joint agrees with itself too); 0.3 m, or the restart without the two's velocity, no better: off",
         lo=0.0, hi=2.0,
     )
