@@ -435,6 +435,12 @@ class TrackConfig:
     limb_prior: bool = option(True, "limbs are fitted to lengths within 15 % of their anthropometric share of the "
                               "track's standing height (runtime.skeleton.LIMB_FRACTION_OF_STATURE; off for "
                               "bodies far from adult proportions, e.g. small children)")
+    hips_below_stature: bool = option(
+        True, "hips higher than 0.6 of the track's stature (a standing adult's are at 0.53) are put down to 0.53 "
+        "of it (runtime.skeleton.hips_below_stature). 60 frames, multi-fused: the fresh suite 55.3 -> 54.4 mm "
+        "(oblique 68.6 -> 64.2 and 2 fewer missed, turn_arms 97.7 -> 92.0, crouch 65.4 -> 63.5, cameras_1 47.1 -> "
+        "49.4), the old renders 56.4 -> 56.2",
+    )
     max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
     outlier_restart_m: float = option(
         0.0, "metres: a joint measurement beyond joint_gate of its prediction that lies within this of the "

@@ -215,6 +215,48 @@ HIPS_LEVEL_M = 0.12
 """metres: the two hip joints of a person differ in height by less than this (a pelvis 0.2 m wide tilted 20
 degrees: 7 cm); the suite's wrong hips (a hand's votes) stood 15-30 cm above the other."""
 
+HIP_OF_STATURE = 0.530
+"""Height of the hip joint (greater trochanter) of an adult standing upright, as a fraction of stature (Winter,
+Biomechanics and Motor Control of Human Movement, 4th ed., 2009, fig. 4.1)."""
+
+HIP_MAX_OF_STATURE = 0.6
+"""No hip stands higher than this fraction of stature (upright, :data:`HIP_OF_STATURE`, plus some 12 cm of tiptoe
+and noise for a 1.75 m person); bending, sitting and crouching only lower the hips."""
+
+
+def hips_below_stature(joints: np.ndarray, conf: np.ndarray, stature: float) -> tuple[np.ndarray, np.ndarray]:
+    """Hips above :data:`HIP_MAX_OF_STATURE` of ``stature`` put down to :data:`HIP_OF_STATURE` of it.
+
+    On the freshly rendered oblique recording, whose motion starts in an A- and T-pose, the forest labelled the
+    belly hip and both hips came out 0.2-0.4 m high (0.66-0.77 of stature), right on the floor plane: the height
+    alone is wrong, so only the height is replaced (confidence halved) and the torso, the midpoint of neck and
+    hips, follows.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world, floor at z = 0; conf : (15,) float
+    stature : float, metres (NaN or <= 0: nothing is done)
+
+    Returns
+    -------
+    joints, conf : copies
+    """
+    out, c = np.array(joints, dtype=np.float64), np.array(conf, dtype=np.float64)
+    if not (np.isfinite(stature) and stature > 0):
+        return out, c
+    hips = np.asarray(_HIPS)
+    with np.errstate(invalid="ignore"):
+        high = hips[out[hips, 2] > HIP_MAX_OF_STATURE * stature]
+    if len(high):
+        out[high, 2] = HIP_OF_STATURE * stature
+        c[high] *= 0.5
+        neck, torso = JOINT_IDS["neck"], JOINT_IDS["torso"]
+        have = np.isfinite(out[hips]).all(axis=1)
+        if np.isfinite(out[neck]).all() and np.isfinite(out[torso]).all():
+            out[torso] = 0.5 * (out[neck] + out[hips[have]].mean(axis=0))
+    return out, c
+
+
 def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A hip far above or below the other (:data:`HIPS_LEVEL_M`) moved beside it.
 
@@ -496,7 +538,7 @@ class TrackSkeleton:
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
              stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
-             level: bool = False, under: bool = False, knee_limit_deg: float = 0.0):
+             level: bool = False, under: bool = False, knee_limit_deg: float = 0.0, hips_cap: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -517,6 +559,8 @@ class TrackSkeleton:
             Ankles fitted below the floor are put back on it (:func:`feet_above_floor`; needs ``stature``)
         level : bool
             A hip far above or below the other is moved beside it (:func:`level_hips`)
+        hips_cap : bool
+            Hips higher than a standing person's are put down (:func:`hips_below_stature`; needs ``stature``)
         under : bool
             An ankle far above its knee is replaced by its prediction (:func:`ankles_under_knees`)
         knee_limit_deg : float, degrees
@@ -531,6 +575,8 @@ class TrackSkeleton:
         if swaps:
             joints, conf, n = swap_limbs(joints, conf, predicted)
             self.swaps += n
+        if hips_cap and np.isfinite(stature) and stature > 0:
+            joints, conf = hips_below_stature(joints, conf, stature)
         if level:
             joints, conf = level_hips(joints, conf, predicted)
         if under:

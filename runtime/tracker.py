@@ -720,7 +720,8 @@ class Tracker:
                                              backward=backward, floor=self.config.track.feet_above_floor,
                                              level=self.config.track.level_hips,
                                              under=self.config.track.ankles_under_knees,
-                                             knee_limit_deg=self.config.track.knee_limit_deg)
+                                             knee_limit_deg=self.config.track.knee_limit_deg,
+                                             hips_cap=self.config.track.hips_below_stature)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

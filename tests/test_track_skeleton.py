@@ -12,6 +12,7 @@ from runtime.skeleton import (
     ankles_under_knees,
     bone_lengths,
     feet_above_floor,
+    hips_below_stature,
     level_hips,
     plausible,
     swap_limbs,
@@ -309,3 +310,23 @@ def test_an_ankle_bent_the_wrong_way_takes_its_prediction():
     # a prediction bent the wrong way too is no better: the ankle is dropped
     out, c = knees_within_limit(frame, np.ones(15), wrong, forward)
     assert np.isnan(out[ankle]).all() and c[ankle] == 0.0
+
+
+def test_hips_above_a_standing_persons_are_put_down_and_lower_ones_are_left():
+    m = Mannequin(height=1.8)
+    j = m.joints()
+    left, right, neck, torso = (JOINT_IDS[n] for n in ("hip_left", "hip_right", "neck", "torso"))
+    conf = np.ones(15)
+    # the A-pose's belly labelled hip: both hips 0.3 m up, right on the floor plane
+    high = j.copy()
+    high[[left, right], 2] += 0.3
+    got, c = hips_below_stature(high, conf, 1.8)
+    assert np.allclose(got[[left, right], 2], 0.53 * 1.8)
+    assert np.allclose(got[[left, right], :2], high[[left, right], :2]) and np.allclose(c[[left, right]], 0.5)
+    assert np.allclose(got[torso], 0.5 * (got[neck] + got[[left, right]].mean(axis=0)))
+    # a crouch lowers the hips: nothing to do; nor without a stature
+    low = j.copy()
+    low[[left, right], 2] = 0.5
+    for joints, stature in ((j, 1.8), (low, 1.8), (high, float("nan"))):
+        got, c = hips_below_stature(joints, conf, stature)
+        assert np.array_equal(got, joints) and np.array_equal(c, conf)
