@@ -6,7 +6,7 @@ same as matching within the gate. With one far-off detection in the problem it
 may pair two near ones with far partners (their sum being smaller than the
 one far pair) and lose both: on the freshly rendered close_pair recording a
 static object seen by one camera made the cameras' detections of both people
-stay unfused in a third of the frames. Pairs beyond the gate are therefore
+stay unfused in at least 5 of its 60 frames. Pairs beyond the gate are therefore
 given a cost above any sum of allowed ones before the assignment is solved.
 """
 
