@@ -38,10 +38,14 @@ class AlphaBetaFilter:
         Largest distance between a rejected measurement and the previous
         frame's rejected measurement of the row for the row to restart from
         them (0: never).
+    coast_velocity : float
+        Factor on a coasting row's velocity per frame (1: the prediction
+        keeps the last velocity; a velocity learnt from a wrong measurement
+        otherwise carries the row off while the gate rejects the right ones).
     """
 
     def __init__(self, alpha, beta, gate: float = np.inf, max_coast: int = 3, coast_confidence: float = 0.5,
-                 reset: float = 0.0):
+                 reset: float = 0.0, coast_velocity: float = 1.0):
         self.alpha = np.asarray(alpha, dtype=np.float64)
         self.beta = np.asarray(beta, dtype=np.float64)
         check_shape("beta", self.beta, self.alpha.shape)
@@ -49,6 +53,7 @@ class AlphaBetaFilter:
         self.max_coast = max_coast
         self.coast_confidence = coast_confidence
         self.reset = reset
+        self.coast_velocity = coast_velocity
         self.rejected: np.ndarray | None = None
         """(n, d) the previous frame's measurements the gate rejected (NaN rows: none)."""
         self.x: np.ndarray | None = None
@@ -110,6 +115,7 @@ class AlphaBetaFilter:
         self.coast[ok | new] = 0
         coasting = self.live & ~ok & ~restart
         self.x[coasting] = pred[coasting]
+        self.v[coasting] *= self.coast_velocity
         self.coast[coasting] += 1
         self.conf[coasting] *= self.coast_confidence
         self.live = (self.live | new) & (self.coast <= self.max_coast)

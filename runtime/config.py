@@ -451,6 +451,13 @@ class TrackConfig:
         "joint agrees with itself too); 0.3 m, or the restart without the two's velocity, no better: off",
         lo=0.0, hi=2.0,
     )
+    coast_velocity: float = option(
+        0.5, "factor per frame on the velocity of a joint predicted without a measurement (1: kept): on the "
+        "fresh cameras_1 recording a knee's velocity learnt from the first frames' wrong measurements carried "
+        "its prediction 0.1 m further off each frame while the gate rejected the right ones. 60 frames, "
+        "multi-fused: 0.5 gave the fresh suite 54.4 -> 53.9 mm and the old renders 56.15 -> 56.03, no recording "
+        "worse by more than 0.1; 0 gave 54.1 and 56.15", lo=0.0, hi=1.0,
+    )
     coast_confidence: float = option(0.5, "confidence factor per frame of prediction without measurement",
                                      lo=0.0, hi=1.0)
 

@@ -160,7 +160,8 @@ class TrackSet:
             id=self._next_id,
             position=AlphaBetaFilter([c.alpha], [c.beta], gate=np.inf, max_coast=c.death_misses),
             joints=AlphaBetaFilter(alpha, beta, gate=c.joint_gate, max_coast=c.max_coast,
-                                   coast_confidence=c.coast_confidence, reset=c.outlier_restart_m),
+                                   coast_confidence=c.coast_confidence, reset=c.outlier_restart_m,
+                                   coast_velocity=c.coast_velocity),
             xy=np.asarray(xy, dtype=np.float64),
         )
         self._next_id += 1

@@ -521,3 +521,18 @@ def test_two_agreeing_outliers_restart_the_filter_and_one_does_not():
     g.update(np.array([[0.7, 0.0, 0.1]]), [1.0], dt)
     x, _ = g.update(np.array([[-0.7, 0.0, 0.1]]), [1.0], dt)
     assert np.allclose(x[0], [0.0, 0.0, 0.1]) and g.coast[0] == 2
+
+
+def test_a_coasting_row_slows_down_by_coast_velocity_each_frame():
+    dt = 1 / 30
+    f = AlphaBetaFilter([1.0], [1.0], gate=np.inf, max_coast=3, coast_velocity=0.5)
+    f.update(np.array([[0.0, 0.0, 0.0]]), [1.0], dt)
+    f.update(np.array([[0.1, 0.0, 0.0]]), [1.0], dt)  # beta 1: the velocity is the last step, 3 m/s
+    assert f.v[0, 0] == pytest.approx(0.1 / dt)
+    xs = [f.update(np.full((1, 3), np.nan), None, dt)[0][0, 0] for _ in range(3)]
+    # each coasting frame moves on by the velocity it has, then halves it: 0.1, 0.05, 0.025 m
+    assert np.allclose(np.diff([0.1] + xs), [0.1, 0.05, 0.025])
+    g = AlphaBetaFilter([1.0], [1.0], gate=np.inf, max_coast=3)  # 1 (the default): the velocity is kept
+    g.update(np.array([[0.0, 0.0, 0.0]]), [1.0], dt)
+    g.update(np.array([[0.1, 0.0, 0.0]]), [1.0], dt)
+    assert np.allclose(np.diff([0.1] + [g.update(np.full((1, 3), np.nan), None, dt)[0][0, 0] for _ in range(3)]), 0.1)
