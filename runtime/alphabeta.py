@@ -95,22 +95,22 @@ class AlphaBetaFilter:
         pred = self.x + self.v * dt
         resid = np.where(measured[:, None], z - pred, 0.0)
         ok = measured & self.live & (np.linalg.norm(resid, axis=1) <= self.gate)
-        rejected = measured & self.live & ~ok
-        previous = self.rejected if self.rejected is not None and self.rejected.shape == z.shape \
-            else np.full(z.shape, np.nan)
         restart = np.zeros(len(z), dtype=bool)
-        if self.reset > 0:
+        if self.reset > 0:  # the bookkeeping of restarts only when they are on
+            rejected = measured & self.live & ~ok
+            previous = self.rejected if self.rejected is not None and self.rejected.shape == z.shape \
+                else np.full(z.shape, np.nan)
             with np.errstate(invalid="ignore"):
                 restart = rejected & (np.linalg.norm(z - previous, axis=1) <= self.reset)
-        self.rejected = np.where((rejected & ~restart)[:, None], z, np.nan)
+            self.rejected = np.where((rejected & ~restart)[:, None], z, np.nan)
         new = measured & (~self.live | restart)
         a, b = self.alpha[ok, None], self.beta[ok, None]
         self.x[ok] = pred[ok] + a * resid[ok]
         self.v[ok] = self.v[ok] + (b / dt) * resid[ok]
         self.x[new] = z[new]
         self.v[new] = 0.0
-        # a restart keeps the motion its two agreeing measurements show
-        self.v[restart] = (z[restart] - previous[restart]) / dt
+        if restart.any():  # a restart keeps the motion its two agreeing measurements show
+            self.v[restart] = (z[restart] - previous[restart]) / dt
         self.conf[ok | new] = c[ok | new]
         self.coast[ok | new] = 0
         coasting = self.live & ~ok & ~restart

@@ -384,13 +384,14 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
                 against_s = max(0.0, against_s - vote * config.recheck_s)
                 vote = 0
         against_s = max(0.0, against_s - vote * dt)
+        turned = turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt)
         if config.flip_s > 0 and against_s >= config.flip_s:
             confirm = config.confirm_flip and walking >= 0 and forest_scores is not None
             if confirm and forest_prefers(forest_scores(cands) if scores is None else scores, k, config.forest_margin):
                 # the feet (or rechecks) said back, the forest's two views say front: keep it, start afresh
-                return FacingDecision(turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt), 0.0)
+                return FacingDecision(turned, 0.0)
             return FacingDecision(-nearest, 0.0)
-        return FacingDecision(turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt), against_s)
+        return FacingDecision(turned, against_s)
     birth = config.birth_facing
     if birth == "auto":
         birth = "forest" if n_cameras == 1 and forest_scores is not None else "feet"

@@ -30,6 +30,7 @@ import numpy as np
 
 from depthskel.errors import check_shape
 from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS
+from runtime.joints import set_torso
 
 LIMBS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("shoulder_left", "elbow_left", "wrist_left"), ("shoulder_right", "elbow_right", "wrist_right")),
@@ -69,8 +70,8 @@ lies back along the floor (the suite's kneeling frames: knees 0.18-0.20 m up, sh
 
 _LEG_CHAINS = tuple(tuple(JOINT_IDS[n] for n in chain) for chain in LIMBS[1])
 """(hip, knee, ankle) joint indices of the left and the right leg."""
-_HIPS, _KNEES, _ANKLES = zip(*_LEG_CHAINS, strict=True)  # each (left, right)
-_LEGS = tuple(zip(_KNEES, _ANKLES, strict=True))
+_HIPS, _KNEES, ANKLES = zip(*_LEG_CHAINS, strict=True)  # each (left, right)
+_LEGS = tuple(zip(_KNEES, ANKLES, strict=True))
 _SHINS = [BONES.index(leg) for leg in _LEGS]
 
 
@@ -250,10 +251,8 @@ def hips_below_stature(joints: np.ndarray, conf: np.ndarray, stature: float) -> 
     if len(high):
         out[high, 2] = HIP_OF_STATURE * stature
         c[high] *= 0.5
-        neck, torso = JOINT_IDS["neck"], JOINT_IDS["torso"]
-        have = np.isfinite(out[hips]).all(axis=1)
-        if np.isfinite(out[neck]).all() and np.isfinite(out[torso]).all():
-            out[torso] = 0.5 * (out[neck] + out[hips[have]].mean(axis=0))
+        if np.isfinite(out[[JOINT_IDS["neck"], JOINT_IDS["torso"]]]).all():
+            set_torso(out, c.copy())  # the spec's torso moves with the hips; its confidence stays
     return out, c
 
 
@@ -575,7 +574,7 @@ class TrackSkeleton:
         if swaps:
             joints, conf, n = swap_limbs(joints, conf, predicted)
             self.swaps += n
-        if hips_cap and np.isfinite(stature) and stature > 0:
+        if hips_cap:
             joints, conf = hips_below_stature(joints, conf, stature)
         if level:
             joints, conf = level_hips(joints, conf, predicted)
@@ -719,6 +718,7 @@ OTHER_FOOT_SLACK_M = 0.15
 """metres: the other foot is taken only when its distance from its knee and the kept foot's from its own differ
 by at most this (11 suite recordings: 59.5 mm two-sided, 59.6 with only the farther side bounded)."""
 
+
 def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray, confidence: np.ndarray,
                   outlier_m: float = OUTLIER_M,
                   min_confidence: float = MIN_ESTIMATE_CONFIDENCE) -> tuple[np.ndarray, np.ndarray]:
@@ -762,14 +762,14 @@ def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray,
     check_shape("joints", joints, (None, N_JOINTS, 3))
     check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
     out, out_conf = np.array(fused, dtype=np.float64), np.array(fused_conf, dtype=np.float64)
-    ankles, knees = out[list(_ANKLES)], out[list(_KNEES)]
+    ankles, knees = out[list(ANKLES)], out[list(_KNEES)]
     if not (np.isfinite(ankles).all() and np.isfinite(knees).all()):
         return out, out_conf
     if np.linalg.norm(ankles[0] - ankles[1]) >= FEET_TOGETHER_M:
         return out, out_conf
     foot = ankles.mean(axis=0)
-    p = joints[:, list(_ANKLES)].reshape(-1, 3)
-    w = confidence[:, list(_ANKLES)].reshape(-1)
+    p = joints[:, list(ANKLES)].reshape(-1, 3)
+    w = confidence[:, list(ANKLES)].reshape(-1)
     cand = np.isfinite(p).all(axis=1) & np.isfinite(w) & (w > min_confidence)
     cand[cand] = np.linalg.norm(p[cand] - foot, axis=1) >= OTHER_FOOT_M
     if not cand.any():
@@ -786,8 +786,8 @@ def separate_feet(fused: np.ndarray, fused_conf: np.ndarray, joints: np.ndarray,
     kept_side, moved_side = option, 1 - option
     if abs(reach[option, moved_side] - reach[option, kept_side]) > OTHER_FOOT_SLACK_M:
         return out, out_conf
-    out[_ANKLES[kept_side]], out[_ANKLES[moved_side]] = foot, other
-    out_conf[_ANKLES[moved_side]] = float(np.clip(w[near].max(), 0.0, 1.0))
-    out_conf[_ANKLES[kept_side]] = float(out_conf[list(_ANKLES)].max())
+    out[ANKLES[kept_side]], out[ANKLES[moved_side]] = foot, other
+    out_conf[ANKLES[moved_side]] = float(np.clip(w[near].max(), 0.0, 1.0))
+    out_conf[ANKLES[kept_side]] = float(out_conf[list(ANKLES)].max())
     return out, out_conf
 

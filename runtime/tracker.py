@@ -36,7 +36,7 @@ from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
-from runtime.skeleton import TrackSkeleton, fuse_joint_estimates, separate_feet, views_within_knee_limit
+from runtime.skeleton import ANKLES, TrackSkeleton, fuse_joint_estimates, separate_feet, views_within_knee_limit
 from runtime.timing import StageTimes
 from runtime.virtual import (
     SurfacePatch,
@@ -54,9 +54,6 @@ CAMERA_TIMES_KEPT = 10_000
 
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
-
-ANKLE_JOINTS = [JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"]]
-"""Joints the knee limit re-combines (:func:`runtime.skeleton.views_within_knee_limit` changes only theirs)."""
 
 HEAD = JOINT_IDS["head"]
 
@@ -559,7 +556,9 @@ class Tracker:
                 if (kept != estimates_conf).any():  # the ankles again without the views' that bend a knee forward
                     estimates_conf = kept
                     again, again_conf = fuse_joint_estimates(estimates, kept, self.config.fuse.camera_views_outlier_m)
-                    joints[ANKLE_JOINTS], conf[ANKLE_JOINTS] = again[ANKLE_JOINTS], again_conf[ANKLE_JOINTS]
+                    # views_within_knee_limit changes the ankles' confidences only
+                    ankles = list(ANKLES)
+                    joints[ankles], conf[ankles] = again[ankles], again_conf[ankles]
             if self.config.fuse.separate_feet:
                 joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
                                              self.config.fuse.camera_views_outlier_m)
