@@ -1,5 +1,8 @@
 """Benchmark: classify one 640x480 frame (one person at ~2.5 m, ~25,000 foreground
-pixels) through onnxruntime on ONE thread. Warm-up, repeats, median in ms.
+pixels) with each traversal (onnxruntime's graph, the compiled one of forest.compiled)
+on one and two threads, votes included when the model has them. Warm-up, repeats,
+median in ms; "cold" runs evict the caches before each call (64 MB written), as the
+runtime's other stages do between two classifications.
 
     .venv/bin/python benchmarks/bench_forest.py [--model models/forest.onnx] [--data DATASET]
 
@@ -70,7 +73,7 @@ def main(argv=None) -> None:
     ap.add_argument("--warmup", type=int, default=5)
     args = ap.parse_args(argv)
     from depthskel.camera import KINECT_V1
-    from forest import testdata
+    from forest import compiled, testdata
     from forest.classifier import PartClassifier
 
     model = Path(args.model)
@@ -85,39 +88,39 @@ def main(argv=None) -> None:
         depth, _ = testdata.toy_image(KINECT_V1, 2.5, 320.0, np.random.default_rng(0))
         source = "hand-made person at 2.5 m"
     pixels = np.argwhere(depth > 0).astype(np.int64)
-    clf = PartClassifier(model, threads=1)
-    for _ in range(args.warmup):
-        clf.predict(depth, pixels)
+    print(machine_line())
+    meta = PartClassifier(model, threads=1, backend="onnxruntime").metadata
+    print(f"model: {model} ({model.stat().st_size / 2**20:.1f} MB, {meta.get('n_trees')} trees, depth "
+          f"{meta.get('depth')}, {int(meta.get('n_nodes', 0)):,} nodes, votes: {'votes' in meta})")
+    print(f"frame: 640x480, {source}, {len(pixels):,} foreground pixels; every 2nd row and column "
+          f"({len(pixels[(pixels % 2 == 0).all(axis=1)]):,}) as the runtime classifies")
+    grid = pixels[(pixels % 2 == 0).all(axis=1)]
+    junk = np.zeros(64 * 2**20 // 8)
+    backends = ["onnxruntime"] + (["compiled"] if compiled.available() else [])
+    for backend in backends:
+        for threads in (1, 2):
+            clf = PartClassifier(model, threads=threads, backend=backend)
+            for name, px in (("all pixels", pixels), ("stride-2 grid", grid)):
+                for cold in (False, True):
+                    wall, cpu = timed(clf, depth, px, args.warmup, args.repeats, junk if cold else None)
+                    print(f"{backend:11s} {threads} thread(s), {name:13s} {'cold' if cold else 'warm'}: "
+                          f"median {wall:6.1f} ms (CPU {cpu:5.1f} ms)"
+                          + (f"  target {TARGET_MS:.0f} ms" if name == "all pixels" and not cold else ""))
+
+
+def timed(clf, depth, pixels, warmup: int, repeats: int, junk: np.ndarray | None) -> tuple[float, float]:
+    """Median wall and process-CPU ms of ``predict_votes``; ``junk`` written before each call evicts the caches."""
+    for _ in range(warmup):
+        clf.predict_votes(depth, pixels)
     times, cpu = [], []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
+        if junk is not None:
+            junk += 1.0
         t0, c0 = time.perf_counter(), time.process_time()
-        clf.predict(depth, pixels)
+        clf.predict_votes(depth, pixels)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    times = np.asarray(times) * 1e3
-    cpu = np.asarray(cpu) * 1e3
-    meta = clf.metadata
-    print(machine_line())
-    print(f"model: {model} ({model.stat().st_size / 2**20:.1f} MB, {meta.get('n_trees')} trees, depth "
-          f"{meta.get('depth')}, {int(meta.get('n_nodes', 0)):,} nodes)")
-    print(f"frame: 640x480, {source}, {len(pixels):,} foreground pixels")
-    print(f"classify (onnxruntime, 1 thread): median {np.median(times):.1f} ms, min {times.min():.1f} ms, "
-          f"max {times.max():.1f} ms over {args.repeats} runs (target {TARGET_MS:.0f} ms)")
-    # On a shared VM, wall time includes time stolen by other guests; the
-    # process CPU time of a one-thread run is the compute actually spent.
-    print(f"classify CPU time: median {np.median(cpu):.1f} ms")
-    from forest.classifier import classify_image
-
-    for stride in (2,):
-        t = []
-        for _ in range(args.warmup):
-            classify_image(clf, depth, stride)
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            classify_image(clf, depth, stride)
-            t.append(time.perf_counter() - t0)
-        print(f"classify_image(stride={stride}) (grid pixels classified, others filled): "
-              f"median {np.median(t) * 1e3:.1f} ms, min {np.min(t) * 1e3:.1f} ms")
+    return float(np.median(times)) * 1e3, float(np.median(cpu)) * 1e3
 
 
 if __name__ == "__main__":

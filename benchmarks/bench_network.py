@@ -34,7 +34,7 @@ import numpy as np
 from depthskel.config import load
 from depthskel.provenance import machine_line
 from depthskel.rig import Recording, frame_path, read_rig, write_rig
-from runtime.classify import DEFAULT_MODEL, load_classifier
+from runtime.classify import DEFAULT_MODEL
 from runtime.config import RuntimeConfig
 from runtime.net import master, wire
 from runtime.net.config import MasterConfig
@@ -45,7 +45,7 @@ from bench_runtime import make_recording
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
-from support.mannequin import SilhouetteClassifier  # noqa: E402
+from support.mannequin import bench_classifier  # noqa: E402
 
 
 def _port() -> int:
@@ -119,11 +119,7 @@ def main(argv=None) -> None:
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
     ap.add_argument("--skip-fps", action="store_true", help="measure wire sizes and latency only")
     args = ap.parse_args(argv)
-    if Path(args.model).is_file():
-        threads = load(RuntimeConfig, None).classify.threads
-        classifier, kind = load_classifier(args.model, threads), f"forest {args.model} ({threads} onnxruntime threads)"
-    else:
-        classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
+    classifier, kind = bench_classifier(args.model)
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     print(f"classifier: {kind}")
     with tempfile.TemporaryDirectory() as tmp:

@@ -40,7 +40,7 @@ import numpy as np
 from depthskel.config import load
 from depthskel.provenance import machine_line
 from depthskel.rig import Recording
-from runtime.classify import DEFAULT_MODEL, load_classifier
+from runtime.classify import DEFAULT_MODEL
 from runtime.config import RuntimeConfig
 from runtime.reader import FrameReader
 from runtime.timing import StageTimes
@@ -50,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from support.mannequin import (
     Mannequin,
     Scene,
-    SilhouetteClassifier,
+    bench_classifier,
     ring_rig,
     write_recording,
 )
@@ -138,11 +138,7 @@ def main(argv=None) -> None:
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
     args = ap.parse_args(argv)
     counts = [int(c) for c in args.cameras.split(",") if c]
-    if Path(args.model).is_file():
-        threads = load(RuntimeConfig, None).classify.threads
-        classifier, kind = load_classifier(args.model, threads), f"forest {args.model} ({threads} onnxruntime threads)"
-    else:
-        classifier, kind = SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
+    classifier, kind = bench_classifier(args.model)
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     print(f"classifier: {kind}; {args.warmup} warm-up + {args.repeats} timed passes; PNG decoding included "
           f"(reader pool of {load(RuntimeConfig, None).reader_threads} threads)")

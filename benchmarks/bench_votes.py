@@ -85,7 +85,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     print(machine_line())
     cfg = load(RuntimeConfig, None)
-    classifier = load_classifier(args.model, cfg.classify.threads)
+    classifier = load_classifier(args.model, cfg.classify.threads, cfg.classify.backend)
     rec = Recording(furnished_recording(Path(args.work) / f"furnished-{args.frames}", args.frames))
     votes_in, blobs_in, person_frames = captured_inputs(rec, classifier, cfg, rec.rig.names[:args.cameras])
     if not votes_in:

@@ -18,10 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from depthskel.errors import DataError
+from depthskel.errors import DataError, bad_value
 from depthskel.parts import N_PARTS
-from forest import features
+from forest import compiled, features
 from forest.onnx_export import FORMAT
+
+BACKENDS = ("auto", "compiled", "onnxruntime")
+"""Who walks the trees (:class:`PartClassifier`)."""
 
 VOTE_OUTPUTS = ("vote_offsets", "vote_weights", "vote_joints")
 MIRROR_VOTE_OUTPUTS = ("mirror_vote_offsets", "mirror_vote_weights", "mirror_vote_joints")
@@ -80,7 +83,13 @@ class PartClassifier:
     ----------
     path : path of a ``.onnx`` model written by ``forest train``
     threads : int
-        onnxruntime intra-op threads (1 for the real-time runtime; 0 = all cores).
+        onnxruntime intra-op threads (1 for the real-time runtime; 0 = all cores), and the
+        compiled traversal's (0: the machine's cores).
+    backend : {"auto", "compiled", "onnxruntime"}
+        Who walks the trees: ``onnxruntime`` runs the graph; ``compiled`` walks the same file's
+        tables in numba (:mod:`forest.compiled`: same labels and votes, about three times faster);
+        ``auto`` is ``compiled`` when numba is installed. The onnxruntime session is opened in every
+        case (it checks the file and reads the metadata).
 
     Raises
     ------
@@ -88,8 +97,11 @@ class PartClassifier:
         Missing file, not ONNX, or an ONNX model that is not one of ours.
     """
 
-    def __init__(self, path: str | os.PathLike, threads: int = 1):
+    def __init__(self, path: str | os.PathLike, threads: int = 1, backend: str = "auto"):
         import onnxruntime as ort
+
+        if backend not in BACKENDS:
+            raise ValueError(bad_value("PartClassifier", "backend", backend, "one of " + ", ".join(BACKENDS)))
 
         self.path = Path(path)
         if not self.path.is_file():
@@ -111,6 +123,18 @@ class PartClassifier:
         outputs = {o.name for o in self._session.get_outputs()}
         self.has_votes = "vote_offsets" in outputs
         self.has_mirror_votes = "mirror_vote_offsets" in outputs
+        self._compiled = None
+        if backend == "compiled" or (backend == "auto" and compiled.available()):
+            try:
+                if "depth" not in self.metadata:
+                    raise DataError(f"{self.path}: metadata lacks 'depth' (the graph's levels)")
+                self._compiled = compiled.CompiledForest(self.path, int(self.metadata["depth"]),
+                                                         int(threads) or (os.cpu_count() or 1))
+            except DataError:
+                if backend == "compiled":
+                    raise
+                # auto: a graph this traversal does not know is still run by onnxruntime
+        self.backend = "compiled" if self._compiled is not None else "onnxruntime"
 
     @property
     def training_view(self) -> dict:
@@ -179,6 +203,8 @@ class PartClassifier:
                 empty += [np.zeros((0, t, k, 3), np.float32), np.zeros((0, t, k), np.float32),
                           np.zeros((0, t, k), np.int32)]
             return empty
+        if self._compiled is not None:
+            return self._compiled.run(depth, pixels, votes, mirrored)
         return self._session.run(names, {"depth": depth, "pixels": pixels})
 
 

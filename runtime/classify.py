@@ -33,8 +33,11 @@ class PartClassifierLike(Protocol):
         ...
 
 
-def load_classifier(path: str | Path | None = None, threads: int = 1) -> PartClassifierLike:
+def load_classifier(path: str | Path | None = None, threads: int = 1, backend: str = "auto") -> PartClassifierLike:
     """Open the ONNX forest at ``path`` (default :data:`DEFAULT_MODEL`).
+
+    ``threads`` and ``backend`` are :class:`forest.classifier.PartClassifier`'s
+    (``classify.threads`` and ``classify.backend`` of the runtime config).
 
     Raises
     ------
@@ -49,7 +52,7 @@ def load_classifier(path: str | Path | None = None, threads: int = 1) -> PartCla
     except ImportError as exc:
         raise DataError(f"{path}: cannot load the forest package to read it ({exc})") from None
     try:
-        clf = PartClassifier(str(path), threads=threads)
+        clf = PartClassifier(str(path), threads=threads, backend=backend)
     except DataError:
         raise
     except Exception as exc:  # onnxruntime raises its own types for non-models

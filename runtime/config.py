@@ -331,7 +331,11 @@ class ClassifyConfig:
     """Stage 6: per-pixel classification of the virtual image."""
 
     stride: int = option(2, "classify every n-th foreground pixel of each row and column", lo=1, hi=8)
-    threads: int = option(2, "onnxruntime threads of the classification (the project machine has 2 cores)", lo=1, hi=64)
+    threads: int = option(2, "threads of the classification (the project machine has 2 cores)", lo=1, hi=64)
+    backend: str = option(
+        "auto", "who walks the forest's trees: 'compiled' (numba over the model file's own tables, forest.compiled: "
+        "the same labels and votes, about twice as fast, RUNTIME.md), 'onnxruntime' (the graph), 'auto' (compiled "
+        "when numba is installed)", choices=("auto", "compiled", "onnxruntime"))
 
 
 @dataclass

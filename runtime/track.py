@@ -70,7 +70,7 @@ def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = 
     rec = Recording(config.recording, list(config.cameras) or None, max_gap=config.max_frame_gap,
                     frames=config.max_frames or None)
     if classifier is None:
-        classifier = load_classifier(config.model or None, config.classify.threads)
+        classifier = load_classifier(config.model or None, config.classify.threads, config.classify.backend)
     tracker = Tracker(rec.rig, classifier, config)
     n = rec.n_frames if not config.max_frames else min(rec.n_frames, config.max_frames)
     return TrackInputs(recording=rec, tracker=tracker, frames=n)

@@ -236,7 +236,8 @@ def check_inputs(config: EvalConfig, classifier: PartClassifierLike | None = Non
         raise DataError(f"{rec.gt_path}: no ground-truth frame among the recording's frames 0..{n - 1} "
                         f"(its frames are {gt[0].frame}..{gt[-1].frame})")
     if classifier is None:
-        classifier = load_classifier(config.model or None, config.runtime.classify.threads)
+        classifier = load_classifier(config.model or None, config.runtime.classify.threads,
+                                     config.runtime.classify.backend)
     trackers = {m: make_method(m, rec.rig, classifier, config) for m in config.methods}
     return EvalInputs(folder=folder, gt=gt, recording=rec, frames=n, trackers=trackers, classifier=classifier)
 
@@ -569,7 +570,8 @@ def suite_main(config: SuiteConfig, classifier: PartClassifierLike | None = None
     for name in config.recordings:  # every config must load before hours of work start
         _record_config(config, name)
     if classifier is None:
-        classifier = load_classifier(config.model or None, config.runtime.classify.threads)
+        classifier = load_classifier(config.model or None, config.runtime.classify.threads,
+                                     config.runtime.classify.backend)
     out = OutputFolder(config.out, SUITE_COMMAND, SUITE_OUTPUTS)
     identity = model_identity(config.model, classifier)
     reports, how = {}, {}

@@ -241,7 +241,8 @@ def main(config: FidelityConfig, classifier=None, progress: bool = True) -> dict
     bodies = SceneBodies(config.recording)
     out = check_writable_dir(config.out)
     model = config.model or str(DEFAULT_MODEL)
-    classifier = classifier if classifier is not None else load_classifier(model, config.runtime.classify.threads)
+    classifier = classifier if classifier is not None else load_classifier(
+        model, config.runtime.classify.threads, config.runtime.classify.backend)
     n_frames = rec.n_frames if config.max_frames == 0 else min(config.max_frames, rec.n_frames)
     picture_frames = set()
     if config.pictures:

@@ -463,7 +463,8 @@ def main(config: MasterConfig, classifier: PartClassifierLike | None = None, sto
     rig = read_rig(config.rig)
     check_method(config.runtime, rig, "runtime")
     if classifier is None:
-        classifier = load_classifier(config.runtime.model or None, config.runtime.classify.threads)
+        classifier = load_classifier(config.runtime.model or None, config.runtime.classify.threads,
+                                     config.runtime.classify.backend)
     out = check_writable_dir(config.out)
     tracker = Tracker(rig, classifier, config.runtime)
     stop = stop if stop is not None else threading.Event()

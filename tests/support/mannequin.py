@@ -477,3 +477,23 @@ class SilhouetteClassifier:
         out = np.where((up > 1.445) & (alat < 0.11), PART_IDS["neck"], out)
         out = np.where(up > 1.52, PART_IDS["head"], out)
         return out.astype(np.uint8)
+
+
+def bench_classifier(model) -> tuple[object, str]:
+    """The classifier a benchmark runs, and the line that says what it is.
+
+    The forest at ``model`` with the runtime config's ``classify.threads`` and
+    ``classify.backend``, or :class:`SilhouetteClassifier` (said so) when there
+    is no model file.
+    """
+    from pathlib import Path
+
+    from depthskel.config import load
+    from runtime.classify import load_classifier
+    from runtime.config import RuntimeConfig
+
+    if not Path(model).is_file():
+        return SilhouetteClassifier(), "STAND-IN SilhouetteClassifier (no forest model found)"
+    cfg = load(RuntimeConfig, None).classify
+    classifier = load_classifier(model, cfg.threads, cfg.backend)
+    return classifier, f"forest {model} ({getattr(classifier, 'backend', '?')} traversal, {cfg.threads} threads)"
