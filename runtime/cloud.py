@@ -132,10 +132,12 @@ def cell_components(ijk: np.ndarray, reach: int = 1) -> np.ndarray:
 
     Two occupied cells are neighbours when they are at most ``reach`` cells
     apart along every axis (``reach = 1``: 26-connected in 3-D, 8-connected
-    in 2-D). Computed on the occupied cells alone (a k-d tree of them): no dense
-    grid is built or grown, which makes ``reach > 1`` (bridging gaps) cheaper
-    than labelling a dilated grid; for ``reach = 1`` on compact data
-    ``scipy.ndimage.label`` of a dense grid is faster.
+    in 2-D). Computed on the occupied cells alone: no dense grid is built or
+    grown, which makes ``reach > 1`` (bridging gaps) cheaper than labelling a
+    dilated grid. In 2-D and 3-D by the sorted sweep of :mod:`runtime._cells`
+    (numba), else (or without numba) by pairs from a k-d tree; the two give the
+    same labels, numbered in the order of each component's first cell in
+    lexicographic (i, j, k) order.
 
     Parameters
     ----------
@@ -151,6 +153,14 @@ def cell_components(ijk: np.ndarray, reach: int = 1) -> np.ndarray:
     if len(ijk) == 0:
         return np.zeros(0, np.int64)
     ijk = ijk.astype(np.int64) - ijk.min(axis=0)
+    if ijk.shape[1] in (2, 3) and _sweep_kernel() is not None:
+        # the sweep of runtime._cells (the same labels, a tenth of the time): z and y with reach of room
+        ijk3 = np.zeros((len(ijk), 3), np.int64)
+        ijk3[:, 3 - ijk.shape[1]:] = ijk
+        ijk3[:, 1:] += reach
+        size = ijk3.max(axis=0) + reach + 1
+        keys, inverse = np.unique((ijk3[:, 0] * size[1] + ijk3[:, 1]) * size[2] + ijk3[:, 2], return_inverse=True)
+        return _sweep_kernel()(keys, int(size[1]), int(size[2]), int(reach))[inverse.reshape(-1)]
     span = ijk.max(axis=0) + 1
     key = np.zeros(len(ijk), np.int64)
     for k in range(ijk.shape[1]):
@@ -160,6 +170,15 @@ def cell_components(ijk: np.ndarray, reach: int = 1) -> np.ndarray:
     graph = coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(len(keys), len(keys)))
     _, labels = connected_components(graph, directed=False)
     return labels[inverse.reshape(-1)].astype(np.int64)
+
+
+def _sweep_kernel():
+    """:func:`runtime._cells.components_of_sorted_cells`, or None without numba (the k-d tree path then)."""
+    try:
+        from runtime._cells import components_of_sorted_cells
+    except ImportError:
+        return None
+    return components_of_sorted_cells
 
 
 def voxel_downsample(points: np.ndarray, leaf: float) -> tuple[np.ndarray, np.ndarray]:

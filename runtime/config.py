@@ -487,7 +487,9 @@ class RuntimeConfig:
         "a longer gap is an error naming the file after it (a stray cam0/999999.png)", lo=0,
     )
     camera_threads: int = option(
-        2, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another)",
+        1, "threads that turn the cameras' frames into clouds and detections side by side (1: one after another; "
+        "with the background model the stage is short numpy steps that hold the GIL, and two threads slowed it: "
+        "make bench, furnished room, 2 cameras, 16.5 fps with 2 threads, 18.1 with 1, RUNTIME.md)",
         lo=1, hi=64,
     )
     reader_threads: int = option(

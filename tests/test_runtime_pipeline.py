@@ -118,6 +118,23 @@ def test_two_people_keep_their_ids_while_walking():
         assert np.max(np.linalg.norm(np.diff(path, axis=0), axis=1)) < 0.15
 
 
+def test_camera_threads_do_not_change_the_result():
+    """Each camera's stage touches only its own state: side by side or one after another, the same persons."""
+    rig = ring_rig(3)
+    out = {}
+    for threads in (1, 3):
+        cfg = load(RuntimeConfig, None, {"frontalize.birth_facing": "feet", "camera_threads": threads})
+        tracker = Tracker(rig, SilhouetteClassifier(), cfg)
+        persons = []
+        for k in range(4):
+            scene = Scene(people=[Mannequin(-0.6 + 0.05 * k, 0.1, 0.0), Mannequin(0.7, -0.05 * k, 90.0, height=1.65)])
+            persons += tracker.process(_frames(rig, scene), k, k / 30)
+        out[threads] = persons
+    assert len(out[1]) == len(out[3]) >= 6
+    for a, b in zip(out[1], out[3], strict=True):
+        assert a.id == b.id and np.array_equal(a.joints, b.joints, equal_nan=True)
+
+
 def _method_errors(rig, m, camera="cam0", frames_n=3):
     frames = _frames(rig, Scene(people=[m]))
     out = {}

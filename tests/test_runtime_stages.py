@@ -354,6 +354,28 @@ def test_cell_components_equal_labelling_the_grown_grid(seed, dims, reach):
     assert len(pairs) == len(set(got)) == len(set(want))
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_cell_components_sweep_equals_the_kd_tree_labels(seed, monkeypatch):
+    """The numba sweep and the k-d tree pairs give the same labels, numbered alike (blob order depends on it)."""
+    import runtime.cloud as cloud_module
+
+    if cloud_module._sweep_kernel() is None:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(seed)
+    cases = []
+    for _ in range(40):
+        dims, n, span = int(rng.choice([2, 3])), int(rng.integers(1, 300)), int(rng.integers(1, 30))
+        # negative and far-off cells, repeats, thin shapes (one axis of span 1)
+        ijk = rng.integers(-span, span, (n, dims)) + rng.integers(-500, 500, dims)
+        if rng.random() < 0.3:
+            ijk[:, int(rng.integers(dims))] = 7
+        cases.append((ijk, int(rng.integers(1, 5))))
+    swept = [cell_components(ijk, reach) for ijk, reach in cases]
+    monkeypatch.setattr(cloud_module, "_sweep_kernel", lambda: None)
+    for (ijk, reach), got in zip(cases, swept, strict=True):
+        assert np.array_equal(got, cell_components(ijk, reach)), (ijk.shape, reach)
+
+
 def test_splat_covers_the_voxel_footprint_and_hides_the_far_side():
     from runtime.virtual import splat, zbuffer
 
