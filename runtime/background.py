@@ -33,7 +33,8 @@ for people. The rules, per pixel, on each frame:
   ``min_neighbours`` foreground neighbours (isolated noise).
 
 The heart is two pure functions, :func:`foreground_mask` and
-:func:`update_state`, over the arrays of a :class:`BackgroundState`;
+:func:`update_state`, over the arrays of a :class:`BackgroundState` (their
+pixel loops compiled by numba in :mod:`runtime._background_kernel`);
 :class:`BackgroundModel` holds one camera's state, and :func:`save_models` /
 :func:`load_models` write and read the models of a rig (``background.npz``).
 """
@@ -141,24 +142,16 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
         ``min_neighbours`` such neighbours.
     """
     check_shape("depth", depth, state.shape)
-    valid = np.isfinite(depth) & (depth > 0)
-    own = np.where(state.known, state.depth, np.inf).astype(np.float32)
-    near = _window3(own, np.minimum, np.inf)
-    # the window's nearest only at depth edges (where the known backgrounds of the window differ by more than the
-    # tolerance): on a smooth slanted surface, the floor, the next grid row is 2-3 cm nearer, and taking it would
-    # drop the feet's lowest points into the floor
-    far = _window3(np.where(state.known, state.depth, -np.inf).astype(np.float32), np.maximum, -np.inf)
-    with np.errstate(invalid="ignore"):
-        smooth = state.known & (far - near <= depth_tolerance(np.where(state.known, state.depth, 0), config))
-    near = np.where(smooth, own, near)
-    # unknown pixels are compared with their known neighbours: a pixel that had no reading when the room was
-    # learned (a hole, a shadow) is background once it reads what is around it; one with no known neighbour
-    # (the inside of a region never seen free) is foreground
-    fg = valid & (depth < near - depth_tolerance(depth, config))
-    if config.min_neighbours > 0:
-        count = _window3(fg.astype(np.uint8), np.add, 0)
-        fg &= count > config.min_neighbours  # the count includes the pixel itself
-    return fg
+    from runtime._background_kernel import foreground_pixels
+
+    return foreground_pixels(np.asarray(depth, dtype=np.float32), state.depth, state.known, _noise(config),
+                             int(config.min_neighbours))
+
+
+def _noise(config: BackgroundConfig) -> np.ndarray:
+    """(noise_sigmas, min_tolerance, sigma_a, sigma_b, sigma_z0) float64: the tolerance's figures for the kernels."""
+    return np.array([config.noise_sigmas, config.min_tolerance, config.sigma_a, config.sigma_b, config.sigma_z0],
+                    np.float64)
 
 
 def _window3(a: np.ndarray, op, fill) -> np.ndarray:
@@ -202,68 +195,16 @@ def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, 
     """
     check_shape("depth", depth, state.shape)
     check_shape("person", person, state.shape)
-    s = state
-    valid = np.isfinite(depth) & (depth > 0)
     if hold is not None:
         check_shape("hold", hold, state.shape)
-        valid &= ~(hold & ~person)
-    free = valid & ~person
-    d = np.where(valid, depth, 0).astype(np.float32)
-    tol = depth_tolerance(d, config)
-    unset = free & np.isnan(s.depth)
-    seen = free & ~np.isnan(s.depth)
-    with np.errstate(invalid="ignore"):
-        far = seen & (d > s.depth + tol)
-        near = seen & (d < s.depth - tol)
-    same = seen & ~far & ~near
+    from runtime._background_kernel import update_pixels
 
-    # Masked full-array writes (np.copyto with where) rather than boolean indexing: most masks cover most of the
-    # grid, and gathering and scattering them cost 3-4 times more on the 160 x 214 grid.
-    put = np.copyto
-    # under a person: nothing is learned, evidence is given back
-    pen = np.int32(config.person_penalty)
-    put(s.evidence, np.maximum(s.evidence - pen, 0), where=person)
-    put(s.candidate_evidence, np.maximum(s.candidate_evidence - pen, 0), where=person)
-    put(s.far_streak, 0, where=person | ~valid)
-
-    # first free sight of a pixel
-    put(s.depth, d, where=unset)
-    put(s.evidence, 1, where=unset)
-
-    # the same surface again: refine it (running mean)
-    w = 1.0 / np.minimum(s.evidence + 1, MEAN_WINDOW).astype(np.float32)
-    with np.errstate(invalid="ignore"):
-        put(s.depth, s.depth + (d - s.depth) * w, where=same)
-    s.evidence += same
-    put(s.far_streak, 0, where=same)
-    put(s.candidate_evidence, 0, where=same | far)
-
-    # farther than the background: what was in front has gone, once confirmed
-    s.far_streak += far
-    moved = far & (s.far_streak >= config.far_confirm_frames)
-    put(s.depth, d, where=moved)
-    put(s.evidence, np.where(s.known, np.maximum(s.evidence, 1), 1), where=moved)
-    put(s.far_streak, 0, where=moved)
-
-    # nearer than the background: a candidate static surface, absorbed after enough evidence
-    put(s.far_streak, 0, where=near)
-    with np.errstate(invalid="ignore"):
-        same_cand = near & (np.abs(d - s.candidate) <= tol)
-        fresh = near & ~same_cand
-        put(s.candidate, d, where=fresh)
-        put(s.candidate_evidence, 1, where=fresh)
-        wc = 1.0 / np.minimum(s.candidate_evidence + 1, MEAN_WINDOW).astype(np.float32)
-        put(s.candidate, s.candidate + (d - s.candidate) * wc, where=same_cand)
-    s.candidate_evidence += same_cand
-    absorbed = near & (s.candidate_evidence >= absorb_frames)
-    put(s.depth, s.candidate, where=absorbed)
-    put(s.evidence, np.maximum(s.evidence, config.learn_frames), where=absorbed)
-    put(s.candidate, np.nan, where=absorbed)
-    put(s.candidate_evidence, 0, where=absorbed)
-
-    s.known |= s.evidence >= config.learn_frames
-    if first:
-        s.known |= free
+    s = state
+    update_pixels(np.asarray(depth, dtype=np.float32), np.asarray(person, dtype=bool),
+                  np.asarray(hold if hold is not None else person, dtype=bool), hold is not None,
+                  s.depth, s.known, s.evidence, s.far_streak, s.candidate, s.candidate_evidence, _noise(config),
+                  int(config.person_penalty), int(config.far_confirm_frames), int(config.learn_frames),
+                  int(absorb_frames), MEAN_WINDOW, bool(first))
 
 
 def person_grid(pixels: list[np.ndarray], stride: int, shape: tuple[int, int], margin: int) -> np.ndarray:
