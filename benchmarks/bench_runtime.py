@@ -40,6 +40,7 @@ import numpy as np
 from depthskel.config import load
 from depthskel.provenance import machine_line
 from depthskel.rig import Recording
+from runtime.camera_process import CameraStageProcess, InlineCameraStages
 from runtime.classify import DEFAULT_MODEL
 from runtime.config import RuntimeConfig
 from runtime.reader import FrameReader
@@ -77,17 +78,26 @@ def open_recording(folder: Path, frames: int) -> Path:
 
 
 def one_pass(rec: Recording, classifier, cfg: RuntimeConfig) -> tuple[Tracker, float]:
-    """A fresh tracker over the whole recording with the reader pool; (tracker, wall seconds)."""
+    """A fresh tracker over the whole recording with the reader pool, as ``runtime track`` runs it
+    (:meth:`Tracker.process_stream`); (tracker, wall seconds)."""
     tracker = Tracker(rec.rig, classifier, cfg)
+    # the camera-stage worker is started before the clock (a live rig starts it once)
+    stages = CameraStageProcess(tracker) if cfg.camera_process else InlineCameraStages(tracker)
     start, cpu = time.perf_counter(), time.process_time()
+    worker_cpu = stages.cpu_seconds()
     with FrameReader(rec, tracker.cameras, None, cfg.reader_threads) as reader:
-        frames = iter(reader)
-        for i in range(rec.n_frames):
-            with tracker.times("read"):
-                _, depth = next(frames)
-            tracker.process(depth, i, i / rec.rig.fps)
-    tracker.cpu_s = time.process_time() - cpu
-    return tracker, time.perf_counter() - start
+        def source(frames):
+            for i in range(rec.n_frames):
+                with tracker.times("read"):
+                    _, depth = next(frames)
+                yield i, i / rec.rig.fps, depth
+
+        for _ in tracker.process_stream(source(iter(reader)), stages):
+            pass
+    wall = time.perf_counter() - start
+    tracker.cpu_s = time.process_time() - cpu + stages.cpu_seconds() - worker_cpu
+    stages.close()
+    return tracker, wall
 
 
 def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: int, learned_after: int,

@@ -148,6 +148,16 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
                              int(config.min_neighbours))
 
 
+def warm_up(config: BackgroundConfig) -> None:
+    """Compile (or load from numba's cache) the background kernels on a tiny grid, so that a process's first
+    frame does not pay for it (the camera-stage worker does this before it says it is ready)."""
+    state = BackgroundState.empty((3, 3))
+    depth = np.full((3, 3), 2.0, np.float32)
+    update_state(state, depth, np.zeros((3, 3), bool), config, 1, hold=np.zeros((3, 3), bool))
+    update_state(state, depth, np.zeros((3, 3), bool), config, 1)
+    foreground_mask(depth, state, config)
+
+
 def _noise(config: BackgroundConfig) -> np.ndarray:
     """(noise_sigmas, min_tolerance, sigma_a, sigma_b, sigma_z0) float64: the tolerance's figures for the kernels."""
     return np.array([config.noise_sigmas, config.min_tolerance, config.sigma_a, config.sigma_b, config.sigma_z0],

@@ -492,6 +492,10 @@ class RuntimeConfig:
         "make bench, furnished room, 2 cameras, 16.5 fps with 2 threads, 18.1 with 1, RUNTIME.md)",
         lo=1, hi=64,
     )
+    camera_process: bool = option(
+        True, "runtime track and make bench run the cameras' stages (clouds, background, detection) in a second "
+        "process, one frame ahead of the person stages, so that both cores work (the same skeletons as frame by "
+        "frame; runtime eval runs frame by frame; RUNTIME.md)")
     reader_threads: int = option(
         2, "threads that decode a recording's PNG frames ahead of the pipeline (0: read in the main thread)", lo=0,
         hi=64,

@@ -81,15 +81,20 @@ def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWrite
     """Track frames until the last one or a stop request; returns (frames done, person-frames written)."""
     rec, tracker = inputs.recording, inputs.tracker
     done = written = 0
-    with bar(inputs.frames, "track", unit="frame") as progress, \
-            FrameReader(rec, tracker.cameras, inputs.frames, tracker.config.reader_threads) as reader:
-        frames = iter(reader)
+    depths: dict[int, dict] = {}  # frames in flight: a frame's camera stages run beside the last one's person stages
+
+    def source(frames):
         for i in range(inputs.frames):
             if stop.requested:
                 break
             with tracker.times("read"):  # waiting for the reader pool: PNGs are decoded ahead
-                _, depth = next(frames)
-            persons = tracker.process(depth, i, i / rec.rig.fps)
+                _, depths[i] = next(frames)
+            yield i, i / rec.rig.fps, depths[i]
+
+    with bar(inputs.frames, "track", unit="frame") as progress, \
+            FrameReader(rec, tracker.cameras, inputs.frames, tracker.config.reader_threads) as reader:
+        for i, persons in tracker.process_stream(source(iter(reader)), stop=lambda: stop.requested):
+            depth = depths.pop(i)
             if video is not None:
                 with tracker.times("video"):
                     video.write(compose(depth, tracker.rig, persons, tracker.last_views, i))

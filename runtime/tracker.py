@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections import deque
+from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
-from runtime.alphabeta import AlphaBetaFilter
+from runtime.alphabeta import MIN_DT, AlphaBetaFilter
 from runtime.assignment import gated_assignment
 from runtime.background import BackgroundModel, load_models, save_models
 from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
@@ -132,6 +133,44 @@ class Track:
     def velocity(self) -> np.ndarray:
         """(2,) float64, metres/second, floor velocity."""
         return np.zeros(2) if self.position.v is None else self.position.v[0].copy()
+
+
+@dataclass
+class PeopleSnapshot:
+    """Where the tracked people were, as a frame's camera stages are told (:meth:`Tracker.tracked_people`).
+
+    Attributes
+    ----------
+    xy : (k, 2) float64, metres, floor positions at ``time`` (the filter's, or the last measured where it is
+        not live)
+    velocity : (k, 2) float64, metres/second (0 where not live)
+    seen : (k,) bool, matched in the frame at ``time``
+    time : float or None, seconds, the frame the tracks last took (None: no frame yet)
+    """
+
+    xy: np.ndarray
+    velocity: np.ndarray
+    seen: np.ndarray
+    time: float | None
+
+    @classmethod
+    def empty(cls) -> PeopleSnapshot:
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool), None)
+
+    @classmethod
+    def of(cls, tracks: list[Track], time: float | None) -> PeopleSnapshot:
+        """The tracks' state now, the last frame they took being at ``time``."""
+        live = [bool(t.position.live[0]) for t in tracks]
+        xy = np.array([t.position.x[0] if ok else t.xy for t, ok in zip(tracks, live, strict=True)],
+                      np.float64).reshape(-1, 2)
+        velocity = np.array([t.position.v[0] if ok else np.zeros(2) for t, ok in zip(tracks, live, strict=True)],
+                            np.float64).reshape(-1, 2)
+        return cls(xy, velocity, np.array([t.misses == 0 for t in tracks], bool), time)
+
+    def at(self, time: float) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (k, 2) predicted to ``time``, seen (k,))."""
+        dt = 0.0 if self.time is None else max(float(time) - self.time, MIN_DT)
+        return self.xy + self.velocity * dt, self.seen.copy()
 
 
 class TrackSet:
@@ -278,6 +317,8 @@ class Tracker:
         """(camera, cloud ms, detect ms, detect CPU ms of its thread) of the latest camera-frames (the per-camera
         stage's own times; the CPU time does not grow when other processes share the cores)."""
         self._detect_cpu_ms: dict[str, float] = {}
+        self._people_before = PeopleSnapshot.empty()
+        """The tracks as they were before the last frame's person stages (the next camera stage's people)."""
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
 
@@ -325,11 +366,21 @@ class Tracker:
         self._floor_age[name] = self._floor_age.get(name, 0) - 1
         return cloud
 
-    def tracked_people(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted floor positions (k, 2) of the live tracks, and whether each was seen last frame (k,) bool."""
-        tracks = self.tracks.tracks
-        xy = [t.position.predict(dt)[0] if t.position.live[0] else t.xy for t in tracks]
-        return np.array(xy, dtype=np.float64).reshape(-1, 2), np.array([t.misses == 0 for t in tracks], bool)
+    def tracked_people(self, time: float) -> tuple[np.ndarray, np.ndarray]:
+        """What the background models of the frame at ``time`` are told of the people.
+
+        The tracks as they were before the previous frame's person stages
+        (:class:`PeopleSnapshot`), predicted to ``time``: so a frame's camera
+        stages never wait for the previous frame's person stages, and
+        :meth:`process_stream` can run them beside those with the results of
+        :meth:`process`.
+
+        Returns
+        -------
+        positions : (k, 2) float64, metres, floor positions
+        seen : (k,) bool, seen in the frame the snapshot followed
+        """
+        return self._people_before.at(time)
 
     def _camera_stages(self, name: str, depth: np.ndarray, people: tuple | None = None):
         """Stages 1-2 of one camera: (cloud, detections, cloud ms, detect ms).
@@ -375,33 +426,49 @@ class Tracker:
         """
         return self._camera_stages(name, depth)[1]
 
-    def _detections(self, depth_by_camera: dict[str, np.ndarray], dt: float | None = None) -> dict:
-        """Detections of every camera that delivered a frame (dropped frames sit out).
+    def _detections(self, depth_by_camera: dict[str, np.ndarray], time: float | None = None) -> dict:
+        """Detections of every camera that delivered a frame (dropped frames sit out), the stage times recorded.
 
-        With ``camera_threads > 1`` the cameras run side by side (numpy and
-        scipy release the GIL in their array work); each camera's state (its
-        floor correction) is touched by its own task only. The stage times
-        record the wall time of the whole step, split between "cloud" and
-        "detect" in proportion to the per-camera times, so that stage sums
-        still add up to the frame's wall time.
+        ``time`` is the frame's (the background models' people are predicted to it; None: one frame period
+        after the last frame).
+        """
+        result = self.camera_frame(depth_by_camera, time)
+        self._record_camera_frame(result)
+        return result[0]
+
+    def camera_frame(self, depth_by_camera: dict[str, np.ndarray], time: float | None) -> tuple:
+        """Stages 1-2 of every camera: (detections by camera, wall ms, per-camera time rows).
+
+        With ``camera_threads > 1`` the cameras run side by side; each
+        camera's state (its floor correction and background model) is touched
+        by its own task only, and the tracks only through
+        :meth:`tracked_people`'s snapshot, so this may run beside the previous
+        frame's person stages, in another thread or process
+        (:meth:`process_stream`).
         """
         names = [n for n in self.cameras if depth_by_camera.get(n) is not None]
         start = perf_counter()
-        people = self.tracked_people(1.0 / self.rig.fps if dt is None else dt) if self.background else None
+        if time is None:
+            time = (self._last_time or 0.0) + 1.0 / self.rig.fps
+        people = self.tracked_people(time) if self.background else None
         if self._pool is not None and len(names) > 1:
             results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n], people), names))
         else:
             results = [self._camera_stages(n, depth_by_camera[n], people) for n in names]
         wall = (perf_counter() - start) * 1e3
-        self.camera_times.extend(
-            (n, r[2], r[3], self._detect_cpu_ms.get(n, np.nan)) for n, r in zip(names, results, strict=True)
-        )
-        cloud_ms = sum(r[2] for r in results)
-        busy = cloud_ms + sum(r[3] for r in results)
+        rows = [(n, r[2], r[3], self._detect_cpu_ms.get(n, np.nan)) for n, r in zip(names, results, strict=True)]
+        return {n: r[1] for n, r in zip(names, results, strict=True)}, wall, rows
+
+    def _record_camera_frame(self, result: tuple) -> None:
+        """Record :meth:`camera_frame`'s times: the wall time split between "cloud" and "detect" in
+        proportion to the per-camera times (stage sums still add up to the frame's wall time)."""
+        _, wall, rows = result
+        self.camera_times.extend(rows)
+        cloud_ms = sum(r[1] for r in rows)
+        busy = cloud_ms + sum(r[2] for r in rows)
         share = cloud_ms / busy if busy > 0 else 0.0
         self.times.add("cloud", wall * share)
         self.times.add("detect", wall * (1.0 - share))
-        return {n: r[1] for n, r in zip(names, results, strict=True)}
 
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True,
                              stride: int | None = None):
@@ -638,8 +705,74 @@ class Tracker:
             persons = self._process_raw(depth_by_camera, self._step_time(time))
             self.times.end_frame()
             return persons
-        # the background models learn where no tracked person stands: the tracks' positions this frame need dt
-        return self.process_detections(self._detections(depth_by_camera, self._dt(time)), frame_index, time)
+        detections = self._detections(depth_by_camera, time)
+        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+        return self.process_detections(detections, frame_index, time)
+
+    def process_stream(self, frames: Iterable[tuple[int, float, dict[str, np.ndarray]]],
+                       camera_stages=None, stop=None) -> Iterator[tuple[int, list[Person]]]:
+        """:meth:`process` of every frame, each frame's camera stages run beside the previous frame's person stages.
+
+        The same persons as :meth:`process` frame by frame (the camera stages
+        are told only of the tracks' snapshot that :meth:`process` gives them
+        too). The camera stages run in ``camera_stages``: by default a second
+        process (:class:`runtime.camera_process.CameraStageProcess`) when
+        ``camera_process`` is on, so that they use the second core (in a thread
+        they would wait for the GIL the person stages hold); else in this
+        thread, one after the other. After the last frame the camera state
+        (background models, floor corrections) is this tracker's again. The
+        stage times of a frame's camera stages are recorded with that frame.
+
+        Parameters
+        ----------
+        frames : iterable of (frame index, time in seconds, depth by camera)
+        camera_stages : an object with ``submit(depth, time, snapshot)``, ``result()``, ``finish()`` and
+            ``close()`` (:class:`runtime.camera_process.CameraStageProcess`), optional
+        stop : callable returning bool, optional
+            Asked after each frame: True ends the stream there (the next frame, already handed to the camera
+            stages, is dropped), as :meth:`process` frame by frame would stop.
+
+        Yields
+        ------
+        (frame index, list of Person), in order, each once its person stages are done
+        """
+        if self.config.method == "single-raw":
+            for index, time, depth in frames:
+                yield index, self.process(depth, index, time)
+            return
+        from runtime.camera_process import CameraStageProcess, InlineCameraStages
+
+        own = camera_stages is None
+        if own:
+            camera_stages = CameraStageProcess(self) if self.config.camera_process else InlineCameraStages(self)
+        try:
+            pending = None
+            for index, time, depth in frames:
+                if pending is not None:
+                    yield self._person_stages_of(camera_stages, *pending, next_frame=(depth, time))
+                    if stop is not None and stop():
+                        camera_stages.result()  # the frame handed over: its person stages will not run
+                        pending = None
+                        break
+                else:
+                    camera_stages.submit(depth, time, self._people_before)
+                pending = (index, time)
+            if pending is not None:
+                yield self._person_stages_of(camera_stages, *pending)
+            camera_stages.finish()
+        finally:
+            if own:
+                camera_stages.close()
+
+    def _person_stages_of(self, camera_stages, index: int, time: float, next_frame=None) -> tuple[int, list]:
+        """The pending frame's detections from ``camera_stages``, the next frame handed to them, then this frame's
+        person stages (:meth:`process_stream`)."""
+        result = camera_stages.result()
+        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+        if next_frame is not None:
+            camera_stages.submit(*next_frame, self._people_before)
+        self._record_camera_frame(result)
+        return index, self.process_detections(result[0], index, time)
 
     def _dt(self, time: float) -> float:
         """Seconds from the previous frame to ``time`` (one frame period for the first)."""

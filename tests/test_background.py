@@ -174,10 +174,12 @@ def test_save_and_load_round_trip(tmp_path):
 RIG = ring_rig(2, radius=3.0)
 
 
-def _run(scenes, overrides=None, seed=3):
-    """Track scenes; (tracker, persons per frame, depth frames)."""
+def _run(scenes, overrides=None, seed=3, spy=None):
+    """Track scenes frame by frame; (tracker, persons per frame, depth frames); ``spy`` may wrap the tracker."""
     cfg = load(RuntimeConfig, None, overrides or {})
     tracker = Tracker(RIG, SilhouetteClassifier(), cfg)
+    if spy is not None:
+        tracker = spy(tracker)
     rng = np.random.default_rng(seed)
     out, frames = [], []
     for i, scene in enumerate(scenes):
@@ -262,3 +264,72 @@ def test_no_background_flag_and_a_loaded_background(tmp_path):
     for cam in RIG.cameras:
         assert np.array_equal(loaded.background[cam.name].state.known, tracker.background[cam.name].state.known)
         assert loaded.background[cam.name].foreground(frames[0][cam.name]).mean() < 0.1  # the person only
+
+
+def _stand_then_walk_scenes():
+    path = [(0.0, 0.0)] * 5 + [(0.12 * (k + 1), 0.05 * k) for k in range(7)]
+    return [Scene(people=[Mannequin(x, y, yaw_deg=0.0)], boxes=[Box(-1.0, 1.0, (0.4, 0.4, 1.2))]) for x, y in path]
+
+
+def _assert_same_run(sequential, tracker, streamed, got, frames):
+    assert sorted(got) == list(range(len(frames)))
+    assert sum(len(p) for p in sequential) >= len(frames) - 2
+    for i, people in enumerate(sequential):
+        assert [p.id for p in got[i]] == [p.id for p in people], i
+        for a, b in zip(got[i], people, strict=True):
+            assert np.array_equal(a.joints, b.joints, equal_nan=True), i
+    for cam in RIG.cameras:  # the cameras' state is the tracker's again after the stream
+        a, b = streamed.background[cam.name], tracker.background[cam.name]
+        assert a.frames == b.frames == len(frames)
+        assert np.array_equal(a.state.depth, b.state.depth, equal_nan=True)
+        assert np.array_equal(a.state.evidence, b.state.evidence)
+    assert len(streamed.times.frames) == len(frames) and all("detect" in f for f in streamed.times.frames)
+
+
+def test_process_stream_gives_what_process_gives():
+    """A frame's camera stages handed over ahead of the last frame's person stages: the same people are told to
+    the background, the same persons come out, the same backgrounds are left."""
+    from runtime.camera_process import InlineCameraStages
+
+    told = {"process": [], "stream": []}  # the people each frame's camera stages are told of
+
+    def spy(tracker, key):
+        inner = tracker.camera_frame
+
+        def camera_frame(depth, time):
+            told[key].append(tracker.tracked_people(time))
+            return inner(depth, time)
+        tracker.camera_frame = camera_frame
+        return tracker
+
+    scenes = _stand_then_walk_scenes()
+    tracker, sequential, frames = _run(scenes, spy=lambda t: spy(t, "process"))
+    streamed = spy(Tracker(RIG, SilhouetteClassifier(), load(RuntimeConfig, None)), "stream")
+    got = dict(streamed.process_stream(((i, i / RIG.fps, depth) for i, depth in enumerate(frames)),
+                                       InlineCameraStages(streamed)))
+    assert len(told["stream"]) == len(frames) and sum(len(seen) for _, seen in told["stream"]) >= len(frames) - 3
+    for (xy_a, seen_a), (xy_b, seen_b) in zip(told["process"], told["stream"], strict=True):
+        assert np.array_equal(xy_a, xy_b) and np.array_equal(seen_a, seen_b)
+    _assert_same_run(sequential, tracker, streamed, got, frames)
+
+
+def test_camera_stages_in_a_worker_process_give_what_process_gives():
+    scenes = _stand_then_walk_scenes()
+    tracker, sequential, frames = _run(scenes)
+    streamed = Tracker(RIG, SilhouetteClassifier(), load(RuntimeConfig, None))  # camera_process is on by default
+    got = dict(streamed.process_stream((i, i / RIG.fps, depth) for i, depth in enumerate(frames)))
+    _assert_same_run(sequential, tracker, streamed, got, frames)
+
+
+def test_camera_stage_worker_reports_bad_frames_and_its_death():
+    from runtime.camera_process import CameraStageProcess
+
+    tracker = Tracker(RIG, SilhouetteClassifier(), load(RuntimeConfig, None))
+    with CameraStageProcess(tracker) as stages:
+        with pytest.raises(DataError, match="camera 'cam0': depth is 320x240; expected 640x480"):
+            stages.submit({"cam0": np.zeros((240, 320), np.float32)}, 0.0, tracker._people_before)
+        stages._process.kill()
+        stages._process.join(5.0)
+        with pytest.raises(RuntimeError, match="camera-stage worker"):
+            stages.submit({}, 0.0, tracker._people_before)
+            stages.result()

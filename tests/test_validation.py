@@ -533,14 +533,20 @@ def _signal_at(monkeypatch, frame: int, signum: int):
     """
     from runtime.tracker import Tracker
 
-    original = Tracker.process
+    original, original_stream = Tracker.process, Tracker._person_stages_of
 
     def signal_then_process(self, depth_by_camera, frame_index, time):
         if frame_index == frame:
             os.kill(os.getpid(), signum)
         return original(self, depth_by_camera, frame_index, time)
 
+    def signal_then_person_stages(self, camera_stages, index, time, next_frame=None):  # runtime track's stream
+        if index == frame:
+            os.kill(os.getpid(), signum)
+        return original_stream(self, camera_stages, index, time, next_frame)
+
     monkeypatch.setattr(Tracker, "process", signal_then_process)
+    monkeypatch.setattr(Tracker, "_person_stages_of", signal_then_person_stages)
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
