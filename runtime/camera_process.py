@@ -43,8 +43,7 @@ class InlineCameraStages:
         self._results = []
 
     def submit(self, depth_by_camera, time, snapshot) -> None:
-        self._tracker._people_before = snapshot
-        self._results.append(self._tracker.camera_frame(depth_by_camera, time))
+        self._results.append(self._tracker.camera_frame(depth_by_camera, time, snapshot))
 
     def result(self) -> tuple:
         return self._results.pop(0)
@@ -82,8 +81,7 @@ class CameraStageProcess:
         self._frames = FrameSlot.create(tracker.rig, tracker.cameras)
         ctx = multiprocessing.get_context("spawn")  # a fork would copy the onnxruntime / numba threads' locks
         self._conn, child = ctx.Pipe()
-        state = (tracker.background, tracker.floor_correction, tracker._floor_age)
-        self._process = ctx.Process(target=_serve, args=(child, tracker.rig, tracker.config, state,
+        self._process = ctx.Process(target=_serve, args=(child, tracker.rig, tracker.config, tracker.camera_state,
                                                           self._frames.layout()),
                                     name="camera-stages", daemon=True)
         self._process.start()
@@ -108,9 +106,7 @@ class CameraStageProcess:
     def finish(self) -> None:
         """Take the cameras' state back from the worker into the tracker."""
         self._send(("finish",))
-        background, floor, age = self._expect("finish", FRAME_TIMEOUT_S)
-        tracker = self._tracker
-        tracker.background, tracker.floor_correction, tracker._floor_age = background, floor, age
+        self._tracker.camera_state = self._expect("finish", FRAME_TIMEOUT_S)
 
     def cpu_seconds(self) -> float:
         """CPU seconds the worker process has used so far (benchmarks add it to the caller's)."""
@@ -249,18 +245,17 @@ def _serve(conn, rig, config, state, layout) -> None:
 
         frames = FrameSlot.attach(layout)
         tracker = Tracker(rig, None, config)
-        tracker.background, tracker.floor_correction, tracker._floor_age = state
+        tracker.camera_state = state
         _warm_up(tracker)
         conn.send(("ready", None))
         while True:
             message = conn.recv()
             if message[0] == "frame":
                 _, present, time, snapshot = message
-                tracker._people_before = snapshot
-                result = tracker.camera_frame(frames.read(present), time)
+                result = tracker.camera_frame(frames.read(present), time, snapshot)
                 conn.send(("frame", (result, tracker.floor_correction)))
             elif message[0] == "finish":
-                conn.send(("finish", (tracker.background, tracker.floor_correction, tracker._floor_age)))
+                conn.send(("finish", tracker.camera_state))
             elif message[0] == "cpu":
                 conn.send(("cpu", process_time()))
             else:

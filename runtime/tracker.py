@@ -366,7 +366,7 @@ class Tracker:
         self._floor_age[name] = self._floor_age.get(name, 0) - 1
         return cloud
 
-    def tracked_people(self, time: float) -> tuple[np.ndarray, np.ndarray]:
+    def tracked_people(self, time: float, snapshot: PeopleSnapshot | None = None) -> tuple[np.ndarray, np.ndarray]:
         """What the background models of the frame at ``time`` are told of the people.
 
         The tracks as they were before the previous frame's person stages
@@ -375,12 +375,24 @@ class Tracker:
         :meth:`process_stream` can run them beside those with the results of
         :meth:`process`.
 
+        ``snapshot`` is another one to read (a camera-stage worker's, handed to it with the frame).
+
         Returns
         -------
         positions : (k, 2) float64, metres, floor positions
         seen : (k,) bool, seen in the frame the snapshot followed
         """
-        return self._people_before.at(time)
+        return (self._people_before if snapshot is None else snapshot).at(time)
+
+    @property
+    def camera_state(self) -> tuple:
+        """The cameras' state, (background models, floor corrections, frames to each floor refit): what a
+        camera-stage worker takes over and hands back (:mod:`runtime.camera_process`)."""
+        return self.background, self.floor_correction, self._floor_age
+
+    @camera_state.setter
+    def camera_state(self, state: tuple) -> None:
+        self.background, self.floor_correction, self._floor_age = state
 
     def _camera_stages(self, name: str, depth: np.ndarray, people: tuple | None = None):
         """Stages 1-2 of one camera: (cloud, detections, cloud ms, detect ms).
@@ -436,8 +448,12 @@ class Tracker:
         self._record_camera_frame(result)
         return result[0]
 
-    def camera_frame(self, depth_by_camera: dict[str, np.ndarray], time: float | None) -> tuple:
+    def camera_frame(self, depth_by_camera: dict[str, np.ndarray], time: float | None,
+                     people: PeopleSnapshot | None = None) -> tuple:
         """Stages 1-2 of every camera: (detections by camera, wall ms, per-camera time rows).
+
+        ``people``: the tracks' snapshot the background models are told of (default this tracker's own,
+        :meth:`tracked_people`).
 
         With ``camera_threads > 1`` the cameras run side by side; each
         camera's state (its floor correction and background model) is touched
@@ -450,7 +466,7 @@ class Tracker:
         start = perf_counter()
         if time is None:
             time = (self._last_time or 0.0) + 1.0 / self.rig.fps
-        people = self.tracked_people(time) if self.background else None
+        people = self.tracked_people(time, people) if self.background else None
         if self._pool is not None and len(names) > 1:
             results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n], people), names))
         else:

@@ -27,7 +27,7 @@ from runtime.background import (
     world_rays,
 )
 from runtime.config import BackgroundConfig, RuntimeConfig
-from runtime.tracker import Tracker
+from runtime.tracker import PeopleSnapshot, Tracker
 from support.mannequin import (
     Box,
     Mannequin,
@@ -296,9 +296,9 @@ def test_process_stream_gives_what_process_gives():
     def spy(tracker, key):
         inner = tracker.camera_frame
 
-        def camera_frame(depth, time):
-            told[key].append(tracker.tracked_people(time))
-            return inner(depth, time)
+        def camera_frame(depth, time, people=None):
+            told[key].append(tracker.tracked_people(time, people))
+            return inner(depth, time, people)
         tracker.camera_frame = camera_frame
         return tracker
 
@@ -327,9 +327,9 @@ def test_camera_stage_worker_reports_bad_frames_and_its_death():
     tracker = Tracker(RIG, SilhouetteClassifier(), load(RuntimeConfig, None))
     with CameraStageProcess(tracker) as stages:
         with pytest.raises(DataError, match="camera 'cam0': depth is 320x240; expected 640x480"):
-            stages.submit({"cam0": np.zeros((240, 320), np.float32)}, 0.0, tracker._people_before)
+            stages.submit({"cam0": np.zeros((240, 320), np.float32)}, 0.0, PeopleSnapshot.empty())
         stages._process.kill()
         stages._process.join(5.0)
         with pytest.raises(RuntimeError, match="camera-stage worker"):
-            stages.submit({}, 0.0, tracker._people_before)
+            stages.submit({}, 0.0, PeopleSnapshot.empty())
             stages.result()
