@@ -41,7 +41,7 @@ from runtime.net.config import MasterConfig
 from runtime.tracker import Tracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_runtime import make_recording
+from bench_runtime import open_recording
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
@@ -123,7 +123,7 @@ def main(argv=None) -> None:
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     print(f"classifier: {kind}")
     with tempfile.TemporaryDirectory() as tmp:
-        rec = Recording(make_recording(Path(tmp) / "rec", args.frames))
+        rec = Recording(open_recording(Path(tmp) / "rec", args.frames))
         print(f"recording: {rec.n_frames} frames x {len(rec.rig.cameras)} cameras 640x480 at {rec.rig.fps:g} fps")
         wire_sizes(rec)
         for n in () if args.skip_fps else (2, 4):
