@@ -496,6 +496,10 @@ class RuntimeConfig:
         True, "runtime track and make bench run the cameras' stages (clouds, background, detection) in a second "
         "process, one frame ahead of the person stages, so that both cores work (the same skeletons as frame by "
         "frame; runtime eval runs frame by frame; RUNTIME.md)")
+    camera_process_min_frames: int = option(
+        300, "with camera_process, runtime track of a recording with fewer frames runs in one process: the "
+        "worker's start (about a second) is not won back on a short one (the demo's 45 frames: 13.8 fps in one "
+        "process, 11.2 with the worker)", lo=0)
     reader_threads: int = option(
         2, "threads that decode a recording's PNG frames ahead of the pipeline (0: read in the main thread)", lo=0,
         hi=64,

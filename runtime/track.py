@@ -14,6 +14,7 @@ import dataclasses
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from time import perf_counter
 
 from depthskel.config import save
 from depthskel.errors import ConfigError
@@ -22,6 +23,7 @@ from depthskel.outputs import OutputFolder, check_out_folder
 from depthskel.progress import bar, summary
 from depthskel.rig import Recording, read_rig
 from depthskel.skeletons import Frame, SkeletonWriter
+from runtime.camera_process import InlineCameraStages
 from runtime.classify import PartClassifierLike, load_classifier
 from runtime.config import RuntimeConfig
 from runtime.reader import FrameReader
@@ -76,6 +78,11 @@ def check_inputs(config: RuntimeConfig, classifier: PartClassifierLike | None = 
     return TrackInputs(recording=rec, tracker=tracker, frames=n)
 
 
+def uses_camera_process(config: RuntimeConfig, frames: int) -> bool:
+    """Whether ``runtime track`` runs the camera stages of ``frames`` frames in a second process."""
+    return config.camera_process and config.method != "single-raw" and frames >= config.camera_process_min_frames
+
+
 def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWriter | None,
                   stop: StopRequest, rerun=None) -> tuple[int, int]:
     """Track frames until the last one or a stop request; returns (frames done, person-frames written)."""
@@ -93,7 +100,9 @@ def _track_frames(inputs: TrackInputs, writer: SkeletonWriter, video: VideoWrite
 
     with bar(inputs.frames, "track", unit="frame") as progress, \
             FrameReader(rec, tracker.cameras, inputs.frames, tracker.config.reader_threads) as reader:
-        for i, persons in tracker.process_stream(source(iter(reader)), stop=lambda: stop.requested):
+        # process_stream starts the worker itself; a short recording does not win the worker's start back
+        stages = None if uses_camera_process(tracker.config, inputs.frames) else InlineCameraStages(tracker)
+        for i, persons in tracker.process_stream(source(iter(reader)), stages, stop=lambda: stop.requested):
             depth = depths.pop(i)
             if video is not None:
                 with tracker.times("video"):
@@ -121,7 +130,9 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: st
 
             logger = RerunLogger(rerun, rec, tracker)
         with SkeletonWriter(out.path(SKELETONS)) as writer:
+            start = perf_counter()
             done, written = _track_frames(inputs, writer, video, stop, logger)
+            wall_s = perf_counter() - start
             if done == 0:
                 raise stop.interrupted("stopped before the first frame; nothing written (earlier outputs kept)")
         if video is not None:
@@ -149,6 +160,7 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: st
         "persons": written,
         "times": tracker.times,
         "frame_counts": rec.frame_counts(done),
+        "fps": done / wall_s if wall_s > 0 else float("nan"),
     }
     if done < inputs.frames:
         raise stop.interrupted(
@@ -156,7 +168,9 @@ def run(config: RuntimeConfig, inputs: TrackInputs, stop: StopRequest, rerun: st
             f"{inputs.frames} frames done" + (f", {folder / VIDEO} a complete video of them" if video else "")
             + f"; {CONFIG} says max_frames = {done}", result)
     summary(f"runtime track: {done} frames, {written} person-frames -> {folder / SKELETONS}; "
-            f"{rec.frame_report(done)}; {tracker.times.summary()}")
+            f"{rec.frame_report(done)}; {tracker.times.summary()}; end to end {result['fps']:.1f} fps"
+            + (" (the camera stages ran in a second process, beside the others: their ms overlap)"
+               if uses_camera_process(config, inputs.frames) else ""))
     return result
 
 
@@ -180,7 +194,8 @@ def main(config: RuntimeConfig, classifier: PartClassifierLike | None = None, re
     Returns
     -------
     dict with ``skeletons``, ``config``, ``video``, ``background`` (paths or None), ``frames``,
-    ``persons`` (person-frames written), ``times`` (StageTimes) and
+    ``persons`` (person-frames written), ``times`` (StageTimes),
+    ``fps`` (frames over the wall time of the frames' loop) and
     ``frame_counts`` (camera -> dropped / unreadable frames)
 
     Raises

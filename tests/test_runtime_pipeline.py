@@ -206,6 +206,7 @@ def test_track_main_writes_skeletons_config_and_video(recording, tmp_path):
     assert load(RuntimeConfig, res["config"]).video is True
     assert res["video"].stat().st_size > 10_000
     assert "classify" in res["times"].median_ms()
+    assert 0 < res["fps"] < 1000
 
 
 def test_unreadable_png_in_the_middle_is_skipped(recording, tmp_path, caplog):
@@ -402,3 +403,20 @@ def test_a_confirmed_track_without_a_single_joint_is_not_reported():
     seen = np.tile([0.0, 0.0, 1.0], (15, 1))
     (person,) = tracker._emit(track, seen, np.ones(15), 1 / 30, view, no_pixels, np.zeros(0, np.uint8), facing)
     assert np.isfinite(person.joints).all()
+
+
+def test_track_uses_the_camera_process_on_long_recordings_only():
+    cfg = load(RuntimeConfig, None)
+    assert not track.uses_camera_process(cfg, cfg.camera_process_min_frames - 1)
+    assert track.uses_camera_process(cfg, cfg.camera_process_min_frames)
+    assert not track.uses_camera_process(load(RuntimeConfig, None, {"camera_process": False}), 10_000)
+    assert not track.uses_camera_process(load(RuntimeConfig, None, {"method": "single-raw"}), 10_000)
+
+
+def test_track_through_the_camera_process_writes_what_one_process_writes(recording, tmp_path):
+    outs = {}
+    for name, overrides in (("one", {"camera_process": False}), ("two", {"camera_process_min_frames": 0})):
+        cfg = load(RuntimeConfig, None, {"recording": str(recording), "out": str(tmp_path / name), **overrides})
+        outs[name] = track.main(cfg, classifier=SilhouetteClassifier())
+    assert (tmp_path / "one" / "skeletons.jsonl").read_bytes() == (tmp_path / "two" / "skeletons.jsonl").read_bytes()
+    assert outs["two"]["background"].is_file() and outs["two"]["frames"] == 4
