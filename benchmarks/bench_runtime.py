@@ -83,20 +83,22 @@ def one_pass(rec: Recording, classifier, cfg: RuntimeConfig) -> tuple[Tracker, f
     tracker = Tracker(rec.rig, classifier, cfg)
     # the camera-stage worker is started before the clock (a live rig starts it once)
     stages = CameraStageProcess(tracker) if cfg.camera_process else InlineCameraStages(tracker)
-    start, cpu = time.perf_counter(), time.process_time()
-    worker_cpu = stages.cpu_seconds()
-    with FrameReader(rec, tracker.cameras, None, cfg.reader_threads) as reader:
-        def source(frames):
-            for i in range(rec.n_frames):
-                with tracker.times("read"):
-                    _, depth = next(frames)
-                yield i, i / rec.rig.fps, depth
+    try:
+        start, cpu = time.perf_counter(), time.process_time()
+        worker_cpu = stages.cpu_seconds()
+        with FrameReader(rec, tracker.cameras, None, cfg.reader_threads) as reader:
+            def source(frames):
+                for i in range(rec.n_frames):
+                    with tracker.times("read"):
+                        _, depth = next(frames)
+                    yield i, i / rec.rig.fps, depth
 
-        for _ in tracker.process_stream(source(iter(reader)), stages):
-            pass
-    wall = time.perf_counter() - start
-    tracker.cpu_s = time.process_time() - cpu + stages.cpu_seconds() - worker_cpu
-    stages.close()
+            for _ in tracker.process_stream(source(iter(reader)), stages):
+                pass
+        wall = time.perf_counter() - start
+        tracker.cpu_s = time.process_time() - cpu + stages.cpu_seconds() - worker_cpu
+    finally:
+        stages.close()
     return tracker, wall
 
 

@@ -3,8 +3,9 @@
 The rules of :mod:`runtime.background` pixel by pixel, in one pass over the
 grid instead of some forty whole-array numpy steps (each cheap, but on the
 160 x 214 grid their overhead was most of detection's background update).
-The arithmetic is numpy's, step for step: the tolerance in float64 then cast
-to float32 (as ``depth_tolerance``), depths and running means in float32.
+The tolerances come in as arrays from ``runtime.background.depth_tolerance``
+(the sensor's noise model lives there, and in ``depthskel.camera``, only);
+depths and running means are float32, as numpy had them.
 """
 
 from __future__ import annotations
@@ -14,17 +15,11 @@ import numpy as np
 
 
 @nb.njit(cache=True, nogil=True)
-def tolerance(z, noise_sigmas, min_tolerance, sigma_a, sigma_b, sigma_z0):
-    """``depth_tolerance`` of one depth: float32 of ``noise_sigmas * (a + b (z - z0)^2) + min_tolerance``."""
-    dz = np.float64(z) - sigma_z0
-    return np.float32(noise_sigmas * (sigma_a + sigma_b * (dz * dz)) + min_tolerance)
-
-
-@nb.njit(cache=True, nogil=True)
-def update_pixels(depth, person, hold, has_hold, state_depth, known, evidence, far_streak, candidate,  # noqa: C901
-                  candidate_evidence, noise, person_penalty, far_confirm_frames, learn_frames, absorb_frames,
-                  mean_window, first):
-    """:func:`runtime.background.update_state` in place; ``noise`` is (noise_sigmas, min_tolerance, a, b, z0)."""
+def update_pixels(depth, tolerance, person, blocked, state_depth, known, evidence, far_streak, candidate,  # noqa: C901
+                  candidate_evidence, person_penalty, far_confirm_frames, learn_frames, absorb_frames, mean_window,
+                  first):
+    """:func:`runtime.background.update_state` in place; ``tolerance`` is the depth's, ``blocked`` the pixels not
+    read this frame (a tracked person not detected here)."""
     h, w = depth.shape
     zero32 = np.float32(0.0)
     for r in range(h):
@@ -32,11 +27,11 @@ def update_pixels(depth, person, hold, has_hold, state_depth, known, evidence, f
             z = depth[r, c]
             on_person = person[r, c]
             valid = np.isfinite(z) and z > 0
-            if has_hold and hold[r, c] and not on_person:
+            if blocked[r, c]:
                 valid = False
             free = valid and not on_person
             d = np.float32(z) if valid else zero32
-            tol = tolerance(d, noise[0], noise[1], noise[2], noise[3], noise[4])
+            tol = tolerance[r, c]
             background = state_depth[r, c]
             unset = free and np.isnan(background)
             seen = free and not np.isnan(background)
@@ -84,8 +79,9 @@ def update_pixels(depth, person, hold, has_hold, state_depth, known, evidence, f
 
 
 @nb.njit(cache=True, nogil=True)
-def foreground_pixels(depth, state_depth, known, noise, min_neighbours):  # noqa: C901
-    """:func:`runtime.background.foreground_mask`: (h, w) bool; ``noise`` as :func:`update_pixels`'."""
+def foreground_pixels(depth, tolerance, state_depth, background_tolerance, known, min_neighbours):  # noqa: C901
+    """:func:`runtime.background.foreground_mask`: (h, w) bool; ``tolerance`` is the depth's,
+    ``background_tolerance`` the learned background's."""
     h, w = depth.shape
     inf = np.float32(np.inf)
     first = np.zeros((h, w), np.bool_)
@@ -106,10 +102,9 @@ def foreground_pixels(depth, state_depth, known, noise, min_neighbours):  # noqa
                 own = state_depth[r, c]
                 # the window's nearest only at depth edges: on a smooth slanted surface (the floor) the next
                 # row is nearer, and taking it would drop the feet's lowest points into the floor
-                if farthest - nearest <= tolerance(own, noise[0], noise[1], noise[2], noise[3], noise[4]):
+                if farthest - nearest <= background_tolerance[r, c]:
                     compare = own
-            first[r, c] = np.float32(z) < compare - tolerance(np.float32(z), noise[0], noise[1], noise[2],
-                                                              noise[3], noise[4])
+            first[r, c] = z < compare - tolerance[r, c]
     if min_neighbours <= 0:
         return first
     out = np.zeros((h, w), np.bool_)

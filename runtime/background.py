@@ -144,8 +144,10 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
     check_shape("depth", depth, state.shape)
     from runtime._background_kernel import foreground_pixels
 
-    return foreground_pixels(np.asarray(depth, dtype=np.float32), state.depth, state.known, _noise(config),
-                             int(config.min_neighbours))
+    depth = np.asarray(depth, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        return foreground_pixels(depth, depth_tolerance(depth, config), state.depth,
+                                 depth_tolerance(state.depth, config), state.known, int(config.min_neighbours))
 
 
 def warm_up(config: BackgroundConfig) -> None:
@@ -156,12 +158,6 @@ def warm_up(config: BackgroundConfig) -> None:
     update_state(state, depth, np.zeros((3, 3), bool), config, 1, hold=np.zeros((3, 3), bool))
     update_state(state, depth, np.zeros((3, 3), bool), config, 1)
     foreground_mask(depth, state, config)
-
-
-def _noise(config: BackgroundConfig) -> np.ndarray:
-    """(noise_sigmas, min_tolerance, sigma_a, sigma_b, sigma_z0) float64: the tolerance's figures for the kernels."""
-    return np.array([config.noise_sigmas, config.min_tolerance, config.sigma_a, config.sigma_b, config.sigma_z0],
-                    np.float64)
 
 
 def _window3(a: np.ndarray, op, fill) -> np.ndarray:
@@ -210,11 +206,13 @@ def update_state(state: BackgroundState, depth: np.ndarray, person: np.ndarray, 
     from runtime._background_kernel import update_pixels
 
     s = state
-    update_pixels(np.asarray(depth, dtype=np.float32), np.asarray(person, dtype=bool),
-                  np.asarray(hold if hold is not None else person, dtype=bool), hold is not None,
-                  s.depth, s.known, s.evidence, s.far_streak, s.candidate, s.candidate_evidence, _noise(config),
-                  int(config.person_penalty), int(config.far_confirm_frames), int(config.learn_frames),
-                  int(absorb_frames), MEAN_WINDOW, bool(first))
+    depth, person = np.asarray(depth, dtype=np.float32), np.asarray(person, dtype=bool)
+    blocked = np.zeros(s.shape, bool) if hold is None else np.asarray(hold, dtype=bool) & ~person
+    with np.errstate(invalid="ignore"):
+        tolerance = depth_tolerance(depth, config)
+    update_pixels(depth, tolerance, person, blocked, s.depth, s.known, s.evidence, s.far_streak, s.candidate,
+                  s.candidate_evidence, int(config.person_penalty), int(config.far_confirm_frames),
+                  int(config.learn_frames), int(absorb_frames), MEAN_WINDOW, bool(first))
 
 
 def person_grid(pixels: list[np.ndarray], stride: int, shape: tuple[int, int], margin: int) -> np.ndarray:

@@ -27,6 +27,7 @@ from time import process_time
 import numpy as np
 
 from depthskel import errors
+from runtime.tracker import check_depth_shape
 
 START_TIMEOUT_S = 120.0
 """seconds: the worker process imports numpy, scipy and the runtime and opens its tracker within this."""
@@ -202,9 +203,7 @@ class FrameSlot:
             depth = depth_by_camera.get(name)
             if depth is None:
                 continue
-            if np.shape(depth) != image.shape:
-                raise errors.DataError(f"camera '{name}': depth is {np.shape(depth)[1]}x{np.shape(depth)[0]}; "
-                                       f"expected {image.shape[1]}x{image.shape[0]} as the rig says")
+            check_depth_shape(name, depth, image.shape)
             image[...] = depth
             present.append(name)
         return present

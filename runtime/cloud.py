@@ -153,14 +153,15 @@ def cell_components(ijk: np.ndarray, reach: int = 1) -> np.ndarray:
     if len(ijk) == 0:
         return np.zeros(0, np.int64)
     ijk = ijk.astype(np.int64) - ijk.min(axis=0)
-    if ijk.shape[1] in (2, 3) and _sweep_kernel() is not None:
+    sweep = _sweep_kernel() if ijk.shape[1] in (2, 3) else None
+    if sweep is not None:
         # the sweep of runtime._cells (the same labels, a tenth of the time): z and y with reach of room
         ijk3 = np.zeros((len(ijk), 3), np.int64)
         ijk3[:, 3 - ijk.shape[1]:] = ijk
         ijk3[:, 1:] += reach
         size = ijk3.max(axis=0) + reach + 1
         keys, inverse = np.unique((ijk3[:, 0] * size[1] + ijk3[:, 1]) * size[2] + ijk3[:, 2], return_inverse=True)
-        return _sweep_kernel()(keys, int(size[1]), int(size[2]), int(reach))[inverse.reshape(-1)]
+        return sweep(keys, int(size[1]), int(size[2]), int(reach))[inverse.reshape(-1)]
     span = ijk.max(axis=0) + 1
     key = np.zeros(len(ijk), np.int64)
     for k in range(ijk.shape[1]):

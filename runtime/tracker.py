@@ -71,6 +71,14 @@ one-frame splits of a person seen on the suite were 0.12-0.16 m from it; two peo
 than a shoulder width, 0.45 m, apart)."""
 
 
+def check_depth_shape(camera: str, depth, expected: tuple[int, int]) -> None:
+    """Raise DataError naming the camera unless ``depth`` is ``expected`` (height, width), as the rig says."""
+    shape = np.shape(depth)
+    if shape != tuple(expected):
+        size = f"{shape[1]}x{shape[0]}" if len(shape) == 2 else f"of shape {shape}"
+        raise DataError(f"camera '{camera}': depth is {size}; expected {expected[1]}x{expected[0]} as the rig says")
+
+
 @dataclass
 class Track:
     """One person's identity over time.
@@ -345,11 +353,7 @@ class Tracker:
         only those pixels; the floor refit, when due, still sees them all.
         """
         cam = self.rig.camera(name)
-        if depth.shape != (cam.intrinsics.height, cam.intrinsics.width):
-            raise DataError(
-                f"camera '{name}': depth is {depth.shape[1]}x{depth.shape[0]}; expected "
-                f"{cam.intrinsics.width}x{cam.intrinsics.height} as the rig says"
-            )
+        check_depth_shape(name, depth, (cam.intrinsics.height, cam.intrinsics.width))
         pose = self.floor_correction.get(name, np.eye(4)) @ cam.world_from_camera
         refit = self.config.floor.refine and self._floor_age.get(name, 0) <= 0
         cloud = camera_cloud(depth, name, cam.intrinsics, pose, self.config.cloud, None if refit else mask)
@@ -722,7 +726,7 @@ class Tracker:
             self.times.end_frame()
             return persons
         detections = self._detections(depth_by_camera, time)
-        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+        self._snapshot_people()
         return self.process_detections(detections, frame_index, time)
 
     def process_stream(self, frames: Iterable[tuple[int, float, dict[str, np.ndarray]]],
@@ -780,11 +784,15 @@ class Tracker:
             if own:
                 camera_stages.close()
 
+    def _snapshot_people(self) -> None:
+        """Keep the tracks as they are now, before a frame's person stages, for the next frame's camera stages."""
+        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+
     def _person_stages_of(self, camera_stages, index: int, time: float, next_frame=None) -> tuple[int, list]:
         """The pending frame's detections from ``camera_stages``, the next frame handed to them, then this frame's
         person stages (:meth:`process_stream`)."""
         result = camera_stages.result()
-        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+        self._snapshot_people()
         if next_frame is not None:
             camera_stages.submit(*next_frame, self._people_before)
         self._record_camera_frame(result)
