@@ -117,3 +117,21 @@ def foreground_pixels(depth, tolerance, state_depth, background_tolerance, known
                         count += first[rr, cc]
                 out[r, c] = count > min_neighbours
     return out
+
+
+@nb.njit(cache=True, nogil=True)
+def cylinder_hits(image, r0, r1, c0, c1, rays, origin, x, y, radius_sq, z_low, z_high, out):
+    """:func:`runtime.background.tracked_masks` for one person's block: ``out`` |= the pixels of rows r0..r1,
+    columns c0..c1 of ``image`` whose point lies in the upright cylinder at (x, y). Points in float32 as numpy had
+    them (``origin``, ``rays``, ``image`` and the heights float32), distances to the axis in float64."""
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            z = image[r, c]
+            if not (np.isfinite(z) and z > 0):
+                continue
+            px = origin[0] + rays[r, c, 0] * z
+            py = origin[1] + rays[r, c, 1] * z
+            pz = origin[2] + rays[r, c, 2] * z
+            dx, dy = np.float64(px) - x, np.float64(py) - y
+            if dx * dx + dy * dy < radius_sq and pz > z_low and pz < z_high:
+                out[r, c] = True

@@ -288,23 +288,20 @@ def tracked_masks(depth: np.ndarray, background: np.ndarray, positions: np.ndarr
     reading_inside, background_inside = np.zeros(depth.shape, bool), np.zeros(depth.shape, bool)
     if not len(positions):
         return reading_inside, background_inside
+    from runtime._background_kernel import cylinder_hits
+
     origin = np.asarray(origin, dtype=np.float32)
+    rays = np.ascontiguousarray(rays, dtype=np.float32)
     for k in range(len(positions)):
         block = _cylinder_block(rays, origin, positions[k], radius, z_range)
         if block is None:
             continue
         (r0, r1), (c0, c1) = block
-        ray = rays[r0:r1, c0:c1]
         for img, out, use in ((depth, reading_inside, True), (background, background_inside, bool(seen[k]))):
-            if not use:
-                continue
-            z = img[r0:r1, c0:c1]
-            with np.errstate(invalid="ignore"):
-                ok = np.isfinite(z) & (z > 0)
-            pts = origin + ray * np.where(ok, z, 0)[..., None]
-            hit = ok & ((pts[..., 0] - positions[k, 0]) ** 2 + (pts[..., 1] - positions[k, 1]) ** 2 < radius * radius)
-            hit &= (pts[..., 2] > z_range[0]) & (pts[..., 2] < z_range[1])
-            out[r0:r1, c0:c1] |= hit
+            if use:
+                cylinder_hits(np.ascontiguousarray(img, dtype=np.float32), r0, r1, c0, c1, rays, origin,
+                                        float(positions[k, 0]), float(positions[k, 1]), float(radius * radius),
+                                        np.float32(z_range[0]), np.float32(z_range[1]), out)
     return reading_inside, background_inside
 
 

@@ -601,7 +601,7 @@ class Tracker:
         return decision.facing, done
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
-                           fused_view: tuple) -> tuple[np.ndarray, np.ndarray]:
+                           fused_rows: tuple) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -614,26 +614,15 @@ class Tracker:
 
         Parameters
         ----------
-        fused_view : (view, pixels, labels, probs, votes) of the fused view
+        fused_rows : (joints, conf), the fused view's :meth:`_joints_from_view` estimates (``both``)
         """
         scale = person.height / REFERENCE_HEIGHT
-        with self.times("joints"):
-            fused_joints, fused_conf = self._joints_from_view(*fused_view[:4], scale, fused_view[4], both=True)
-        all_joints, all_conf = list(fused_joints), list(fused_conf)
-        floor = self.config.fuse.camera_views_side_weight
+        all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
         for det in person.detections:
-            alone = FusedPerson(transform_points(person.corrections.get(det.camera, np.eye(4)), det.cloud), [det],
-                                {det.camera: person.corrections.get(det.camera, np.eye(4))})
-            _, view, pixels, labels, probs, votes = self._render_and_classify(
-                alone, facing, stride=self.config.fuse.camera_views_stride or None)
-            with self.times("joints"):
-                j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True,
-                                              vote_stride=self.config.fuse.camera_views_vote_stride)
+            j, c = self.camera_view_estimates(det, person.corrections.get(det.camera, np.eye(4)), facing, scale,
+                                              person.floor_xy)
             all_joints.extend(j)
-            # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
-            d = self.rig.camera(det.camera).world_from_camera[:2, 3] - person.floor_xy
-            along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
-            all_conf.extend(c * (floor + (1.0 - floor) * along))
+            all_conf.extend(c)
         with self.times("joints"):
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
@@ -650,6 +639,36 @@ class Tracker:
                 joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
                                              self.config.fuse.camera_views_outlier_m)
             return joints, conf
+
+    def camera_view_estimates(self, det: Detection, correction: np.ndarray, facing: np.ndarray, scale: float,
+                              floor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One camera's own view of a person (:meth:`_with_camera_views`): its joint estimates and confidences.
+
+        A pure function of its arguments and the tracker's settings.
+
+        Parameters
+        ----------
+        det : Detection, the camera's detection of the person
+        correction : (4, 4) float64, the ICP correction of that camera's cloud (identity without ICP)
+        facing : (2,) float64, the person's facing direction on the floor
+        scale : float, the person's height over the reference height
+        floor_xy : (2,) float64, metres, the fused person's floor position
+
+        Returns
+        -------
+        joints : (k, 15, 3) float64; conf : (k, 15) float64, scaled down for a camera that sees the person side-on
+        """
+        alone = FusedPerson(transform_points(correction, det.cloud), [det], {det.camera: correction})
+        _, view, pixels, labels, probs, votes = self._render_and_classify(
+            alone, facing, stride=self.config.fuse.camera_views_stride or None)
+        with self.times("joints"):
+            j, c = self._joints_from_view(view, pixels, labels, probs, scale, votes, both=True,
+                                          vote_stride=self.config.fuse.camera_views_vote_stride)
+        # a camera that sees the person side-on sees half the body at a grazing angle: its view counts less
+        floor = self.config.fuse.camera_views_side_weight
+        d = self.rig.camera(det.camera).world_from_camera[:2, 3] - floor_xy
+        along = abs(float(d @ facing)) / max(float(np.linalg.norm(d)), 1e-9)
+        return j, c * (floor + (1.0 - floor) * along)
 
     def _joints_from_view(self, view: VirtualView, pixels, labels, probs, scale, votes=None, both=False,
                           vote_stride: int = 0):
@@ -848,12 +867,14 @@ class Tracker:
             track.heading = facing
             frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)
             _count_view(track, probs)
+            with self.times("joints"):
+                rows = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes,
+                                              both=True)
             if self.config.fuse.camera_views and len(person.detections) > 1:
-                joints, conf = self._with_camera_views(person, facing, (view, pixels, labels, probs, votes))
+                joints, conf = self._with_camera_views(person, facing, rows)
             else:
                 with self.times("joints"):
-                    joints, conf = self._blend(*self._joints_from_view(
-                        view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes, both=True))
+                    joints, conf = self._blend(*rows)
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons

@@ -26,6 +26,7 @@ forest reads as background. All of it runs on the person's bounding box.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,12 +136,23 @@ def remove_see_through(depth: np.ndarray, window: int, margin: float) -> np.ndar
     -------
     (h, w) float32, a copy with see-through pixels set to 0
     """
+    import cv2
+
     check_shape("depth", depth, (None, None))
-    big = np.where(depth > 0, depth, np.inf)
-    nearest = ndimage.minimum_filter(big, size=window, mode="nearest")
+    big = np.where(depth > 0, depth, np.inf).astype(np.float32)
+    # the window's minimum, borders replicated: OpenCV's erosion (scipy's minimum_filter, mode "nearest", gives
+    # the same minima at several times the cost)
+    nearest = cv2.erode(big, np.ones((window, window), np.uint8), borderType=cv2.BORDER_REPLICATE)
     out = depth.copy()
     out[(depth > 0) & (depth > nearest + margin)] = 0.0
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _disc_offsets(radius: float) -> np.ndarray:
+    from runtime import _fill_kernel
+
+    return _fill_kernel.disc_offsets(radius)
 
 
 def fill_holes(depth: np.ndarray, radius: float, inside_only: bool = False) -> np.ndarray:
@@ -162,9 +174,11 @@ def fill_holes(depth: np.ndarray, radius: float, inside_only: bool = False) -> n
     empty = depth <= 0
     if radius <= 0 or not empty.any() or empty.all():
         return depth.copy()
-    dist, (ri, ci) = ndimage.distance_transform_edt(empty, return_indices=True)
-    out = depth[ri, ci]
-    out[dist > radius] = 0.0
+    from runtime import _fill_kernel
+
+    # nearest first over the radius's disc (ties: smaller row, then column offset), compiled
+    out = _fill_kernel.fill_nearest(np.ascontiguousarray(depth, dtype=np.float32), _disc_offsets(float(radius)),
+                                    int(np.floor(radius)))
     if inside_only:
         import cv2
 

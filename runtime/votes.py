@@ -76,62 +76,14 @@ def joint_votes(points: np.ndarray, offsets: np.ndarray, weights: np.ndarray, jo
     return in_view[live // per_pixel] + offsets.reshape(-1, 3)[live], weight[live].astype(np.float64), joint[live]
 
 
-_AXIS_BITS = 16
-"""Bits of a cell key per axis (+-1.6 km at :data:`FINE_CELL`; the view frame is metres around the person); the
-group (joint) takes the bits above the three axes."""
-
-
-def _cell_keys(positions: np.ndarray, group: np.ndarray, cell: float) -> np.ndarray:
-    """One int64 key per (group, cell), groups first: one 1-D unique pools every joint's votes at once and
-    leaves the cells sorted by joint."""
-    half = 1 << (_AXIS_BITS - 1)
-    # truncation is the floor once shifted to positive (what stays negative is clipped to 0 either way)
-    cells = np.clip((positions * (1.0 / cell) + half).astype(np.int64), 0, 2 * half - 1)
-    return ((group.astype(np.int64) << (3 * _AXIS_BITS)) | (cells[:, 0] << (2 * _AXIS_BITS))
-            | (cells[:, 1] << _AXIS_BITS) | cells[:, 2])
-
-
-def _pool(positions: np.ndarray, weight: np.ndarray, group: np.ndarray,
-          cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted centroids (c, 3), summed weights (c,) and groups (c,) of the occupied (group, cell) pairs,
-    sorted by group."""
-    keys, inverse = np.unique(_cell_keys(positions, group, cell), return_inverse=True)
-    mass = np.bincount(inverse, weights=weight)
-    centroids = np.stack([np.bincount(inverse, weights=weight * positions[:, a]) for a in range(3)], axis=1)
-    return centroids / np.maximum(mass, 1e-300)[:, None], mass, keys >> (3 * _AXIS_BITS)
-
-
-def _padded(group: np.ndarray, n_groups: int) -> tuple[np.ndarray, int]:
-    """Column of each group-sorted item in a (n_groups, longest) padded array (its row is its group), and the
-    longest."""
-    counts = np.bincount(group, minlength=n_groups)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return np.arange(len(group)) - starts[group], int(counts.max()) if len(counts) else 0
-
-
-def _kernel(seeds: np.ndarray, cells_t: np.ndarray, sq_norms: np.ndarray, mass: np.ndarray,
-            inv2: float) -> np.ndarray:
-    """(g, S, M) Gaussian kernel weights of every cell of a group for each of its seeds (distances by one
-    batched matrix product)."""
-    k = seeds @ cells_t  # in place from here: no (g, S, M) temporaries (with the argsort below, 1.79 -> 1.75 ms a view)
-    k *= -2.0
-    k += (seeds**2).sum(axis=2)[:, :, None]
-    k += sq_norms[:, None, :]
-    np.maximum(k, 0.0, out=k)
-    k *= inv2
-    np.exp(k, out=k)
-    k *= mass[:, None, :]
-    return k
-
-
 def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray, n_groups: int,
                     bandwidth: float) -> tuple[np.ndarray, np.ndarray]:
     """The strongest mode of each group's weighted 3D votes by Gaussian mean shift, all groups at once.
 
     The votes are pooled into :data:`FINE_CELL` cells; each group's seeds are
-    its heaviest :data:`SEED_CELL` cells; the groups shift together (padded
-    arrays, one batched product a step) and each stops once its seeds have
-    converged.
+    its heaviest :data:`SEED_CELL` cells, shifted over the group's cells until
+    none moves :data:`CONVERGED` in a step; the strongest wins. Compiled
+    (:mod:`runtime._votes_kernel`).
 
     Parameters
     ----------
@@ -149,54 +101,21 @@ def strongest_modes(positions: np.ndarray, weight: np.ndarray, group: np.ndarray
     check_shape("positions", positions, (None, 3))
     check_shape("weight", weight, (len(positions),))
     check_shape("group", group, (len(positions),))
-    modes, share = np.full((n_groups, 3), np.nan), np.zeros(n_groups)
-    live = weight > 0
-    if not live.any():
-        return modes, share
-    if not live.all():
-        positions, weight, group = positions[live], weight[live], np.asarray(group)[live]
+    group = np.asarray(group, dtype=np.int64)
+    if len(group) and (group.min() < 0 or group.max() >= n_groups):
+        raise ValueError(f"group: expected values in [0, {n_groups}), got {group.min()}..{group.max()}")
+    from runtime import _votes_kernel as kernel
+
+    live = np.asarray(weight) > 0
+    positions = np.ascontiguousarray(np.asarray(positions, dtype=np.float64)[live])
+    weight, group = np.ascontiguousarray(np.asarray(weight, dtype=np.float64)[live]), group[live]
     total = np.bincount(group, weights=weight, minlength=n_groups)
-    cells, mass, cell_group = _pool(positions, weight, group, FINE_CELL)
-    seed_cells, seed_mass, seed_group = _pool(cells, mass, cell_group, SEED_CELL)
-    # the groups that have votes, renumbered 0..g-1 for the padded arrays
-    present = np.flatnonzero(total > 0)
-    dense = np.full(n_groups, -1, np.int64)
-    dense[present] = np.arange(len(present))
-    row = dense[cell_group]
-    col, longest = _padded(row, len(present))
-    padded_cells = np.zeros((len(present), longest, 3), np.float32)
-    padded_mass = np.zeros((len(present), longest), np.float32)
-    padded_mass[row, col] = mass
-    # each group's heaviest cells first: one stable argsort of the group plus a fraction that falls with the mass
-    # (below 1; cheaper than a lexsort of the two)
-    order = np.argsort(seed_group + (1.0 - seed_mass / (2.0 * seed_mass.max())), kind="stable")
-    srow = dense[seed_group[order]]
-    scol, _ = _padded(srow, len(present))
-    keep = scol < SEEDS
-    # float32 about each group's heaviest seed cell: a third of the cost, and no cancellation in the distances
-    origin = seed_cells[order][scol == 0]
-    padded_cells[row, col] = cells - origin[row]
-    # seeds a group lacks stay at 0, its heaviest cell (a duplicate never wins over the original)
-    seeds = np.zeros((len(present), SEEDS, 3), np.float32)
-    seeds[srow[keep], scol[keep]] = seed_cells[order][keep] - origin[srow[keep]]
-    inv2 = np.float32(-0.5 / bandwidth**2)
-    sq_norms = (padded_cells**2).sum(axis=2)
-    cells_t = padded_cells.transpose(0, 2, 1).copy()
-    active = np.ones(len(present), bool)
-    for _ in range(ITERATIONS):
-        # every group is shifted (cheaper than gathering the unconverged ones), only those still moving move
-        k = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2)
-        moved = (k @ padded_cells) / np.maximum(k.sum(axis=2), 1e-12)[:, :, None]
-        step = np.abs(moved - seeds).max(axis=(1, 2))
-        seeds[active] = moved[active]
-        active &= step >= CONVERGED
-        if not active.any():
-            break
-    strength = _kernel(seeds, cells_t, sq_norms, padded_mass, inv2).sum(axis=2)
-    best = np.argmax(strength, axis=1)
-    modes[present] = seeds[np.arange(len(present)), best] + origin
-    share[present] = strength[np.arange(len(present)), best] / total[present]
-    return modes, share
+    pooled = []
+    for cell in (FINE_CELL, SEED_CELL):  # the votes into fine cells, those into seed cells
+        keys = kernel.cell_keys(positions, group, cell)
+        positions, weight, group = kernel.pool_sorted(positions, weight, keys, np.argsort(keys))
+        pooled += [positions, weight, group]
+    return kernel.shift_modes(total, *pooled, float(bandwidth), SEEDS, ITERATIONS, CONVERGED)
 
 
 def strongest_mode(positions: np.ndarray, weight: np.ndarray, bandwidth: float) -> tuple[np.ndarray, float]:

@@ -121,8 +121,8 @@ class ShapesConfig:
 
     family: str = option("train", "all shapes, 'train' = the left-out family excluded, 'leftout' = only that family",
                          choices=SHAPE_FAMILIES)
-    leftout_garments: list[str] = option(["dress"], "lower garments (synth.shape.LOWER_GARMENTS) that make a body "
-                                         "left-out")
+    leftout_garments: list[str] = option([], "lower garments (synth.shape.LOWER_GARMENTS) that make a body "
+                                         "left-out (none: dresses are trained on, FOREST.md)")
     leftout_min_stature_m: float = option(1.85, "bodies at least this tall are left-out, metres (0 = no stature "
                                           "band)", lo=0.0, hi=3.0)
 

@@ -414,3 +414,24 @@ def test_leg_parts_height_prior():
     assert height_factor(knee, 0.29 * 1.8 + HEIGHT_SPREAD * 1.8, 1.8) == pytest.approx(np.exp(-0.5))
     assert height_factor(knee, 0.29 * 1.8 + (HEIGHT_REJECT + 0.1) * HEIGHT_SPREAD * 1.8, 1.8) == 0.0
     assert height_factor(head, 0.2, 1.8) == 1.0 and height_factor(knee, 1.5, 0.0) == 1.0
+
+
+@pytest.mark.parametrize("radius", [1.0, 2.5, 4.0])
+def test_fill_holes_takes_the_nearest_filled_pixel_as_the_distance_transform_finds_it(radius):
+    # a sparse lattice of projected voxels (3 % filled, as a virtual view's points): every empty pixel takes a
+    # pixel at the distance transform's distance, ties by the smaller row then column offset; farther stays 0
+    from scipy import ndimage
+
+    rng = np.random.default_rng(int(radius * 10))
+    depth = np.where(rng.random((60, 70)) < 0.03, rng.uniform(1.5, 4.0, (60, 70)), 0.0).astype(np.float32)
+    out = fill_holes(depth, radius)
+    dist = ndimage.distance_transform_edt(depth <= 0)
+    assert np.array_equal(out > 0, dist <= radius)
+    r = int(radius)
+    offsets = sorted(((dr * dr + dc * dc, dr, dc) for dr in range(-r, r + 1) for dc in range(-r, r + 1)
+                      if dr * dr + dc * dc <= radius * radius))
+    for row, col in zip(*np.nonzero((depth <= 0) & (dist <= radius)), strict=True):
+        want = next(depth[row + dr, col + dc] for _, dr, dc in offsets
+                    if 0 <= row + dr < 60 and 0 <= col + dc < 70 and depth[row + dr, col + dc] > 0)
+        assert out[row, col] == want
+    assert np.array_equal(out[depth > 0], depth[depth > 0])

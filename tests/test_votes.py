@@ -201,3 +201,30 @@ def test_mirrored_tables_ride_beside_the_others_and_serve_reflected_views(toy_fo
     np.testing.assert_array_equal(got.offsets, back.offsets)
     _, _, got = classify_with_votes(loaded, d, px, np.eye(4), testdata.TINY)
     np.testing.assert_array_equal(got.offsets, front.offsets)
+
+
+def test_modes_are_fixed_points_of_the_mean_shift_on_the_pooled_cells():
+    # the compiled shift against the rule written out: pool into 5 cm cells, one more Gaussian step over the
+    # cells from the mode moves it by under the convergence step, and no other cell's neighbourhood is stronger
+    from runtime import votes as v
+
+    rng = np.random.default_rng(7)
+    pos = np.concatenate([[0.2, 1.0, 3.0] + 0.04 * rng.standard_normal((300, 3)),
+                          [0.5, 0.9, 3.2] + 0.03 * rng.standard_normal((120, 3))])
+    weight = rng.uniform(0.05, 1.0, len(pos))
+    mode, share = strongest_mode(pos, weight, 0.06)
+    cells = np.floor(pos / v.FINE_CELL)
+    _, inverse = np.unique(cells, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    mass = np.bincount(inverse, weights=weight)
+    centroids = np.stack([np.bincount(inverse, weights=weight * pos[:, a]) for a in range(3)], axis=1) / mass[:, None]
+
+    def kernel(at):
+        return mass * np.exp(-0.5 * ((centroids - at) ** 2).sum(axis=1) / 0.06**2)
+
+    k = kernel(mode)
+    step = (k[:, None] * centroids).sum(axis=0) / k.sum() - mode
+    assert np.abs(step).max() < v.CONVERGED
+    assert share == pytest.approx(k.sum() / weight.sum(), rel=1e-4)
+    assert k.sum() >= max(kernel(c).sum() for c in centroids) * 0.999
+    np.testing.assert_allclose(mode, [0.2, 1.0, 3.0], atol=0.01)
