@@ -7,7 +7,7 @@ import numpy as np
 
 
 @nb.njit(cache=True, nogil=True)
-def unfilter(rows, bpp, out):
+def unfilter(rows, bpp, out):  # noqa: C901 (one loop per filter type, on purpose)
     """Undo each scanline's filter (None, Sub, Up, Average, Paeth: PNG specification 9.2) into ``out``.
 
     Parameters

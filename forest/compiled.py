@@ -186,6 +186,8 @@ class CompiledForest:
         self.threads = max(1, int(threads))
         self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="forest") if self.threads > 1 else None
         self._kernels = _kernel()
+        # numba loads the kernels from its cache on their first call: here, not in a caller's first frame
+        self.leaves(np.full((4, 4), 2.0, np.float32), np.array([[1, 1]], np.int64), self.tables.votes)
 
     def leaves(self, depth: np.ndarray, pixels: np.ndarray, votes: tuple | None = None) -> tuple:
         """Leaf of every tree, mean part distribution and, with ``votes``, the vote tables' rows of pixels.

@@ -87,7 +87,7 @@ def _strength(seed, cells, mass, lo, hi, inv2):
 
 
 @nb.njit(cache=True, nogil=True)
-def shift_modes(total, cells, mass, cell_group, seed_cells, seed_mass, seed_group, bandwidth, n_seeds, iterations,
+def shift_modes(total, cells, mass, cell_group, seed_cells, seed_mass, seed_group, bandwidth, n_seeds, iterations,  # noqa: C901
                 converged):
     """modes (g, 3) float64 (NaN without votes) and share (g,) of :func:`runtime.votes.strongest_modes` from the
     pooled cells (:func:`pool_sorted`) of every group and of its seeds; ``total`` (g,) is each group's vote weight."""

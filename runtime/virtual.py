@@ -30,7 +30,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from depthskel.camera import Intrinsics, depth_noise_sigma, is_reflection, project, transform_points
 from depthskel.errors import check_shape

@@ -98,15 +98,15 @@ def test_damaged_files_name_the_file_and_what_is_wrong(tmp_path):
     bad_crc[60] ^= 0xFF  # inside the first IDAT chunk
     path = tmp_path / "000007.png"
     path.write_bytes(bytes(bad_crc))
-    with pytest.raises(DataError, match=r"000007.png: PNG chunk b'IDAT' fails its CRC check"):
+    with pytest.raises(DataError, match=r"000007.png: not a readable PNG image \(chunk b'IDAT' fails its CRC check\)"):
         read_depth_png(path)
-    with pytest.raises(DataError, match="f.png: truncated PNG"):
+    with pytest.raises(DataError, match="f.png: not a readable PNG image \\(truncated"):
         decode_gray16(good[: len(good) // 2], "f.png")
     rows = bytearray(filtered(image, [1]))
     rows[5 * (image.shape[1] * 2 + 1)] = 7  # row 5: no such filter
     data = SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", 64, 48, 16, 0, 0, 0, 0)) + chunk(
         b"IDAT", zlib.compress(bytes(rows))) + chunk(b"IEND", b"")
-    with pytest.raises(DataError, match="f.png: PNG row 5 has filter type 7, expected 0-4"):
+    with pytest.raises(DataError, match="f.png: not a readable PNG image \\(row 5 has filter type 7, expected 0-4\\)"):
         decode_gray16(data, "f.png")
     short = SIGNATURE + chunk(b"IHDR", struct.pack(">IIBBBBB", 64, 49, 16, 0, 0, 0, 0)) + chunk(
         b"IDAT", zlib.compress(filtered(image, [0]))) + chunk(b"IEND", b"")
@@ -120,3 +120,10 @@ def test_read_depth_png_checks_the_size_on_the_fast_path(tmp_path):
     assert read_depth_png(path, (48, 64)).shape == (48, 64)
     with pytest.raises(DataError, match="expected a 640x480 image"):
         read_depth_png(path, (480, 640))
+
+
+def test_warm_up_decodes_its_own_frame():
+    from depthskel import png
+
+    image = png.warm_up()  # its hand-made frame is a valid 16-bit grey PNG of every filter type
+    assert image.shape == (5, 2) and image.dtype == np.uint16 and not image.any()

@@ -428,8 +428,8 @@ def test_fill_holes_takes_the_nearest_filled_pixel_as_the_distance_transform_fin
     dist = ndimage.distance_transform_edt(depth <= 0)
     assert np.array_equal(out > 0, dist <= radius)
     r = int(radius)
-    offsets = sorted(((dr * dr + dc * dc, dr, dc) for dr in range(-r, r + 1) for dc in range(-r, r + 1)
-                      if dr * dr + dc * dc <= radius * radius))
+    offsets = sorted((dr * dr + dc * dc, dr, dc) for dr in range(-r, r + 1) for dc in range(-r, r + 1)
+                      if dr * dr + dc * dc <= radius * radius)
     for row, col in zip(*np.nonzero((depth <= 0) & (dist <= radius)), strict=True):
         want = next(depth[row + dr, col + dc] for _, dr, dc in offsets
                     if 0 <= row + dr < 60 and 0 <= col + dc < 70 and depth[row + dr, col + dc] > 0)

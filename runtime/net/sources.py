@@ -85,6 +85,9 @@ class ReplaySource:
         self.n_frames = min(n, max_frames) if max_frames else n
         self.skipped = 0
         """Frames skipped to keep up (real time)."""
+        from depthskel.png import warm_up
+
+        warm_up()  # the decoder's compiled filters loaded now, not on the first frame (it would be late)
 
     @property
     def clock_kind(self) -> str:
