@@ -18,18 +18,16 @@ from depthskel.skeletons import read_skeletons
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "forest.onnx"
 FRAMES = 12
-MAX_MEAN_ERROR_M = 0.055
-# metres: mean error of each joint over the 12 frames, measured on this round's final pipeline (offset votes
-# for head, neck, shoulders, elbows, hips, knees and ankles, with tables for mirrored back views; the fused view
-# combined with each camera's own; the track skeleton with the limb prior; the background model; the points
-# renderer; ankles kept above the floor) plus 2 cm: head 41, neck 32, torso 26, shoulders 21/25, elbows 15/37,
-# wrists 24/39, hips 31/28, knees 64/66, ankles 44/37 mm (mean 35.3 mm; last round 44 with the ankles from the
-# blobs at 102/100; the round before 97 with the knees at 409/405: the forest labels the trousered lower legs
-# thigh in the fused view, and the cameras' own views outvote it).
+MAX_MEAN_ERROR_M = 0.045
+# metres: mean error of each joint over the 12 frames, the smaller of (measured + 2 cm) on the ninth round's
+# pipeline (the forest retrained with motion capture, shoes and dresses on 32,000 images) and the eighth round's
+# bound: measured head 36, neck 30, torso 25, shoulders 23/26, elbows 17/40, wrists 30/49, hips 31/33, knees
+# 32/34, ankles 28/26 mm (mean 30.6 mm; the eighth round 35.3 with the knees at 64/66 and ankles 44/37; earlier
+# rounds 44, and 97 with the knees at 409/405, the trousered lower legs labelled thigh in the fused view).
 JOINT_BOUNDS_M = {
-    "head": 0.061, "neck": 0.052, "torso": 0.046, "shoulder_left": 0.041, "shoulder_right": 0.045,
+    "head": 0.056, "neck": 0.050, "torso": 0.045, "shoulder_left": 0.041, "shoulder_right": 0.045,
     "elbow_left": 0.035, "elbow_right": 0.057, "wrist_left": 0.044, "wrist_right": 0.059, "hip_left": 0.051,
-    "hip_right": 0.048, "knee_left": 0.084, "knee_right": 0.086, "ankle_left": 0.064, "ankle_right": 0.057,
+    "hip_right": 0.048, "knee_left": 0.052, "knee_right": 0.054, "ankle_left": 0.048, "ankle_right": 0.046,
 }
 
 
