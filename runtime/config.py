@@ -419,10 +419,10 @@ class TrackConfig:
     level_hips: bool = option(True, "a hip more than runtime.skeleton.HIPS_LEVEL_M above or below the other is "
                               "moved beside it where the track's prediction has it (runtime.skeleton.level_hips; "
                               "suite 65.4 -> 64.9 mm, no recording worse)")
-    ankles_under_knees: bool = option(True, "an ankle more than runtime.skeleton.ANKLE_OVER_KNEE_M above its knee "
-                                      "is replaced by its prediction, or dropped (runtime.skeleton."
+    ankles_under_knees: bool = option(True, "an ankle more than runtime.skeleton.ANKLE_OVER_KNEE_M (0: any amount) "
+                                      "above its knee is replaced by its prediction, or dropped (runtime.skeleton."
                                       "ankles_under_knees; suite 64.9 -> 64.4 mm, oblique 103.9 -> 99.0, crouch "
-                                      "57.8 -> 58.5)")
+                                      "57.8 -> 58.5 with a 0.1 m margin; the margin 0 this round: 52.1 -> 50.9)")
     knee_limit_deg: float = option(20.0, "degrees: an ankle that would bend its knee forward (the wrong way) by "
                                    "more than this is not taken: with camera_views the views' such ankle "
                                    "estimates are left out of the combination, and the track skeleton replaces "

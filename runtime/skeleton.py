@@ -287,9 +287,13 @@ def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> t
     return out, c
 
 
-ANKLE_OVER_KNEE_M = 0.1
+ANKLE_OVER_KNEE_M = 0.0
 """metres: an ankle this far above its own knee is taken for a wrong vote (the suite's: an ankle at 0.96-1.02 m over
-a knee at 0.6, on a hand's pixels); a foot is that high over the knee only in a kick or a hurdler's stretch."""
+a knee at 0.6, on a hand's pixels; ankles at 0.65-0.73 m beside knees at 0.57-0.59 under a floor-length dress). A
+foot is above its knee only in a kick, a leg raised past level or a hurdler's stretch, whose ankle then follows the
+track's prediction. Ninth round, multi-fused: 0.1 -> 0.05 -> 0.0 gave 52.1 -> 51.8 -> 50.9 mm on the suite (crouch
+66.6 -> 54.4, no recording worse by more than 0.1) and 58.8 -> 57.1 on the old renders (cameras_2 / 3 / 4 -4 mm
+each, none worse); single-detect 85.9 -> 85.4 and 89.9 -> 88.9."""
 
 
 def _take_prediction(out: np.ndarray, c: np.ndarray, pred: np.ndarray, joint: int, acceptable: bool) -> None:

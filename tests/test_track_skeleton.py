@@ -187,6 +187,10 @@ def test_an_ankle_above_its_knee_takes_its_prediction():
     assert np.isnan(out[ar]).all() and c[ar] == 0
     out, _ = ankles_under_knees(truth, np.full(15, 0.8), np.full((15, 3), np.nan))  # feet below the knees: kept
     np.testing.assert_array_equal(out, truth)
+    under_a_dress = truth.copy()
+    under_a_dress[ar] = truth[kr] + [0.0, 0.02, 0.03]  # voted just above the knee: no margin for it any more
+    out, _ = ankles_under_knees(under_a_dress, np.full(15, 0.8), truth)
+    np.testing.assert_array_equal(out[ar], truth[ar])
 
 
 def test_two_ankles_on_one_foot_take_the_other_foot_a_view_saw():
