@@ -153,11 +153,12 @@ def read_depth_png(path: str | os.PathLike, shape: tuple[int, int] | None = None
 
     from depthskel.png import decode_gray16
 
-    data = np.fromfile(str(path), dtype=np.uint8)
+    with open(path, "rb") as fh:
+        data = fh.read()
     # the spec's frames by the fast path (ISA-L inflate), any other PNG by OpenCV
-    image = decode_gray16(data.tobytes(), str(path)) if data.size else None
-    if image is None:
-        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    image = decode_gray16(data, str(path)) if data else None
+    if image is None and data:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise DataError(f"{path}: not a readable PNG image")
     if image.ndim != 2 or image.dtype != np.uint16:

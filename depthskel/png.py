@@ -13,6 +13,7 @@ returns None and :func:`depthskel.io.read_depth_png` reads it as before.
 
 from __future__ import annotations
 
+import functools
 import struct
 import zlib
 
@@ -31,6 +32,7 @@ BYTES_PER_PIXEL = 2
 """One 16-bit grey sample: the distance to the byte a Sub, Average or Paeth filter refers to."""
 
 
+@functools.cache
 def _inflate():
     """ISA-L's zlib-compatible decompress, or None when the package is missing."""
     try:
@@ -40,7 +42,9 @@ def _inflate():
     return isal_zlib.decompress
 
 
+@functools.cache
 def _unfilter_kernel():
+    """:func:`depthskel._png_kernel.unfilter`, or None when numba is missing."""
     try:
         from depthskel import _png_kernel
     except ImportError:  # numba missing

@@ -14,18 +14,24 @@ way).
 
 from __future__ import annotations
 
+import functools
+
 import numba as nb
 import numpy as np
 
 
+@functools.lru_cache(maxsize=8)
 def disc_offsets(radius: float) -> np.ndarray:
-    """(k, 2) int64 (row, col) offsets with row^2 + col^2 <= radius^2, nearest first, ties by row then col."""
+    """(k, 2) int64 (row, col) offsets with row^2 + col^2 <= radius^2, nearest first, ties by row then col
+    (read-only: one array per radius, made once)."""
     r = int(np.floor(radius))
     dr, dc = (a.ravel() for a in np.mgrid[-r:r + 1, -r:r + 1])
     inside = dr * dr + dc * dc <= radius * radius
     dr, dc = dr[inside], dc[inside]
     order = np.lexsort((dc, dr, dr * dr + dc * dc))
-    return np.ascontiguousarray(np.stack([dr[order], dc[order]], axis=1).astype(np.int64))
+    out = np.ascontiguousarray(np.stack([dr[order], dc[order]], axis=1).astype(np.int64))
+    out.flags.writeable = False
+    return out
 
 
 @nb.njit(cache=True, nogil=True)

@@ -152,12 +152,17 @@ def foreground_mask(depth: np.ndarray, state: BackgroundState, config: Backgroun
 
 def warm_up(config: BackgroundConfig) -> None:
     """Compile (or load from numba's cache) the background kernels on a tiny grid, so that a process's first
-    frame does not pay for it (the camera-stage worker does this before it says it is ready)."""
+    frame does not pay for it (:class:`runtime.tracker.Tracker` does this when it is made)."""
+    from runtime._background_kernel import cylinder_hits
+
     state = BackgroundState.empty((3, 3))
     depth = np.full((3, 3), 2.0, np.float32)
     update_state(state, depth, np.zeros((3, 3), bool), config, 1, hold=np.zeros((3, 3), bool))
     update_state(state, depth, np.zeros((3, 3), bool), config, 1)
     foreground_mask(depth, state, config)
+    # the argument types of tracked_masks' call
+    cylinder_hits(depth, 0, 3, 0, 3, np.zeros((3, 3, 3), np.float32), np.zeros(3, np.float32), 0.0, 0.0, 1.0,
+                  np.float32(0.0), np.float32(1.0), np.zeros((3, 3), bool))
 
 
 def _window3(a: np.ndarray, op, fill) -> np.ndarray:

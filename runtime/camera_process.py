@@ -222,16 +222,6 @@ class FrameSlot:
             pass
 
 
-def _warm_up(tracker) -> None:
-    """The compiled kernels of the camera stages loaded before the first frame (numba's cache, or a compile)."""
-    from runtime.background import warm_up
-    from runtime.cloud import cell_components
-
-    if tracker.background:
-        warm_up(tracker.config.background)
-    cell_components(np.zeros((2, 3), np.int64), 1)
-
-
 def _serve(conn, rig, config, state, layout) -> None:
     """The worker's loop: a camera-stage tracker answering frames until told to stop."""
     # Ctrl-C and a terminal's SIGTERM go to the whole process group: the caller finishes its frame and stops this
@@ -243,9 +233,8 @@ def _serve(conn, rig, config, state, layout) -> None:
         from runtime.tracker import Tracker
 
         frames = FrameSlot.attach(layout)
-        tracker = Tracker(rig, None, config)
+        tracker = Tracker(rig, None, config)  # its kernels are loaded by its constructor
         tracker.camera_state = state
-        _warm_up(tracker)
         conn.send(("ready", None))
         while True:
             message = conn.recv()

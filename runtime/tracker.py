@@ -295,8 +295,6 @@ class Tracker:
         if classifier is not None:  # None: a camera node's tracker, which runs camera_stage only
             check_training_view(getattr(classifier, "training_view", None), "classifier")
         self.classifier = classifier
-        if classifier is not None:
-            warm_up_person_stages()
         cfg = self.config
         names = list(cfg.cameras) or rig.names
         for n in names:
@@ -331,6 +329,26 @@ class Tracker:
         """The tracks as they were before the last frame's person stages (the next camera stage's people)."""
         threads = min(cfg.camera_threads, len(self.cameras))
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="camera") if threads > 1 else None
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the compiled kernels this tracker's stages use once on tiny inputs: numba loads each from its cache
+        on first use (some 10-70 ms apiece, more for the first in a process), which a tracker's first frame
+        should not pay (a network master skips late frames; the camera-stage worker is ready only after it).
+        The forest's own kernel is loaded by :class:`forest.compiled.CompiledForest`."""
+        from runtime.background import warm_up
+        from runtime.cloud import cell_components
+
+        if self.background:
+            warm_up(self.config.background)
+        cell_components(np.zeros((2, 3), np.int64), 1)
+        if self.classifier is not None:  # the person stages
+            from runtime.virtual import fill_holes, remove_see_through
+            from runtime.votes import strongest_modes
+
+            fill_holes(np.eye(8, dtype=np.float32), 2.0)
+            remove_see_through(np.eye(8, dtype=np.float32) + 2.0, 3, 0.08)
+            strongest_modes(np.zeros((2, 3)), np.ones(2), np.zeros(2, np.int64), 1, 0.06)
 
     # -- stages ---------------------------------------------------------------------------------
     def _background_models(self) -> dict[str, BackgroundModel]:
@@ -950,21 +968,6 @@ class Tracker:
             (track,) = self.tracks.step(xy[None], dt)
         # the whole image is classified, floor and walls too: the forest's confidence says nothing of a body there
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2), min_confidence=0.0)
-
-
-def warm_up_person_stages() -> None:
-    """Run the person stages' compiled kernels once on tiny inputs (numba loads each from its cache on first use,
-    some 10-70 ms apiece), so that a tracker's first frame is not late (a network master skips late frames).
-    The forest's own kernel is loaded by :class:`forest.compiled.CompiledForest`."""
-    from runtime.cloud import cell_components
-    from runtime.virtual import fill_holes, remove_see_through
-    from runtime.votes import strongest_modes
-
-    depth = np.eye(8, dtype=np.float32) + 2.0
-    fill_holes(np.eye(8, dtype=np.float32), 2.0)
-    remove_see_through(depth, 3, 0.08)
-    strongest_modes(np.zeros((2, 3)), np.ones(2), np.zeros(2, np.int64), 1, 0.06)
-    cell_components(np.zeros((2, 3), np.int64), 1)
 
 
 def sure_of_birth(track: Track, tracks: list[Track], sure: float) -> bool:

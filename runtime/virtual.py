@@ -26,7 +26,6 @@ forest reads as background. All of it runs on the person's bounding box.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,13 +146,6 @@ def remove_see_through(depth: np.ndarray, window: int, margin: float) -> np.ndar
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _disc_offsets(radius: float) -> np.ndarray:
-    from runtime import _fill_kernel
-
-    return _fill_kernel.disc_offsets(radius)
-
-
 def fill_holes(depth: np.ndarray, radius: float, inside_only: bool = False) -> np.ndarray:
     """Give each empty pixel the depth of the nearest filled pixel within ``radius`` (eq. 10).
 
@@ -176,8 +168,8 @@ def fill_holes(depth: np.ndarray, radius: float, inside_only: bool = False) -> n
     from runtime import _fill_kernel
 
     # nearest first over the radius's disc (ties: smaller row, then column offset), compiled
-    out = _fill_kernel.fill_nearest(np.ascontiguousarray(depth, dtype=np.float32), _disc_offsets(float(radius)),
-                                    int(np.floor(radius)))
+    offsets = _fill_kernel.disc_offsets(float(radius))
+    out = _fill_kernel.fill_nearest(np.ascontiguousarray(depth, dtype=np.float32), offsets, int(np.floor(radius)))
     if inside_only:
         import cv2
 
