@@ -212,14 +212,17 @@ class FuseConfig:
                                              "from this (seeing the person side-on) to 1 (front or back on); on "
                                              "the 10 multi-camera suite recordings 1 (no weighting) 66.7 mm, 0.5 "
                                              "68.7, 0.2 69.7", lo=0.0, hi=1.0)
-    camera_views_stride: int = option(4, "with camera_views, classify every k-th pixel of the cameras' views "
+    camera_views_stride: int = option(6, "with camera_views, classify every k-th pixel of the cameras' views "
                                       "(0: classify.stride, as the fused view; they only add votes and blobs to "
                                       "the fused view's, so a coarser grid does; 11 suite recordings 64.4 mm at "
-                                      "2 with every third pixel voting, 63.7 at 4 with every second, RUNTIME.md)",
+                                      "2 with every third pixel voting, 63.7 at 4 with every second; with the "
+                                      "fused view at classify.stride 4: 4 / 5 / 6 / 8 gave 49.8 / 49.4 / 47.5 / "
+                                      "49.2 mm, the old renders 56.7 at 4 and 57.6 at 6, RUNTIME.md)",
                                       lo=0, hi=8)
     camera_views_vote_stride: int = option(2, "with camera_views, every k-th classified pixel of a camera's "
                                            "view casts its votes (0: joints.vote_stride, as the fused view; 2 "
-                                           "on the camera_views_stride grid of 4 is every 32nd pixel)",
+                                           "on the camera_views_stride grid of 6 is every 72nd pixel; 1 there: "
+                                           "48.9 mm against 47.5 at 2)",
                                            lo=0, hi=16)
     separate_feet: bool = option(True, "with camera_views, two ankles combined onto one foot take the other "
                                  "foot where a view saw it (runtime.skeleton.separate_feet; 11 suite recordings "
@@ -330,7 +333,10 @@ class VirtualConfig:
 class ClassifyConfig:
     """Stage 6: per-pixel classification of the virtual image."""
 
-    stride: int = option(2, "classify every n-th foreground pixel of each row and column", lo=1, hi=8)
+    stride: int = option(4, "classify every n-th foreground pixel of each row and column (every view but the "
+                         "cameras' own, fuse.camera_views_stride; 60 frames of the 11 suite recordings, multi-fused, "
+                         "2 / 3 / 4 / 5: 50.9 / 50.2 / 49.8 / 51.3 mm, the old renders 57.1 / 57.1 / 56.7; "
+                         "single-detect 85.4 at 2, 82.1 at 4; RUNTIME.md)", lo=1, hi=8)
     threads: int = option(2, "threads of the classification (the project machine has 2 cores)", lo=1, hi=64)
     backend: str = option(
         "auto", "who walks the forest's trees: 'compiled' (numba over the model file's own tables, forest.compiled: "

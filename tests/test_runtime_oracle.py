@@ -52,8 +52,9 @@ def test_oracle_floor_on_tiny_recording(tiny_recording):
     from runtime.evaluation.oracle import OracleClassifier, oracle_tracker
 
     rec = Recording(tiny_recording)
-    # 160x120 images: every pixel, or the person is too sparse to detect
-    cfg = load(RuntimeConfig, None, {"cloud.pixel_stride": 1, "classify.stride": 1})
+    # 160x120 images: every pixel, or the person is too sparse to detect (the cameras' own views too: 0 is
+    # classify.stride)
+    cfg = load(RuntimeConfig, None, {"cloud.pixel_stride": 1, "classify.stride": 1, "fuse.camera_views_stride": 0})
     tracker = oracle_tracker(rec.rig, tiny_recording, cfg)
     assert isinstance(tracker.classifier, OracleClassifier)
     gt = {f.frame: f for f in read_skeletons(Path(tiny_recording) / "gt.jsonl")}
