@@ -20,7 +20,7 @@ import numpy as np
 from depthskel.camera import world_from_camera_look_at
 from depthskel.config import load
 from depthskel.provenance import machine_line
-from runtime.cloud import camera_cloud
+from runtime.cloud import camera_cloud, camera_stride
 from runtime.config import RuntimeConfig
 from runtime.detect import detect_people
 from runtime.fuse import fuse
@@ -47,7 +47,8 @@ def patches_of(person, rig, cfg: RuntimeConfig) -> list[SurfacePatch]:
     """The tracker's meshing (runtime.virtual.camera_patch) without its floor-spill step."""
     bg = cfg.background
     return [camera_patch(d.camera, d.points_cam, d.pixels, d.points_world, rig.camera(d.camera).intrinsics.fx,
-                         cfg.cloud.pixel_stride, cfg.virtual, (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
+                         camera_stride(cfg.cloud, rig.camera(d.camera).intrinsics), cfg.virtual,
+                         (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
             for d in person.detections]
 
 

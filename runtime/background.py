@@ -2,9 +2,10 @@
 
 A camera bolted to a wall sees the same room in every frame: walls, floor,
 furniture, a coat stand. This module learns, per pixel of the cloud's pixel
-grid (every ``cloud.pixel_stride``-th pixel), the depth of that static room,
-so that only what is in front of it (the foreground) is clustered and tested
-for people. The rules, per pixel, on each frame:
+grid (every ``cloud.pixel_stride``-th pixel, scaled by the focal length:
+:func:`runtime.cloud.camera_stride`), the depth of that static room, so that
+only what is in front of it (the foreground) is clustered and tested for
+people. The rules, per pixel, on each frame:
 
 - A pixel is learned (*known*) once it has been seen with no detected person
   on it in ``learn_frames`` frames (with ``first_frame``, at once in the
@@ -477,8 +478,8 @@ def save_models(path: str | Path, models: dict[str, BackgroundModel]) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: int, config: BackgroundConfig,
-                fps: float) -> dict[str, BackgroundModel]:
+def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: int | dict[str, int],
+                config: BackgroundConfig, fps: float) -> dict[str, BackgroundModel]:
     """Read the background models saved by :func:`save_models`.
 
     Parameters
@@ -486,7 +487,8 @@ def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: i
     path : path of the file
     cameras : dict of camera name to (height, width) of its images
         Every one must be in the file, with the same image size.
-    stride : int, the cloud's pixel stride (must be the file's)
+    stride : int, or dict of camera name to int: the cloud's pixel stride of every camera, or of each
+        (:func:`runtime.cloud.camera_stride`; must be the file's)
     config : BackgroundConfig
     fps : float
 
@@ -522,12 +524,14 @@ def load_models(path: str | Path, cameras: dict[str, tuple[int, int]], stride: i
         if tuple(info["image_shape"]) != tuple(shape):
             raise DataError(bad_value(str(path), f"cameras.{name}.image_shape", info["image_shape"],
                                       f"{list(shape)} as the rig says"))
-        if int(info["stride"]) != int(stride):
+        want = int(stride[name] if isinstance(stride, dict) else stride)
+        if int(info["stride"]) != want:
             raise DataError(bad_value(str(path), f"cameras.{name}.stride", info["stride"],
-                                      f"{stride} (cloud.pixel_stride of this run)"))
+                                      f"{want} (the cloud's pixel stride of this camera in this run: "
+                                      "cloud.pixel_stride, stride_focal_px)"))
         try:
             state = BackgroundState(**{k: data[f"{name}/{k}"] for k in _ARRAYS})
         except KeyError as exc:
             raise DataError(f"{path}: camera '{name}' has no array {exc}") from None
-        out[name] = BackgroundModel(shape, stride, config, fps, state, info.get("frames", 0))
+        out[name] = BackgroundModel(shape, want, config, fps, state, info.get("frames", 0))
     return out

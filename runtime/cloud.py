@@ -87,6 +87,36 @@ def points_from_depth_strided(
     return points_from_pixels(depth, pixels, intr), pixels
 
 
+def camera_stride(config: CloudConfig, intr: Intrinsics) -> int:
+    """The pixel stride of one camera's cloud: ``pixel_stride`` scaled by the camera's focal length.
+
+    ``pixel_stride`` holds at the focal length ``stride_focal_px``; a camera of
+    another focal length takes the stride that samples a body at the same
+    spacing in metres (0 turns the scaling off).
+
+    Parameters
+    ----------
+    config : CloudConfig
+    intr : Intrinsics
+
+    Returns
+    -------
+    int, >= 1
+
+    Examples
+    --------
+    >>> from depthskel.camera import KINECT_V1, KINECT_V2
+    >>> camera_stride(CloudConfig(), KINECT_V1), camera_stride(CloudConfig(), KINECT_V2)
+    (3, 2)
+    >>> camera_stride(CloudConfig(), KINECT_V1.scaled(0.5)), camera_stride(CloudConfig(stride_focal_px=0.0), KINECT_V2)
+    (2, 3)
+    """
+    if config.stride_focal_px <= 0:
+        return int(config.pixel_stride)
+    # half up, not Python's half to even: 1.5 (a 320x240 Kinect v1) is 2
+    return max(1, int(np.floor(config.pixel_stride * intr.fx / config.stride_focal_px + 0.5)))
+
+
 def camera_cloud(
     depth: np.ndarray, camera_name: str, intr: Intrinsics, world_from_camera: np.ndarray, config: CloudConfig,
     mask: np.ndarray | None = None,
@@ -102,10 +132,10 @@ def camera_cloud(
         The camera's (floor-corrected) pose.
     config : CloudConfig
     mask : (ceil(h / stride), ceil(w / stride)) bool, optional
-        Only these pixels of the strided grid.
+        Only these pixels of the strided grid (stride: :func:`camera_stride`).
     """
-    cam, pixels = points_from_depth_strided(depth, intr, config.pixel_stride, config.min_depth, config.max_depth,
-                                            mask)
+    cam, pixels = points_from_depth_strided(depth, intr, camera_stride(config, intr), config.min_depth,
+                                            config.max_depth, mask)
     return CameraCloud(camera_name, transform_points(world_from_camera, cam), cam, pixels,
                        np.asarray(world_from_camera, dtype=np.float64)[:3, 3].copy())
 

@@ -19,7 +19,14 @@ from depthskel.joints import JOINT_NAMES
 class CloudConfig:
     """Stage 1: depth image to world-frame point cloud."""
 
-    pixel_stride: int = option(3, "use every n-th pixel of each row and column of the camera images", lo=1, hi=8)
+    pixel_stride: int = option(3, "use every n-th pixel of each row and column of the camera images (at the "
+                               "focal length stride_focal_px)", lo=1, hi=8)
+    stride_focal_px: float = option(
+        525.0, "pixels: the focal length at which pixel_stride holds; a camera of focal length fx takes every "
+        "round(pixel_stride x fx / this)-th pixel (at least 1), so that every sensor samples a body as densely in "
+        "metres (a 320x240 Kinect v1 image every 2nd pixel, a 512x424 Kinect v2 one every 2nd, fx 900 every 5th); "
+        "0: pixel_stride for every camera. 320x240 images of the suite's cameras_2 scene, 60 frames multi-fused: "
+        "313.2 mm at every 3rd pixel, 42.6 at every 2nd (RUNTIME.md)", lo=0.0, hi=5000.0)
     min_depth: float = option(0.4, "metres: nearer measurements are dropped (sensor minimum range)", lo=0.0, hi=5.0)
     max_depth: float = option(6.5, "metres: farther measurements are dropped (too noisy for people)", lo=0.5, hi=20.0)
 
@@ -311,7 +318,10 @@ class VirtualConfig:
                                   "neighbour", choices=(0.5, 1.0))
 
     intrinsics: str = option(
-        "reference", "virtual camera intrinsics: the reference camera's (paper) or the forest's training view's",
+        "training", "virtual camera intrinsics: the forest's training view's (its features are offsets in pixels "
+        "times metres, learnt at that focal length), or the reference camera's (the paper; the same where the "
+        "cameras are the training view's). Kinect v2 cameras (512x424, fx 365), 60 frames multi-fused: cameras_2 "
+        "50.2 -> 47.1 mm, frontal 86.0 -> 56.6, two_person 60.3 -> 50.6 with the training view's; RUNTIME.md",
         choices=("reference", "training"),
     )
     splat_m: float = option(0.0, "metres: draw each point as a square this wide (e.g. the fused cloud's 2 cm voxel "

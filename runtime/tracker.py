@@ -31,7 +31,7 @@ from runtime.alphabeta import MIN_DT, AlphaBetaFilter
 from runtime.assignment import gated_assignment
 from runtime.background import BackgroundModel, load_models, save_models
 from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
-from runtime.cloud import camera_cloud, fit_floor
+from runtime.cloud import camera_cloud, camera_stride, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
@@ -357,10 +357,14 @@ class Tracker:
         if not cfg.background.enabled or cfg.method == "single-raw":
             return {}
         shapes = {n: (self.rig.camera(n).intrinsics.height, self.rig.camera(n).intrinsics.width) for n in self.cameras}
+        strides = {n: self.cloud_stride(n) for n in self.cameras}
         if cfg.background.file:
-            return load_models(cfg.background.file, shapes, cfg.cloud.pixel_stride, cfg.background, self.rig.fps)
-        return {n: BackgroundModel(shape, cfg.cloud.pixel_stride, cfg.background, self.rig.fps)
-                for n, shape in shapes.items()}
+            return load_models(cfg.background.file, shapes, strides, cfg.background, self.rig.fps)
+        return {n: BackgroundModel(shape, strides[n], cfg.background, self.rig.fps) for n, shape in shapes.items()}
+
+    def cloud_stride(self, name: str) -> int:
+        """The pixel stride of camera ``name``'s cloud (:func:`runtime.cloud.camera_stride`)."""
+        return camera_stride(self.config.cloud, self.rig.camera(name).intrinsics)
 
     def save_background(self, path) -> Path | None:
         """Write every camera's background model to ``path`` (``.npz``); None when there is none."""
@@ -385,7 +389,7 @@ class Tracker:
                 cloud.points_world = transform_points(corr, cloud.points_world)
                 cloud.origin = transform_points(corr, cloud.origin[None])[0]
             if mask is not None:
-                s = self.config.cloud.pixel_stride
+                s = self.cloud_stride(name)
                 cloud = cloud.subset(mask[cloud.pixels[:, 0] // s, cloud.pixels[:, 1] // s])
         self._floor_age[name] = self._floor_age.get(name, 0) - 1
         return cloud
@@ -547,7 +551,7 @@ class Tracker:
         for det in person.detections:
             world = transform_points(person.corrections.get(det.camera, np.eye(4)), det.points_world)
             patch = camera_patch(det.camera, det.points_cam, det.pixels, world,
-                                 self.rig.camera(det.camera).intrinsics.fx, self.config.cloud.pixel_stride,
+                                 self.rig.camera(det.camera).intrinsics.fx, self.cloud_stride(det.camera),
                                  self.config.virtual, (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
             # the fused cloud's floor-spill rule, on the raw points against the whole person's shins
             keep = drop_floor_spill(world, shins_of=person.cloud)

@@ -53,8 +53,10 @@ def test_oracle_floor_on_tiny_recording(tiny_recording):
 
     rec = Recording(tiny_recording)
     # 160x120 images: every pixel, or the person is too sparse to detect (the cameras' own views too: 0 is
-    # classify.stride)
-    cfg = load(RuntimeConfig, None, {"cloud.pixel_stride": 1, "classify.stride": 1, "fuse.camera_views_stride": 0})
+    # classify.stride); the virtual view at the cameras' own resolution (true labels need no training view's
+    # focal length, and at its 640x480 the tiny cameras' points would lie 4 px apart)
+    cfg = load(RuntimeConfig, None, {"cloud.pixel_stride": 1, "classify.stride": 1, "fuse.camera_views_stride": 0,
+                                     "virtual.intrinsics": "reference"})
     tracker = oracle_tracker(rec.rig, tiny_recording, cfg)
     assert isinstance(tracker.classifier, OracleClassifier)
     gt = {f.frame: f for f in read_skeletons(Path(tiny_recording) / "gt.jsonl")}

@@ -420,3 +420,40 @@ def test_track_through_the_camera_process_writes_what_one_process_writes(recordi
         outs[name] = track.main(cfg, classifier=SilhouetteClassifier())
     assert (tmp_path / "one" / "skeletons.jsonl").read_bytes() == (tmp_path / "two" / "skeletons.jsonl").read_bytes()
     assert outs["two"]["background"].is_file() and outs["two"]["frames"] == 4
+
+
+def test_cameras_of_another_focal_length_give_the_forest_its_training_view():
+    """A person seen by Kinect v2 cameras (fx 365) is drawn in the virtual view as large as by Kinect v1 ones (fx
+    525, the stand-in forest's training view): the forest's probes are offsets in pixel-metres learnt at 525."""
+    from depthskel.camera import KINECT_V1, KINECT_V2
+
+    scene = Scene(people=[Mannequin(0.1, 0.2, 30.0)])
+    heights = {}
+    for name, intr in (("v1", KINECT_V1), ("v2", KINECT_V2)):
+        rig = ring_rig(2, intrinsics=intr)
+        tracker = methods.multi_fused(rig, SilhouetteClassifier(), load(RuntimeConfig, None))
+        frames = _frames(rig, scene)
+        for k in range(3):
+            tracker.process(frames, k, k / 30)
+        (view,) = [v.view for v in tracker.last_views]
+        assert view.depth.shape == (480, 640) and view.intrinsics.fx == 525.0
+        rows = np.nonzero((view.depth > 0).any(axis=1))[0]
+        heights[name] = rows.max() - rows.min()
+    # at the reference camera's 365 px the body would be 0.70 as tall
+    assert abs(heights["v2"] - heights["v1"]) <= 0.05 * heights["v1"], heights
+
+
+def test_a_lower_resolution_camera_samples_the_body_as_densely():
+    """cloud.pixel_stride holds at fx 525: a 320x240 camera (fx 262.5) takes every 2nd pixel (1.5 rounded up), not
+    every 3rd. Its detection of the same person has 9 / 16 of a 640x480 camera's points (every 3rd would be 9 / 36)."""
+    from depthskel.camera import KINECT_V1
+
+    scene = Scene(people=[Mannequin(0.1, 0.2, 30.0)])
+    points = {}
+    for name, intr in (("full", KINECT_V1), ("half", KINECT_V1.scaled(0.5))):
+        rig = ring_rig(1, intrinsics=intr)
+        tracker = methods.multi_fused(rig, SilhouetteClassifier(), load(RuntimeConfig, None))
+        (det,) = tracker.camera_stage("cam0", _frames(rig, scene)["cam0"])
+        points[name] = len(det.points_cam)
+        assert tracker.background["cam0"].stride == {"full": 3, "half": 2}[name]
+    assert 0.45 < points["half"] / points["full"] < 0.7, points
