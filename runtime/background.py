@@ -298,16 +298,18 @@ def tracked_masks(depth: np.ndarray, background: np.ndarray, positions: np.ndarr
 
     origin = np.asarray(origin, dtype=np.float32)
     rays = np.ascontiguousarray(rays, dtype=np.float32)
+    # the kernel's float32 images, made once for every person
+    depth32, background32 = (np.ascontiguousarray(a, dtype=np.float32) for a in (depth, background))
+    z_low, z_high = np.float32(z_range[0]), np.float32(z_range[1])
     for k in range(len(positions)):
         block = _cylinder_block(rays, origin, positions[k], radius, z_range)
         if block is None:
             continue
         (r0, r1), (c0, c1) = block
-        for img, out, use in ((depth, reading_inside, True), (background, background_inside, bool(seen[k]))):
+        for img, out, use in ((depth32, reading_inside, True), (background32, background_inside, bool(seen[k]))):
             if use:
-                cylinder_hits(np.ascontiguousarray(img, dtype=np.float32), r0, r1, c0, c1, rays, origin,
-                                        float(positions[k, 0]), float(positions[k, 1]), float(radius * radius),
-                                        np.float32(z_range[0]), np.float32(z_range[1]), out)
+                cylinder_hits(img, r0, r1, c0, c1, rays, origin, float(positions[k, 0]), float(positions[k, 1]),
+                              float(radius * radius), z_low, z_high, out)
     return reading_inside, background_inside
 
 

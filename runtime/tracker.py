@@ -343,11 +343,10 @@ class Tracker:
             warm_up(self.config.background)
         cell_components(np.zeros((2, 3), np.int64), 1)
         if self.classifier is not None:  # the person stages
-            from runtime.virtual import fill_holes, remove_see_through
+            from runtime.virtual import fill_holes
             from runtime.votes import strongest_modes
 
             fill_holes(np.eye(8, dtype=np.float32), 2.0)
-            remove_see_through(np.eye(8, dtype=np.float32) + 2.0, 3, 0.08)
             strongest_modes(np.zeros((2, 3)), np.ones(2), np.zeros(2, np.int64), 1, 0.06)
 
     # -- stages ---------------------------------------------------------------------------------
