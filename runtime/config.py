@@ -435,6 +435,11 @@ class TrackConfig:
     level_hips: bool = option(True, "a hip more than runtime.skeleton.HIPS_LEVEL_M above or below the other is "
                               "moved beside it where the track's prediction has it (runtime.skeleton.level_hips; "
                               "suite 65.4 -> 64.9 mm, no recording worse)")
+    legs_apart: bool = option(True, "knees (ankles) measured within runtime.skeleton.LEGS_APART_M of each other: "
+                              "the one farther from its prediction takes the prediction (runtime.skeleton.legs_apart). "
+                              "Suite, multi-fused: 47.4 -> 47.1 mm, ankles 59.7 -> 57.0; old renders 57.6 -> 56.7 "
+                              "(cameras_1 67.7 -> 59.3). single-detect 82.1 -> 83.7 on the suite but 84.1 -> 81.5 on "
+                              "the old renders, so it is not limited to several cameras as limb swaps are")
     ankles_under_knees: bool = option(True, "an ankle more than runtime.skeleton.ANKLE_OVER_KNEE_M (0: any amount) "
                                       "above its knee is replaced by its prediction, or dropped (runtime.skeleton."
                                       "ankles_under_knees; suite 64.9 -> 64.4 mm, oblique 103.9 -> 99.0, crouch "

@@ -326,6 +326,55 @@ def ankles_under_knees(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarr
     return out, c
 
 
+LEGS_APART_M = 0.12
+"""metres: a track's knees (ankles) measured closer than this are one leg taken for both (knees and ankles are
+some 0.1 m wide); the one farther from its prediction takes the prediction."""
+
+
+def legs_apart(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray,
+               gap: float = LEGS_APART_M) -> tuple[np.ndarray, np.ndarray]:
+    """Knees (then ankles) measured at one place: the one farther from its prediction takes the prediction.
+
+    The far leg hidden behind the near one is often voted onto it (both
+    knees, or both ankles, on one leg). The joint whose measurement is the
+    farther from the track's prediction for it is replaced by that
+    prediction at half its confidence, when the prediction lies at least
+    ``gap`` from the kept joint; else the pair stays as measured.
+
+    Parameters
+    ----------
+    joints : (15, 3) float, metres, world; conf : (15,) float
+    predicted : (15, 3) float, metres, the track's prediction (NaN where none)
+    gap : float, metres
+
+    Returns
+    -------
+    joints, conf : copies
+
+    Examples
+    --------
+    >>> j = np.zeros((15, 3)); j[JOINT_IDS["knee_left"]] = [0.1, 0.0, 0.5]; j[JOINT_IDS["knee_right"]] = [0.12, 0, 0.5]
+    >>> pred = j.copy(); pred[JOINT_IDS["knee_right"]] = [-0.1, 0.0, 0.5]
+    >>> out, c = legs_apart(j, np.ones(15), pred)
+    >>> out[JOINT_IDS["knee_right"]].tolist(), float(c[JOINT_IDS["knee_right"]])
+    ([-0.1, 0.0, 0.5], 0.5)
+    """
+    check_shape("joints", joints, (N_JOINTS, 3))
+    out, c = np.array(joints, dtype=np.float64), np.array(conf, dtype=np.float64)
+    pred = np.asarray(predicted, dtype=np.float64)
+    for pair in (_KNEES, ANKLES):
+        left, right = pair
+        if not np.isfinite(out[[left, right]]).all() or np.linalg.norm(out[left] - out[right]) >= gap:
+            continue
+        if not np.isfinite(pred[[left, right]]).all():
+            continue
+        off = np.linalg.norm(out[[left, right]] - pred[[left, right]], axis=1)
+        moved, kept = (left, right) if off[0] > off[1] else (right, left)
+        if np.linalg.norm(pred[moved] - out[kept]) >= gap:
+            out[moved], c[moved] = pred[moved], 0.5 * c[moved]
+    return out, c
+
+
 KNEE_LIMIT_DEG = 20.0
 """degrees: how far a shin may swing forward of its thigh's line (the knee bending the wrong way) before the
 ankle is taken for a wrong one. A knee hyperextends by 5-10 degrees at most; the rest is the estimates' noise
@@ -541,7 +590,8 @@ class TrackSkeleton:
 
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
              stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
-             level: bool = False, under: bool = False, knee_limit_deg: float = 0.0, hips_cap: bool = False):
+             level: bool = False, under: bool = False, knee_limit_deg: float = 0.0, hips_cap: bool = False,
+             apart: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -569,6 +619,8 @@ class TrackSkeleton:
         knee_limit_deg : float, degrees
             An ankle whose knee would bend forward by more than this is replaced by its prediction
             (:func:`knees_within_limit`; 0: not checked; needs ``backward``)
+        apart : bool
+            Knees (ankles) measured at one place: one takes its prediction (:func:`legs_apart`)
 
         Returns
         -------
@@ -578,6 +630,8 @@ class TrackSkeleton:
         if swaps:
             joints, conf, n = swap_limbs(joints, conf, predicted)
             self.swaps += n
+        if apart:
+            joints, conf = legs_apart(joints, conf, predicted)
         if hips_cap:
             joints, conf = hips_below_stature(joints, conf, stature)
         if level:

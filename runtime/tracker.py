@@ -922,7 +922,8 @@ class Tracker:
                                              level=self.config.track.level_hips,
                                              under=self.config.track.ankles_under_knees,
                                              knee_limit_deg=self.config.track.knee_limit_deg,
-                                             hips_cap=self.config.track.hips_below_stature)
+                                             hips_cap=self.config.track.hips_below_stature,
+                                             apart=self.config.track.legs_apart)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

@@ -13,6 +13,7 @@ from runtime.skeleton import (
     bone_lengths,
     feet_above_floor,
     hips_below_stature,
+    legs_apart,
     level_hips,
     plausible,
     swap_limbs,
@@ -60,6 +61,45 @@ def test_legs_swapped_for_one_frame_come_out_unswapped():
         err = np.linalg.norm(joints[legs] - truth[f][legs], axis=1)
         assert err.max() < 0.05, (f, err)
     assert skel.swaps >= 2  # arms and legs of frame 10
+
+
+def test_far_leg_voted_onto_the_near_one_for_a_few_frames_comes_out_apart():
+    """The hidden right leg's knee and ankle measured on the left leg for frames 8-11 of a walk: the skeleton keeps
+    both legs, the right one where the track predicts it, and the left one as measured."""
+    rng = np.random.default_rng(2)
+    truth, measured = _walk(16, rng, noise=0.01)
+    knees = (JOINT_IDS["knee_left"], JOINT_IDS["knee_right"])
+    ankles = (JOINT_IDS["ankle_left"], JOINT_IDS["ankle_right"])
+    skel = TrackSkeleton(hold_after_s=0.2)
+    for f in range(16):
+        frame = measured[f].copy()
+        if 8 <= f <= 11:
+            frame[knees[1]] = frame[knees[0]] + [0.02, 0.03, 0.0]
+            frame[ankles[1]] = frame[ankles[0]] + [-0.02, 0.02, 0.01]
+        predicted = truth[f] + 0.02 * rng.standard_normal((15, 3))
+        out = skel.step(frame, np.full(15, 0.8), predicted, 1.0 / FPS, apart=True)
+        assert out is not None
+        joints = out[0]
+        for left, right in (knees, ankles):
+            # within the prediction's noise and the length fit's pull (the legs are 0.2-0.3 m apart)
+            assert np.linalg.norm(joints[right] - truth[f][right]) < 0.08, f
+            assert np.linalg.norm(joints[left] - truth[f][left]) < 0.08, f
+    apart = [np.linalg.norm(truth[f][right] - truth[f][left]) for f in range(8, 12) for left, right in (knees, ankles)]
+    assert min(apart) > 0.15
+    # without a prediction the collapsed pair stays as measured
+    frame = measured[9].copy()
+    frame[knees[1]] = frame[knees[0]] + [0.02, 0.03, 0.0]
+    kept, _ = legs_apart(frame, np.full(15, 0.8), np.full((15, 3), np.nan))
+    np.testing.assert_allclose(kept, frame)
+
+
+def test_knees_together_where_the_track_has_them_together_are_left_alone():
+    j = Mannequin().joints()
+    knees = [JOINT_IDS["knee_left"], JOINT_IDS["knee_right"]]
+    j[knees] = j[knees].mean(axis=0) + np.array([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0]])  # 0.1 m apart
+    out, conf = legs_apart(j, np.ones(15), j + 0.01)  # the prediction has them together too
+    np.testing.assert_allclose(out, j)
+    np.testing.assert_allclose(conf, 1.0)
 
 
 def test_near_symmetric_limbs_are_not_swapped_on_noise():
