@@ -231,6 +231,11 @@ class FuseConfig:
                                            "on the camera_views_stride grid of 6 is every 72nd pixel; 1 there: "
                                            "48.9 mm against 47.5 at 2)",
                                            lo=0, hi=16)
+    legs_below_stature: bool = option(True, "with camera_views, a view's hip, knee and ankle estimates higher than "
+                                      "a standing person's (runtime.skeleton.views_legs_below_stature: 0.6 / 0.45 / "
+                                      "0.25 of the standing height) are left out of the combination. Suite, "
+                                      "multi-fused: 47.1 -> 46.3 mm (crouch 56.8 -> 52.3, frontal 57.6 -> 55.3); "
+                                      "old renders 56.7 -> 54.7 (oblique 93.1 -> 77.5)")
     separate_feet: bool = option(True, "with camera_views, two ankles combined onto one foot take the other "
                                  "foot where a view saw it (runtime.skeleton.separate_feet; 11 suite recordings "
                                  "63.7 -> 61.3 mm, ankles 129 -> 113)")

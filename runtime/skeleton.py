@@ -256,6 +256,59 @@ def hips_below_stature(joints: np.ndarray, conf: np.ndarray, stature: float) -> 
     return out, c
 
 
+VIEW_KNEE_MAX_OF_STATURE = 0.45
+"""A view's knee estimate above this fraction of stature is left out of the combination: upright the knee is at
+0.285 (Winter, fig. 4.1), so 0.79 m for a 1.75 m person, a knee raised towards hip height. 0.5 / 0.45 / 0.4
+(ankles 0.3 / 0.25 / 0.2) gave 46.7 / 46.3 / 46.1 mm on the suite; the tighter bounds begin to refuse honest
+knee raises and are not worth the 0.15 mm."""
+
+VIEW_ANKLE_MAX_OF_STATURE = 0.25
+"""A view's ankle estimate above this fraction of stature is left out of the combination: upright the ankle is at
+0.039, 0.07 m, and a walking or running swing foot lifts it some 0.2-0.3 m (0.44 m for 1.75 m)."""
+
+
+def views_legs_below_stature(joints: np.ndarray, confidence: np.ndarray, stature: float) -> np.ndarray:
+    """Each view's hips, knees and ankles higher than a standing person's can be left out of the combination.
+
+    Before the views are combined (:func:`fuse_joint_estimates`): a hip above
+    :data:`HIP_MAX_OF_STATURE`, a knee above :data:`VIEW_KNEE_MAX_OF_STATURE`,
+    an ankle above :data:`VIEW_ANKLE_MAX_OF_STATURE` of ``stature`` is a wrong
+    vote rather than a pose (bar a kick or a knee raised to hip height, whose
+    estimates are then left to the other views and the track's prediction).
+    On the oblique recording, frames 27-33, the fused view's forest called the
+    chest the hips and the hips the knees (its hips voted at 1.33-1.49 m, a
+    knee and an ankle at 1.1-1.2 m, for a person of 1.75 m), and two views of
+    three with such estimates carried the weighted median with them.
+
+    Parameters
+    ----------
+    joints : (k, 15, 3) float, metres, world, floor at z = 0; confidence : (k, 15) float
+    stature : float, metres (NaN or <= 0: nothing is left out)
+
+    Returns
+    -------
+    confidence : (k, 15) float64, a copy, 0 for the estimates left out
+
+    Examples
+    --------
+    >>> views = np.zeros((2, 15, 3)); views[:, list(_KNEES), 2] = [[0.5, 0.5], [1.1, 0.5]]
+    >>> views_legs_below_stature(views, np.ones((2, 15)), 1.75)[:, list(_KNEES)].tolist()
+    [[1.0, 1.0], [0.0, 1.0]]
+    """
+    check_shape("joints", joints, (None, N_JOINTS, 3))
+    check_shape("confidence", confidence, joints.shape[:2])
+    out = np.array(confidence, dtype=np.float64)
+    if not (np.isfinite(stature) and stature > 0):
+        return out
+    for joints_of, fraction in ((_HIPS, HIP_MAX_OF_STATURE), (_KNEES, VIEW_KNEE_MAX_OF_STATURE),
+                                (ANKLES, VIEW_ANKLE_MAX_OF_STATURE)):
+        idx = np.asarray(joints_of)
+        with np.errstate(invalid="ignore"):
+            high = joints[:, idx, 2] > fraction * stature
+        out[:, idx] = np.where(high, 0.0, out[:, idx])
+    return out
+
+
 def level_hips(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A hip far above or below the other (:data:`HIPS_LEVEL_M`) moved beside it.
 

@@ -37,7 +37,14 @@ from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
 from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
-from runtime.skeleton import ANKLES, TrackSkeleton, fuse_joint_estimates, separate_feet, views_within_knee_limit
+from runtime.skeleton import (
+    ANKLES,
+    TrackSkeleton,
+    fuse_joint_estimates,
+    separate_feet,
+    views_legs_below_stature,
+    views_within_knee_limit,
+)
 from runtime.timing import StageTimes
 from runtime.virtual import (
     SurfacePatch,
@@ -624,7 +631,7 @@ class Tracker:
         return decision.facing, done
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
-                           fused_rows: tuple) -> tuple[np.ndarray, np.ndarray]:
+                           fused_rows: tuple, stature: float = float("nan")) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -638,6 +645,8 @@ class Tracker:
         Parameters
         ----------
         fused_rows : (joints, conf), the fused view's :meth:`_joints_from_view` estimates (``both``)
+        stature : float, metres, the person's standing height: with ``fuse.legs_below_stature`` the views' leg
+            joints above a hip's reach are left out of the combination (NaN: none are)
         """
         scale = person.height / REFERENCE_HEIGHT
         all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
@@ -648,6 +657,8 @@ class Tracker:
             all_conf.extend(c)
         with self.times("joints"):
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
+            if self.config.fuse.legs_below_stature:
+                estimates_conf = views_legs_below_stature(estimates, estimates_conf, stature)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
             limit = self.config.track.knee_limit_deg
             if limit > 0:
@@ -894,7 +905,9 @@ class Tracker:
                 rows = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes,
                                               both=True)
             if self.config.fuse.camera_views and len(person.detections) > 1:
-                joints, conf = self._with_camera_views(person, facing, rows)
+                # the standing height, or this frame's head top when higher (a jump lifts the legs with it)
+                stature = max(track.standing_height, person.height)
+                joints, conf = self._with_camera_views(person, facing, rows, stature)
             else:
                 with self.times("joints"):
                     joints, conf = self._blend(*rows)

@@ -17,6 +17,7 @@ from runtime.skeleton import (
     level_hips,
     plausible,
     swap_limbs,
+    views_legs_below_stature,
 )
 from support.mannequin import Mannequin
 
@@ -374,3 +375,24 @@ def test_hips_above_a_standing_persons_are_put_down_and_lower_ones_are_left():
     for joints, stature in ((j, 1.8), (low, 1.8), (high, float("nan"))):
         got, c = hips_below_stature(joints, conf, stature)
         assert np.array_equal(got, joints) and np.array_equal(c, conf)
+
+
+def test_a_view_that_votes_the_knees_at_chest_height_is_left_out_of_the_combination():
+    """Oblique frames 27-33: one view of three put the hips at 1.48 m and a knee at 1.2 m; the other two saw them."""
+    from runtime.skeleton import fuse_joint_estimates
+
+    truth = Mannequin().joints()  # 1.75 m tall, standing
+    views = np.repeat(truth[None], 3, axis=0) + 0.01 * np.random.default_rng(3).standard_normal((3, 15, 3))
+    wrong = [JOINT_IDS[n] for n in ("hip_left", "hip_right", "knee_left", "knee_right")]
+    views[0, wrong, 2] += 0.5
+    views[1, JOINT_IDS["knee_right"], 2] += 0.7  # a second view wrong on one knee: the median goes with the two
+    conf = np.full((3, 15), 0.5)
+    conf[0] = 0.9
+    stature = truth[JOINT_IDS["head"], 2] + 0.1
+    kept = views_legs_below_stature(views, conf, stature)
+    assert (kept[0, wrong] == 0).all() and kept[1, JOINT_IDS["knee_right"]] == 0
+    np.testing.assert_array_equal(np.delete(kept[0], wrong), np.delete(conf[0], wrong))
+    fused, _ = fuse_joint_estimates(views, kept)
+    assert np.linalg.norm(fused[wrong] - truth[wrong], axis=1).max() < 0.03
+    unguarded, _ = fuse_joint_estimates(views, conf)
+    assert np.linalg.norm(unguarded[wrong] - truth[wrong], axis=1).max() > 0.3
