@@ -165,7 +165,10 @@ class DetectConfig:
         "rendered suite's first frames (cameras_1/2 missed 6 and 5 person-frames, 3 and 2 at 0.85); 0.85 and 0.9 "
         "added no spurious person on either suite nor in the bench's furnished room", lo=0.1, hi=2.0,
     )
-    min_torso_width: float = option(0.15, "metres: narrowest torso slice (rejects poles and stands)", lo=0.0, hi=1.0)
+    min_torso_width: float = option(0.15, "metres: narrowest torso slice, the larger of its two horizontal extents "
+                                    "(rejects poles and stands; measured along the cloud's main axis alone until the "
+                                    "eleventh round, it lost people seen side-on with an arm out: suite 46.1 -> 44.5 "
+                                    "mm, oblique 58.8 -> 51.1)", lo=0.0, hi=1.0)
     min_leg_width: float = option(
         0.04, "metres: a slice between 0.3 m and 45 % of the head's height narrower than this is a stem or "
         "a pole (plants, coat stands), not a leg (0: off; over the suite recordings 0.04 cut coat-stand "

@@ -361,16 +361,19 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
     n_torso = max(1, int(np.floor((band[1] - band[0]) * head_top / PROFILE_STEP)))
     tid = np.floor((z - t0) / PROFILE_STEP).astype(np.int64)
     u, w, m = uw[:, 0], uw[:, 1], MIN_SLICE_POINTS
-    # head, shoulders and stem: the larger of the two horizontal extents (a side view shows the body's depth)
-    (whole, head_u, head_w, sh_u, sh_w, profile, stem_u, stem_w, torso) = _many_slice_extents([
+    # head, shoulders, stem and torso: the larger of the two horizontal extents (a side view shows the body's
+    # depth; the torso measured along the main axis alone was 0.11 m for a person seen side-on with the arms out,
+    # oblique recording frames 4-14, and the camera lost them)
+    (whole, head_u, head_w, sh_u, sh_w, profile, stem_u, stem_w, torso_u, torso_w) = _many_slice_extents([
         (np.concatenate([u, w]), np.repeat([0, 1], len(uw)), 2, m), (u, head_ids, 1, m), (w, head_ids, 1, m),
         (u, sh_ids, 1, m), (w, sh_ids, 1, m), (u, prof_ids, n_prof, m), (u, stem_ids, n_stem, MIN_STEM_POINTS),
-        (w, stem_ids, n_stem, MIN_STEM_POINTS), (u, tid, n_torso, m)])
+        (w, stem_ids, n_stem, MIN_STEM_POINTS), (u, tid, n_torso, m), (w, tid, n_torso, m)])
     head, shoulder = np.fmax(head_u, head_w)[0], np.fmax(sh_u, sh_w)[0]
     profile = profile[np.isfinite(profile)]
     variation = float(profile.std() / profile.mean()) if len(profile) >= 3 and profile.mean() > 0 else np.nan
     stem = np.fmax(stem_u, stem_w)
     stem = stem[np.isfinite(stem)]
+    torso = np.fmax(torso_u, torso_w)
     measured = np.isfinite(torso)
     rms = _line_rms(voxels[:, :2], tid, n_torso)[measured]
     flat = rms < config.flat_tolerance

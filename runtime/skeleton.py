@@ -275,6 +275,8 @@ def views_legs_below_stature(joints: np.ndarray, confidence: np.ndarray, stature
     an ankle above :data:`VIEW_ANKLE_MAX_OF_STATURE` of ``stature`` is a wrong
     vote rather than a pose (bar a kick or a knee raised to hip height, whose
     estimates are then left to the other views and the track's prediction).
+    The torso of a view whose hip is left out goes with it (the spec's torso
+    is the midpoint of the neck and the hips).
     On the oblique recording, frames 27-33, the fused view's forest called the
     chest the hips and the hips the knees (its hips voted at 1.33-1.49 m, a
     knee and an ankle at 1.1-1.2 m, for a person of 1.75 m), and two views of
@@ -306,6 +308,9 @@ def views_legs_below_stature(joints: np.ndarray, confidence: np.ndarray, stature
         with np.errstate(invalid="ignore"):
             high = joints[:, idx, 2] > fraction * stature
         out[:, idx] = np.where(high, 0.0, out[:, idx])
+        if joints_of is _HIPS:  # the torso is the midpoint of the neck and the hips: it goes with them
+            torso = JOINT_IDS["torso"]
+            out[high.any(axis=1), torso] = 0.0
     return out
 
 

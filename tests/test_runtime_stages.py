@@ -12,7 +12,7 @@ from depthskel.rig import CameraSpec
 from runtime.alphabeta import AlphaBetaFilter
 from runtime.cloud import camera_cloud, cell_components, fit_floor, points_from_depth_strided, voxel_downsample
 from runtime.config import RuntimeConfig
-from runtime.detect import detect_people
+from runtime.detect import detect_people, person_test, shape_descriptors
 from runtime.frontalize import (
     choose_by_feet,
     choose_by_heading,
@@ -87,6 +87,40 @@ def test_person_found_and_tall_box_rejected(cfg, yaw):
     assert np.linalg.norm(dets[0].floor_xy - [-0.4, 0.0]) < 0.2
     assert dets[0].height == pytest.approx(1.75, abs=0.05)
     assert len(dets[0].pixels) == len(dets[0].points_cam) > 100
+
+
+def _side_on_person(torso_half_depth: float, torso_bulge: float, seed: int = 0) -> np.ndarray:
+    """Points a camera far along -x sees of a 1.75 m person side-on, one arm held out towards it.
+
+    Each body section is the near half of an ellipse: ``half_depth`` across the body's depth (y), ``bulge`` towards
+    the camera (x); so the torso spans 0.26 m in y and only 0.12 m in x, and the arm makes x the cloud's main axis.
+    """
+    g = np.random.default_rng(seed)
+
+    def arc(n, half_depth, bulge, z0, z1):
+        t, z = g.uniform(-np.pi / 2, np.pi / 2, n), g.uniform(z0, z1, n)
+        return np.stack([-bulge * np.cos(t), half_depth * np.sin(t), z], axis=1)
+
+    head = g.normal(size=(3000, 3))
+    head /= np.linalg.norm(head, axis=1, keepdims=True)
+    head = head[head[:, 0] < 0.2] * 0.1 + [0.0, 0.0, 1.65]
+    t, a = g.uniform(0, 1, 2000), g.uniform(-np.pi / 2, np.pi / 2, 2000)
+    arm = np.stack([-0.17 - 0.6 * t, 0.05 * np.sin(a), 1.38 + 0.05 * np.cos(a)], axis=1)
+    return np.concatenate([arc(3000, 0.07, 0.06, 0.05, 0.85), arc(5000, torso_half_depth, torso_bulge, 0.85, 1.45),
+                           head, arm])
+
+
+def test_a_person_seen_side_on_with_an_arm_out_keeps_a_torso(cfg):
+    """Oblique recording, frames 4-14: the torso measured along the cloud's main axis (the arm's) was 0.11 m and
+    the camera lost the person; the torso's depth is its width seen from the side."""
+    vox, _ = voxel_downsample(_side_on_person(0.13, 0.12), cfg.detect.voxel)
+    desc = shape_descriptors(vox, cfg.detect)
+    assert desc["torso_min_width"] == pytest.approx(0.26, abs=0.03)
+    assert person_test(desc, cfg.detect) == (True, "")
+    # a pole in the torso's place is still one, whichever way it is measured
+    pole, _ = voxel_downsample(_side_on_person(0.03, 0.03), cfg.detect.voxel)
+    ok, reason = person_test(shape_descriptors(pole, cfg.detect), cfg.detect)
+    assert not ok and reason.startswith("torso width")
 
 
 def test_tall_box_alone_is_no_person(cfg):

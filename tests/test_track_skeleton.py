@@ -391,7 +391,9 @@ def test_a_view_that_votes_the_knees_at_chest_height_is_left_out_of_the_combinat
     stature = truth[JOINT_IDS["head"], 2] + 0.1
     kept = views_legs_below_stature(views, conf, stature)
     assert (kept[0, wrong] == 0).all() and kept[1, JOINT_IDS["knee_right"]] == 0
-    np.testing.assert_array_equal(np.delete(kept[0], wrong), np.delete(conf[0], wrong))
+    assert kept[0, JOINT_IDS["torso"]] == 0  # the midpoint of the neck and those hips
+    others = wrong + [JOINT_IDS["torso"]]
+    np.testing.assert_array_equal(np.delete(kept[0], others), np.delete(conf[0], others))
     fused, _ = fuse_joint_estimates(views, kept)
     assert np.linalg.norm(fused[wrong] - truth[wrong], axis=1).max() < 0.03
     unguarded, _ = fuse_joint_estimates(views, conf)
