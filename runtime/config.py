@@ -175,6 +175,9 @@ class DetectConfig:
         "detections from 19 to 6 per 190 camera-frames for 95.2 -> 93.6 % recall; 0.07 costs more recall)",
         lo=0.0, hi=0.5,
     )
+    merge_floating_parts: bool = option(True, "a detection that floats above max_float with the space below it in "
+                                        "view, within runtime.detect.FRAGMENT_REACH of a person who reaches the "
+                                        "floor, is a part of that person (runtime.detect.merge_floating_parts)")
     max_float: float = option(
         0.3, "metres: a cluster whose bottom is higher than this above the floor, carried by points below it "
         "(a pot, a stem, a pole) with the gap between them in view (not hidden by an occluder), is no person",

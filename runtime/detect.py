@@ -72,6 +72,11 @@ OCCLUDER_RADIUS = 0.04
 """metres: a point within this of a line of sight (at the gap's range) lies on it."""
 OCCLUDER_MARGIN = 0.2
 """metres: a point on a line of sight this much nearer than the gap hides it."""
+FRAGMENT_REACH = 0.5
+"""metres: a floating 'person' (bottom above ``DetectConfig.max_float``, nothing carrying it, the space below it in
+view) whose nearest voxel is within this of a person reaching the floor, on the floor plane, is a part of that
+person cut off by a gap (an arm held out: oblique recording frame 24, 135 voxels at 1.09-1.52 m, 0.21 m from its
+body, that passed the shape tests as head and shoulders and took the other camera's detection of the body)."""
 HEAD_LINK_CELL = 0.03
 """metres: floor-plane cell on which the head slice's voxels must connect to the
 head's top; raised arms beside the head (a gap of a few cm) are not the head."""
@@ -470,6 +475,9 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         groups, descs = _split_until_people(vox, heads, config, top_head)
         people.extend((members[g], d) for g, d in zip(groups, descs, strict=True))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
+    if config.reject_objects and config.merge_floating_parts:
+        people = merge_floating_parts(above, cloud.origin, voxels, inverse, people, config.max_float,
+                                      config.feet_height)
     out: list[Detection] = []
     origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
     for sel_vox, desc in people:
@@ -550,7 +558,13 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     z = np.arange(points[carry, 2].max(), bottom, GAP_STEP)
     if len(z) == 0:
         return True
-    gap = np.column_stack([np.repeat(centre[None], len(z), axis=0), z])
+    return _hidden_fraction(points, origin, centre, z) < MAX_HIDDEN_FRACTION
+
+
+def _hidden_fraction(points: np.ndarray, origin: np.ndarray, centre: np.ndarray, z: np.ndarray) -> float:
+    """Share of the lines of sight from ``origin`` to the points (centre, z_k) that pass a point of ``points``
+    :data:`OCCLUDER_MARGIN` nearer (within :data:`OCCLUDER_RADIUS` of the line at the gap's range)."""
+    gap = np.column_stack([np.repeat(np.asarray(centre, dtype=np.float64)[None], len(z), axis=0), z])
     dirs = points - origin
     dist = np.linalg.norm(dirs, axis=1)
     gap_dirs = gap - origin
@@ -559,7 +573,60 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     hidden = 0
     for k, near in enumerate(tree.query_ball_point(gap_dirs / gap_dist[:, None], OCCLUDER_RADIUS / gap_dist)):
         hidden += bool(near) and bool(np.any(dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
-    return hidden < MAX_HIDDEN_FRACTION * len(z)
+    return hidden / len(z)
+
+
+def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndarray, inverse: np.ndarray,
+                         people: list, max_float: float, feet_height: float) -> list:
+    """A 'person' that floats in view beside one who reaches the floor joins that one (see :data:`FRAGMENT_REACH`).
+
+    Floating means its lowest voxel is above ``max_float``; in view means fewer
+    than :data:`MAX_HIDDEN_FRACTION` of the lines of sight to the column below
+    it (down to ``feet_height``, every :data:`GAP_STEP`) pass a nearer point:
+    a person whose legs a nearer person or a table hides keeps their own
+    detection. A floating part carried by something (:func:`stands_on_something`:
+    a plant's crown, a coat on a stand) is an object, left for the object
+    tests to reject, not merged.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, world: the camera's points above the floor
+    origin : (3,) float, metres, world: the camera
+    voxels : (v, 3) float, metres, world: the voxels the people's indices point into
+    inverse : (n,) int, the voxel of each point
+    people : list of (voxel indices, descriptors)
+    max_float, feet_height : float, metres
+
+    Returns
+    -------
+    list of (voxel indices, descriptors): the floating parts merged (the person's descriptors are kept)
+    """
+    if len(people) < 2 or not np.all(np.isfinite(origin)):
+        return people
+    bottoms = np.array([voxels[sel, 2].min() for sel, _ in people])
+    grounded = np.flatnonzero(bottoms <= max_float)
+    if not len(grounded):
+        return people
+    out = [list(p) for p in people]
+    trees = {int(g): cKDTree(voxels[people[g][0], :2]) for g in grounded}
+    merged = set()
+    for k in np.flatnonzero(bottoms > max_float):
+        sel = people[k][0]
+        reach = {g: float(tree.query(voxels[sel, :2])[0].min()) for g, tree in trees.items()}
+        g = min(reach, key=reach.get)
+        if reach[g] > FRAGMENT_REACH:
+            continue
+        member = np.zeros(len(voxels), dtype=bool)
+        member[sel] = True
+        if stands_on_something(points, origin, member[inverse], max_float, feet_height):
+            continue
+        low = sel[voxels[sel, 2] < bottoms[k] + PROFILE_STEP]
+        z = np.arange(feet_height, bottoms[k], GAP_STEP)
+        if len(z) and _hidden_fraction(points, origin, voxels[low, :2].mean(axis=0), z) >= MAX_HIDDEN_FRACTION:
+            continue  # legs behind something: a person of their own
+        out[g][0] = np.concatenate([out[g][0], sel])
+        merged.add(int(k))
+    return [tuple(p) for j, p in enumerate(out) if j not in merged]
 
 
 def _attach_fragments(voxels, labels, people, distance):

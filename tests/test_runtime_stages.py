@@ -12,7 +12,7 @@ from depthskel.rig import CameraSpec
 from runtime.alphabeta import AlphaBetaFilter
 from runtime.cloud import camera_cloud, cell_components, fit_floor, points_from_depth_strided, voxel_downsample
 from runtime.config import RuntimeConfig
-from runtime.detect import detect_people, person_test, shape_descriptors
+from runtime.detect import detect_people, merge_floating_parts, person_test, shape_descriptors
 from runtime.frontalize import (
     choose_by_feet,
     choose_by_heading,
@@ -121,6 +121,37 @@ def test_a_person_seen_side_on_with_an_arm_out_keeps_a_torso(cfg):
     pole, _ = voxel_downsample(_side_on_person(0.03, 0.03), cfg.detect.voxel)
     ok, reason = person_test(shape_descriptors(pole, cfg.detect), cfg.detect)
     assert not ok and reason.startswith("torso width")
+
+
+def _block(x, y, z, step=0.02):
+    """Points on a 2 cm grid filling a box (x, y, z ranges in metres, world, floor at z = 0)."""
+    axes = [np.arange(lo, hi + 1e-9, step) for lo, hi in (x, y, z)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _people(*blocks):
+    """(points, voxels = points, inverse, people) for :func:`merge_floating_parts`: one person per block."""
+    points = np.concatenate(blocks)
+    ends = np.cumsum([len(b) for b in blocks])
+    people = [(np.arange(e - len(b), e), {}) for b, e in zip(blocks, ends, strict=True)]
+    return points, points, np.arange(len(points)), people
+
+
+def test_an_arm_cut_off_beside_its_body_joins_it_and_a_person_behind_another_does_not(cfg):
+    camera = np.array([0.0, -3.0, 1.5])
+    body = _block((-0.15, 0.15), (-0.1, 0.1), (0.05, 1.75))
+    arm = _block((0.35, 0.6), (-0.04, 0.04), (1.1, 1.5))  # 0.2 m from the body, nothing under it
+    points, voxels, inverse, people = _people(body, arm)
+    merged = merge_floating_parts(points, camera, voxels, inverse, people, cfg.detect.max_float,
+                                  cfg.detect.feet_height)
+    assert len(merged) == 1 and len(merged[0][0]) == len(body) + len(arm)
+    # the upper body of a person whose legs the nearer one hides (both seen from y = -3): stays a person
+    behind = _block((0.3, 0.6), (0.4, 0.6), (0.95, 1.75))
+    near = _block((0.1, 0.8), (-0.1, 0.1), (0.05, 1.75))
+    points, voxels, inverse, people = _people(near, behind)
+    kept = merge_floating_parts(points, camera, voxels, inverse, people, cfg.detect.max_float,
+                                cfg.detect.feet_height)
+    assert [len(sel) for sel, _ in kept] == [len(near), len(behind)]
 
 
 def test_tall_box_alone_is_no_person(cfg):
