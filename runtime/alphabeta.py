@@ -70,7 +70,8 @@ class AlphaBetaFilter:
         out[~self.live] = np.nan
         return out
 
-    def update(self, z: np.ndarray, conf: np.ndarray | None, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, z: np.ndarray, conf: np.ndarray | None, dt: float,
+               restarts: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Feed one frame's measurements.
 
         Parameters
@@ -78,6 +79,9 @@ class AlphaBetaFilter:
         z : (n, d) float, NaN rows are missing measurements
         conf : (n,) float in [0, 1] or None (1 for every measured row)
         dt : float, seconds since the previous update
+        restarts : bool
+            Whether this frame may restart rows (with ``reset`` > 0); its rejected measurements are remembered
+            either way
 
         Returns
         -------
@@ -101,7 +105,7 @@ class AlphaBetaFilter:
             previous = self.rejected if self.rejected is not None and self.rejected.shape == z.shape \
                 else np.full(z.shape, np.nan)
             with np.errstate(invalid="ignore"):
-                restart = rejected & (np.linalg.norm(z - previous, axis=1) <= self.reset)
+                restart = rejected & (np.linalg.norm(z - previous, axis=1) <= self.reset) & restarts
             self.rejected = np.where((rejected & ~restart)[:, None], z, np.nan)
         new = measured & (~self.live | restart)
         a, b = self.alpha[ok, None], self.beta[ok, None]

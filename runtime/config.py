@@ -479,12 +479,14 @@ class TrackConfig:
     )
     max_coast: int = option(3, "frames a joint is predicted without a measurement before it is null", lo=0, hi=100)
     outlier_restart_m: float = option(
-        0.0, "metres: a joint measurement beyond joint_gate of its prediction that lies within this of the "
+        0.2, "metres: a joint measurement beyond joint_gate of its prediction that lies within this of the "
         "previous frame's, rejected too, restarts the joint's filter from the two (the prediction was wrong: a "
-        "foot swinging faster than the filter's velocity followed); 0: never. Measured at 0.2 m, 60 frames, "
-        "multi-fused: the freshly rendered suite 55.3 -> 54.6 mm (frontal 66.7 -> 63.9, turn_arms 97.7 -> 94.5, "
-        "cameras_1 47.1 -> 49.0), the old renders 56.4 -> 56.8 (oblique 85.9 -> 90.4: a hand voting for a "
-        "joint agrees with itself too); 0.3 m, or the restart without the two's velocity, no better: off",
+        "foot swinging faster than the filter's velocity followed, or a wrist taken on wrong measurements: "
+        "turn_arms frames 9-14, 0.87 m off while the right ones were refused); 0: never. For people several "
+        "cameras see only: one camera's wrong joints agree with themselves. Eleventh round, 60 frames, "
+        "multi-fused: suite 44.2 -> 43.8 mm (turn_arms 62.9 -> 59.4; ungated cameras_1 43.8 -> 46.9), old "
+        "renders 53.8 -> 53.2 (turn_arms 68.4 -> 63.0, oblique 72.7 -> 71.0); 0.1 m 44.1 / 53.2 ungated. "
+        "Seventh round, ungated: 55.3 -> 54.6, old renders 56.4 -> 56.8 (off then)",
         lo=0.0, hi=2.0,
     )
     coast_velocity: float = option(

@@ -944,7 +944,8 @@ class Tracker:
                     # else the coast has run out: the frame's own skeleton beats a person without joints
                 else:
                     joints, conf = fitted
-            smooth, sconf = track.joints.update(joints, conf, dt)
+            # restarts only for people several cameras see: one camera's wrong joints agree with themselves
+            smooth, sconf = track.joints.update(joints, conf, dt, restarts=n_cameras > 1)
         img = np.zeros(view.depth.shape, np.uint8)
         if len(pixels):
             img[pixels[:, 0], pixels[:, 1]] = labels

@@ -521,6 +521,13 @@ def test_two_agreeing_outliers_restart_the_filter_and_one_does_not():
     g.update(np.array([[0.7, 0.0, 0.1]]), [1.0], dt)
     x, _ = g.update(np.array([[-0.7, 0.0, 0.1]]), [1.0], dt)
     assert np.allclose(x[0], [0.0, 0.0, 0.1]) and g.coast[0] == 2
+    # a frame that may not restart (one camera sees the person) keeps coasting on the two agreeing outliers
+    h = AlphaBetaFilter([0.6], [0.15], gate=0.5, max_coast=3, reset=0.3)
+    for _ in range(10):
+        h.update(np.array([[0.0, 0.0, 0.1]]), [1.0], dt)
+    h.update(swing[0], [1.0], dt, restarts=False)
+    x, _ = h.update(swing[1], [1.0], dt, restarts=False)
+    assert x[0, 0] == pytest.approx(0.0, abs=1e-9) and h.coast[0] == 2
 
 
 def test_a_coasting_row_slows_down_by_coast_velocity_each_frame():
