@@ -667,9 +667,12 @@ def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig
         groups, descs, bad = [], [], []
         for h in range(len(heads)):
             g = np.nonzero(owner == h)[0]
-            whole = len(heads) == 1 and top_head is not None  # g is every voxel: its first head is known
-            desc = shape_descriptors(vox[g], config, top_head if whole else None) \
-                if len(g) >= config.min_cluster_points else None
+            # one head left: g is every voxel and its head is known (the cluster's top head at first; after
+            # dropping others, the one that stays, not the top: raised hands together are taken for a head and
+            # fail, and the person under them was then measured from the hands again, turn_arms frames 48-55)
+            head = (top_head if top_head is not None and np.array_equal(heads[0], top_head) else heads[0]) \
+                if len(heads) == 1 else None
+            desc = shape_descriptors(vox[g], config, head) if len(g) >= config.min_cluster_points else None
             if desc is not None and person_test(desc, config)[0]:
                 groups.append(g)
                 descs.append(desc)

@@ -12,7 +12,7 @@ from depthskel.rig import CameraSpec
 from runtime.alphabeta import AlphaBetaFilter
 from runtime.cloud import camera_cloud, cell_components, fit_floor, points_from_depth_strided, voxel_downsample
 from runtime.config import RuntimeConfig
-from runtime.detect import detect_people, merge_floating_parts, person_test, shape_descriptors
+from runtime.detect import _split_until_people, detect_people, merge_floating_parts, person_test, shape_descriptors
 from runtime.frontalize import (
     choose_by_feet,
     choose_by_heading,
@@ -152,6 +152,26 @@ def test_an_arm_cut_off_beside_its_body_joins_it_and_a_person_behind_another_doe
     kept = merge_floating_parts(points, camera, voxels, inverse, people, cfg.detect.max_float,
                                 cfg.detect.feet_height)
     assert [len(sel) for sel, _ in kept] == [len(near), len(behind)]
+
+
+def test_a_person_under_raised_hands_is_measured_from_their_own_head(cfg):
+    """turn_arms frames 48-55: the hands held together beside and above the head are the cluster's top 'head' and
+    fail the head test; the cluster, given to the head that remains, was then measured from the hands again."""
+    rig = ring_rig(1)
+    cam = rig.cameras[0]
+    depth, _ = render(Scene(people=[Mannequin(0.0, 0.0, 90.0)]), cam)  # facing the camera
+    cloud = camera_cloud(depth, cam.name, cam.intrinsics, cam.world_from_camera, cfg.cloud)
+    body = cloud.points_world[cloud.points_world[:, 2] > cfg.detect.floor_clearance]
+    g = np.random.default_rng(0)
+    hands = np.stack([g.uniform(0.2, 0.6, 3000), g.uniform(-0.12, -0.08, 3000), g.uniform(1.72, 1.84, 3000)], 1)
+    arm = np.stack([g.uniform(0.19, 0.25, 1500), g.uniform(-0.12, -0.08, 1500), g.uniform(1.35, 1.75, 1500)], 1)
+    vox, _ = voxel_downsample(np.concatenate([body, hands, arm]), cfg.detect.voxel)
+    near = np.linalg.norm(vox[:, :2] - [0.0, -0.05], axis=1) < 0.1
+    heads = np.array([vox[np.argmax(vox[:, 2])], vox[near][np.argmax(vox[near][:, 2])]])  # the hands', the head's
+    assert heads[0, 2] > heads[1, 2] + 0.05
+    groups, descs = _split_until_people(vox, heads, cfg.detect, heads[0])
+    assert len(groups) == 1 and len(groups[0]) == len(vox)
+    assert descs[0]["head_width"] < 0.25 and descs[0]["head_top"] == pytest.approx(heads[1, 2])
 
 
 def test_tall_box_alone_is_no_person(cfg):
