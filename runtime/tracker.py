@@ -645,8 +645,9 @@ class Tracker:
         Parameters
         ----------
         fused_rows : (joints, conf), the fused view's :meth:`_joints_from_view` estimates (``both``)
-        stature : float, metres, the person's standing height: with ``fuse.legs_below_stature`` the views' leg
-            joints above a hip's reach are left out of the combination (NaN: none are)
+        stature : float, metres, the person's standing height: with ``fuse.legs_below_stature`` the views' hips,
+            knees and ankles higher than a standing person's are left out of the combination
+            (:func:`runtime.skeleton.views_legs_below_stature`; NaN: none are)
         """
         scale = person.height / REFERENCE_HEIGHT
         all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
