@@ -465,21 +465,21 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         if vox[:, 2].max() < config.min_height:
             continue
         heads = find_heads(vox, config)
-        top_head = heads[0]
         # A head above the tallest person (a wall's or a shelf's top edge) can
         # never pass the height test, and its voxels would only make the part
         # they join too tall: drop it before the costly shape tests.
         heads = heads[heads[:, 2] <= config.max_height]
         if not len(heads):
             continue
-        groups, descs = _split_until_people(vox, heads, config, top_head)
+        groups, descs = _split_until_people(vox, heads, config)
         people.extend((members[g], d) for g, d in zip(groups, descs, strict=True))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
+    origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
+    sight = LinesOfSight(above, origin)  # the object tests' occlusion, one direction tree for the frame
     if config.reject_objects and config.merge_floating_parts:
         people = merge_floating_parts(above, cloud.origin, voxels, inverse, people, config.max_float,
-                                      config.feet_height)
+                                      config.feet_height, sight)
     out: list[Detection] = []
-    origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
     for sel_vox, desc in people:
         cl = voxels[sel_vox]
         centroid = cl.mean(axis=0)
@@ -489,7 +489,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         chosen[sel_vox] = True
         inside = chosen[inverse]
         if config.reject_objects:
-            if stands_on_something(above, origin, inside, config.max_float, config.feet_height):
+            if stands_on_something(above, origin, inside, config.max_float, config.feet_height, sight):
                 continue  # floating on a pot, a stem or a pole: an object on a stand
         raw = keep[inside]
         out.append(
@@ -508,7 +508,7 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
 
 
 def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarray, max_float: float,
-                        feet_height: float = DetectConfig.feet_height) -> bool:
+                        feet_height: float = DetectConfig.feet_height, sight: LinesOfSight | None = None) -> bool:
     """Whether a cluster floats above the floor on something that carries it.
 
     A person's cluster reaches down to the feet unless something nearer the
@@ -535,6 +535,8 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     max_float : float, metres
     feet_height : float, metres
         Carrying points must be higher (``DetectConfig.feet_height``).
+    sight : LinesOfSight, optional
+        Of ``points`` from ``origin``, when the caller has one (made here otherwise).
 
     Returns
     -------
@@ -558,26 +560,51 @@ def stands_on_something(points: np.ndarray, origin: np.ndarray, member: np.ndarr
     z = np.arange(points[carry, 2].max(), bottom, GAP_STEP)
     if len(z) == 0:
         return True
-    return _hidden_fraction(points, origin, centre, z) < MAX_HIDDEN_FRACTION
+    sight = LinesOfSight(points, origin) if sight is None else sight
+    return sight.hidden_fraction(centre, z) < MAX_HIDDEN_FRACTION
 
 
-def _hidden_fraction(points: np.ndarray, origin: np.ndarray, centre: np.ndarray, z: np.ndarray) -> float:
-    """Share of the lines of sight from ``origin`` to the points (centre, z_k) that pass a point of ``points``
-    :data:`OCCLUDER_MARGIN` nearer (within :data:`OCCLUDER_RADIUS` of the line at the gap's range)."""
-    gap = np.column_stack([np.repeat(np.asarray(centre, dtype=np.float64)[None], len(z), axis=0), z])
-    dirs = points - origin
-    dist = np.linalg.norm(dirs, axis=1)
-    gap_dirs = gap - origin
-    gap_dist = np.linalg.norm(gap_dirs, axis=1)
-    tree = cKDTree(dirs / dist[:, None])
-    hidden = 0
-    for k, near in enumerate(tree.query_ball_point(gap_dirs / gap_dist[:, None], OCCLUDER_RADIUS / gap_dist)):
-        hidden += bool(near) and bool(np.any(dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
-    return hidden / len(z)
+class LinesOfSight:
+    """A camera's points seen from the camera, for asking whether a line of sight is hidden.
+
+    The tree of the points' directions is built on the first question and
+    kept: a frame's object tests ask of the same points.
+
+    Parameters
+    ----------
+    points : (n, 3) float, metres, world frame
+    origin : (3,) float, metres, world frame: the camera
+    """
+
+    def __init__(self, points: np.ndarray, origin: np.ndarray):
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self._dirs = np.asarray(points, dtype=np.float64) - self.origin
+        self._dist = np.linalg.norm(self._dirs, axis=1)
+        self._tree: cKDTree | None = None
+
+    def hidden_fraction(self, centre: np.ndarray, z: np.ndarray) -> float:
+        """Share of the lines of sight to the points (centre, z_k) that pass a point :data:`OCCLUDER_MARGIN`
+        nearer (within :data:`OCCLUDER_RADIUS` of the line at the gap's range).
+
+        Parameters
+        ----------
+        centre : (2,) float, metres, floor position of the column; z : (k,) float, metres, k >= 1
+        """
+        if self._tree is None:
+            self._tree = cKDTree(self._dirs / self._dist[:, None])
+        gap = np.column_stack([np.repeat(np.asarray(centre, dtype=np.float64)[None], len(z), axis=0), z])
+        gap_dirs = gap - self.origin
+        gap_dist = np.linalg.norm(gap_dirs, axis=1)
+        hidden = 0
+        for k, near in enumerate(self._tree.query_ball_point(gap_dirs / gap_dist[:, None],
+                                                             OCCLUDER_RADIUS / gap_dist)):
+            hidden += bool(near) and bool(np.any(self._dist[near] < gap_dist[k] - OCCLUDER_MARGIN))
+        return hidden / len(z)
 
 
 def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndarray, inverse: np.ndarray,
-                         people: list, max_float: float, feet_height: float) -> list:
+                         people: list, max_float: float, feet_height: float,
+                         sight: LinesOfSight | None = None) -> list:
     """A 'person' that floats in view beside one who reaches the floor joins that one (see :data:`FRAGMENT_REACH`).
 
     Floating means its lowest voxel is above ``max_float``; in view means fewer
@@ -596,6 +623,8 @@ def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndar
     inverse : (n,) int, the voxel of each point
     people : list of (voxel indices, descriptors)
     max_float, feet_height : float, metres
+    sight : LinesOfSight, optional
+        Of ``points`` from ``origin``, when the caller has one (made here otherwise).
 
     Returns
     -------
@@ -607,6 +636,7 @@ def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndar
     grounded = np.flatnonzero(bottoms <= max_float)
     if not len(grounded):
         return people
+    sight = LinesOfSight(points, origin) if sight is None else sight
     out = [list(p) for p in people]
     trees = {int(g): cKDTree(voxels[people[g][0], :2]) for g in grounded}
     merged = set()
@@ -618,11 +648,11 @@ def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndar
             continue
         member = np.zeros(len(voxels), dtype=bool)
         member[sel] = True
-        if stands_on_something(points, origin, member[inverse], max_float, feet_height):
+        if stands_on_something(points, origin, member[inverse], max_float, feet_height, sight):
             continue
         low = sel[voxels[sel, 2] < bottoms[k] + PROFILE_STEP]
         z = np.arange(feet_height, bottoms[k], GAP_STEP)
-        if len(z) and _hidden_fraction(points, origin, voxels[low, :2].mean(axis=0), z) >= MAX_HIDDEN_FRACTION:
+        if len(z) and sight.hidden_fraction(voxels[low, :2].mean(axis=0), z) >= MAX_HIDDEN_FRACTION:
             continue  # legs behind something: a person of their own
         out[g][0] = np.concatenate([out[g][0], sel])
         merged.add(int(k))
@@ -655,23 +685,22 @@ def _attach_fragments(voxels, labels, people, distance):
     return [tuple(p) for p in out]
 
 
-def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig, top_head: np.ndarray | None = None):
+def _split_until_people(vox: np.ndarray, heads: np.ndarray, config: DetectConfig):
     """Split a cluster among its heads, dropping heads whose part is no person.
 
     Returns the index arrays of the parts that pass :func:`person_test` and
-    their descriptors. A dropped head's voxels go to the remaining heads.
-    ``top_head`` is ``find_heads(vox)[0]``, reused when the whole cluster is measured as one part.
+    their descriptors. A dropped head's voxels go to the remaining heads; a
+    cluster left with one head is measured from that head.
     """
     while True:
         owner = split_by_heads(vox, heads) if len(heads) > 1 else np.zeros(len(vox), np.int64)
         groups, descs, bad = [], [], []
         for h in range(len(heads)):
             g = np.nonzero(owner == h)[0]
-            # one head left: g is every voxel and its head is known (the cluster's top head at first; after
-            # dropping others, the one that stays, not the top: raised hands together are taken for a head and
-            # fail, and the person under them was then measured from the hands again, turn_arms frames 48-55)
-            head = (top_head if top_head is not None and np.array_equal(heads[0], top_head) else heads[0]) \
-                if len(heads) == 1 else None
+            # one head left: g is every voxel and its head is known. After dropping others it is the one that
+            # stays, not the cluster's top one: raised hands together are taken for a head and fail, and the person
+            # under them was measured from the hands again (turn_arms frames 48-55)
+            head = heads[0] if len(heads) == 1 else None
             desc = shape_descriptors(vox[g], config, head) if len(g) >= config.min_cluster_points else None
             if desc is not None and person_test(desc, config)[0]:
                 groups.append(g)

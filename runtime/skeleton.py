@@ -302,15 +302,15 @@ def views_legs_below_stature(joints: np.ndarray, confidence: np.ndarray, stature
     out = np.array(confidence, dtype=np.float64)
     if not (np.isfinite(stature) and stature > 0):
         return out
-    for joints_of, fraction in ((_HIPS, HIP_MAX_OF_STATURE), (_KNEES, VIEW_KNEE_MAX_OF_STATURE),
-                                (ANKLES, VIEW_ANKLE_MAX_OF_STATURE)):
-        idx = np.asarray(joints_of)
-        with np.errstate(invalid="ignore"):
-            high = joints[:, idx, 2] > fraction * stature
-        out[:, idx] = np.where(high, 0.0, out[:, idx])
-        if joints_of is _HIPS:  # the torso is the midpoint of the neck and the hips: it goes with them
-            torso = JOINT_IDS["torso"]
-            out[high.any(axis=1), torso] = 0.0
+    bounds = np.zeros(N_JOINTS)
+    bounds[list(_HIPS)], bounds[list(_KNEES)] = HIP_MAX_OF_STATURE, VIEW_KNEE_MAX_OF_STATURE
+    bounds[list(ANKLES)] = VIEW_ANKLE_MAX_OF_STATURE
+    legs = np.asarray(_HIPS + _KNEES + ANKLES)
+    with np.errstate(invalid="ignore"):
+        high = joints[:, legs, 2] > bounds[legs] * stature
+    out[:, legs] = np.where(high, 0.0, out[:, legs])
+    # the torso is the midpoint of the neck and the hips: it goes with them
+    out[high[:, :len(_HIPS)].any(axis=1), JOINT_IDS["torso"]] = 0.0
     return out
 
 
@@ -429,7 +429,7 @@ def legs_apart(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray,
         off = np.linalg.norm(out[[left, right]] - pred[[left, right]], axis=1)
         moved, kept = (left, right) if off[0] > off[1] else (right, left)
         if np.linalg.norm(pred[moved] - out[kept]) >= gap:
-            out[moved], c[moved] = pred[moved], 0.5 * c[moved]
+            _take_prediction(out, c, pred, moved, True)
     return out, c
 
 

@@ -169,7 +169,7 @@ def test_a_person_under_raised_hands_is_measured_from_their_own_head(cfg):
     near = np.linalg.norm(vox[:, :2] - [0.0, -0.05], axis=1) < 0.1
     heads = np.array([vox[np.argmax(vox[:, 2])], vox[near][np.argmax(vox[near][:, 2])]])  # the hands', the head's
     assert heads[0, 2] > heads[1, 2] + 0.05
-    groups, descs = _split_until_people(vox, heads, cfg.detect, heads[0])
+    groups, descs = _split_until_people(vox, heads, cfg.detect)
     assert len(groups) == 1 and len(groups[0]) == len(vox)
     assert descs[0]["head_width"] < 0.25 and descs[0]["head_top"] == pytest.approx(heads[1, 2])
 
