@@ -15,6 +15,7 @@ from depthskel.errors import ConfigError, bad_value
 from depthskel.seeds import HELDOUT_SEED_MIN, TRAINING_SEED_LIMIT
 from forest.features import SHOTTON_MAX_OFFSET
 from forest.model import LEAF_DTYPES, LEARNERS
+from forest.smoothing import DEPTH_TOLERANCE_M, RADIUS_M
 
 
 @dataclass
@@ -72,6 +73,13 @@ class EvalConfig:
         0, "foreground pixels scored per image; 0 = all of them", lo=0, hi=10_000_000
     )
     threads: int = option(0, "onnxruntime threads for evaluation; 0 = all cores", lo=0, hi=256)
+    smooth_radius_m: float = option(
+        RADIUS_M, "metres: each pixel's part probabilities are averaged over the classified pixels within this "
+        "on the body (forest.smoothing, as the runtime classifies); the report gives the forest's own figures "
+        "beside them; 0 = the forest alone", lo=0.0, hi=0.5)
+    smooth_depth_tolerance_m: float = option(
+        DEPTH_TOLERANCE_M, "metres: neighbours farther in depth than this from the pixel are not averaged",
+        lo=0.0, hi=1.0)
 
 
 @dataclass

@@ -22,6 +22,7 @@ from depthskel.tolerances import YAW_BIN_EDGES_DEG
 from forest import sampling
 from forest.classifier import PartClassifier
 from forest.config import ForestConfig
+from forest.smoothing import DEPTH_TOLERANCE_M, smooth_probabilities
 
 YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:], strict=True))
 """|yaw| bins, degrees: 0 = facing the camera, 180 = back to it."""
@@ -84,7 +85,8 @@ def confusion_figures(confusion: np.ndarray) -> dict:
 
 
 def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_image: int = 0,
-             seed: int = 0, progress: bool = True) -> dict:
+             seed: int = 0, progress: bool = True, smooth_radius_m: float = 0.0,
+             smooth_depth_tolerance_m: float = DEPTH_TOLERANCE_M) -> dict:
     """Score a classifier on datasets.
 
     Parameters
@@ -95,16 +97,22 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
         0 scores every foreground pixel; otherwise a uniform sample of at most that many.
     seed : int
         Seed of that sample.
+    smooth_radius_m, smooth_depth_tolerance_m : float, metres
+        With a radius > 0 every foreground pixel is classified and its probabilities averaged over its
+        neighbours (:func:`forest.smoothing.smooth_probabilities`) before the sample is scored.
 
     Returns
     -------
     dict with "overall", "by_yaw", "by_distance" (figures per bin), "confusion"
-    ((24, 24) counts as nested lists), images and time.
+    ((24, 24) counts as nested lists), images and time; with smoothing, these
+    are the smoothed labels' and "forest_alone" has the overall and by-yaw
+    figures of the forest's own labels.
     """
     datasets = sampling.open_datasets(list(data))
     rng = np.random.default_rng(seed)
     overall = np.zeros((N_PARTS, N_PARTS), dtype=np.int64)
     by_yaw = np.zeros((len(YAW_BINS), N_PARTS, N_PARTS), dtype=np.int64)
+    alone, alone_by_yaw = np.zeros_like(overall), np.zeros_like(by_yaw)
     by_dist = np.zeros((len(DISTANCE_BINS), N_PARTS, N_PARTS), dtype=np.int64)
     images_yaw = np.zeros(len(YAW_BINS), dtype=np.int64)
     images_dist = np.zeros(len(DISTANCE_BINS), dtype=np.int64)
@@ -120,18 +128,32 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
                     pixels = np.argwhere(fg).astype(np.int64)
                     if len(pixels) == 0:
                         continue
+                    chosen = slice(None)
                     if max_pixels_per_image and len(pixels) > max_pixels_per_image:
-                        pixels = pixels[np.sort(rng.choice(len(pixels), max_pixels_per_image, replace=False))]
+                        chosen = np.sort(rng.choice(len(pixels), max_pixels_per_image, replace=False))
                     depth = sampling.depth_metres(units, ds.depth_scale)
-                    pred, _ = classifier.predict(depth, pixels)
+                    if smooth_radius_m > 0:
+                        # the neighbours are every foreground pixel, as the runtime's are every classified one
+                        pred_alone, probs = classifier.predict(depth, pixels)
+                        probs = smooth_probabilities(depth, pixels, probs, float(arrays["intrinsics"][i, 0]),
+                                                     smooth_radius_m, smooth_depth_tolerance_m)
+                        pred, pred_alone = probs[chosen].argmax(axis=1) + 1, pred_alone[chosen]
+                        pixels = pixels[chosen]
+                    else:
+                        pixels = pixels[chosen]
+                        pred, _ = classifier.predict(depth, pixels)
+                        pred_alone = pred
                     true = labels[pixels[:, 0], pixels[:, 1]]
                     conf = confusion_matrix(true, pred)
+                    conf_alone = confusion_matrix(true, pred_alone) if smooth_radius_m > 0 else conf
                     overall += conf
+                    alone += conf_alone
                     n_images += 1
                     yaw = abs(float(arrays["yaw_deg"][i]))
                     k = _bin_index(yaw, YAW_BINS)
                     if k >= 0:
                         by_yaw[k] += conf
+                        alone_by_yaw[k] += conf_alone
                         images_yaw[k] += 1
                     k = _bin_index(float(arrays["distance_m"][i]), DISTANCE_BINS)
                     if k >= 0:
@@ -159,6 +181,15 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
         "confusion": overall.tolist(),
         "time_s": round(seconds, 2),
     }
+    if smooth_radius_m > 0:
+        keys = ("pixels", "pixel_accuracy", "mean_class_accuracy", "per_part")
+        result["smoothing"] = {"radius_m": smooth_radius_m, "depth_tolerance_m": smooth_depth_tolerance_m}
+        result["forest_alone"] = {
+            "overall": {k: v for k, v in confusion_figures(alone).items() if k in keys},
+            "by_yaw": [{"bin": _bin_label(lo, hi, "deg"), "lo": lo, "hi": hi, "images": int(images_yaw[k]),
+                        **{k2: v for k2, v in confusion_figures(alone_by_yaw[k]).items() if k2 in keys}}
+                       for k, (lo, hi) in enumerate(YAW_BINS)],
+        }
     frontal = result["by_yaw"][0]["pixel_accuracy"]
     result["frontal_target"] = {
         "target": FRONTAL_TARGET,
@@ -170,6 +201,17 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
 
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:.3f}"
+
+
+def _smoothing_lines(result: dict) -> list[str]:
+    """The report's lines on the smoothing and the forest's own figures (none without smoothing)."""
+    if "forest_alone" not in result:
+        return ["- labels: the forest's own (no smoothing)"]
+    sm, alone = result["smoothing"], result["forest_alone"]
+    return [f"- labels: the forest's probabilities averaged within {sm['radius_m']:g} m on the body and "
+            f"{sm['depth_tolerance_m']:g} m in depth (forest.smoothing, as the runtime classifies)",
+            f"- the forest alone: pixel accuracy {_fmt(alone['overall']['pixel_accuracy'])}, mean per-class "
+            f"{_fmt(alone['overall']['mean_class_accuracy'])}, frontal {_fmt(alone['by_yaw'][0]['pixel_accuracy'])}"]
 
 
 def markdown(result: dict, files: dict[str, str]) -> str:
@@ -185,6 +227,7 @@ def markdown(result: dict, files: dict[str, str]) -> str:
         f"- mean per-class accuracy: **{_fmt(o['mean_class_accuracy'])}**",
         f"- frontal (|yaw| < 30 deg) pixel accuracy: **{_fmt(result['frontal_target']['frontal_pixel_accuracy'])}** "
         f"(target {result['frontal_target']['target']}: {'met' if result['frontal_target']['met'] else 'NOT met'})",
+        *_smoothing_lines(result),
         "",
         "## Accuracy by |yaw| relative to the camera",
         "",
@@ -200,10 +243,11 @@ def markdown(result: dict, files: dict[str, str]) -> str:
         lines.append(f"| {b['bin']} | {b['images']} | {b['pixels']:,} | {_fmt(b['pixel_accuracy'])} | "
                      f"{_fmt(b['mean_class_accuracy'])} |")
     lines += ["", f"![accuracy by distance]({files['distance']})", "", "## Per part", "",
-              "| part | accuracy | frontal (abs yaw < 30 deg) |", "|---|---|---|"]
+              "| part | accuracy | frontal (abs yaw < 30 deg) | frontal, the forest alone |", "|---|---|---|---|"]
     frontal_parts = result["by_yaw"][0]["per_part"]
+    alone_parts = result.get("forest_alone", result)["by_yaw"][0]["per_part"]
     for name, v in o["per_part"].items():
-        lines.append(f"| {name} | {_fmt(v)} | {_fmt(frontal_parts.get(name))} |")
+        lines.append(f"| {name} | {_fmt(v)} | {_fmt(frontal_parts.get(name))} | {_fmt(alone_parts.get(name))} |")
     lines += ["", f"![per-part accuracy]({files['parts']})", "", "## Confusion matrix (rows normalised)", "",
               f"![confusion]({files['confusion']})", ""]
     return "\n".join(lines)
@@ -290,13 +334,17 @@ def main(config: ForestConfig, model: str | Path, data: list[str | Path], out: s
     check_writable_dir(out, "report folder")
     classifier = PartClassifier(model, threads=config.eval.threads)
     result = evaluate(classifier, data, config.eval.max_pixels_per_image, seed=config.sampling.seed,
-                      progress=progress)
+                      progress=progress, smooth_radius_m=config.eval.smooth_radius_m,
+                      smooth_depth_tolerance_m=config.eval.smooth_depth_tolerance_m)
     paths = write_report(result, out, prefix)
     o = result["overall"]
     yaw = ", ".join(f"{b['bin']} {_fmt(b['pixel_accuracy'])}" for b in result["by_yaw"])
     summary(
         f"forest eval: {result['images']} images, {o['pixels']:,} pixels in {result['time_s']:.0f} s: "
         f"pixel accuracy {_fmt(o['pixel_accuracy'])}, mean class {_fmt(o['mean_class_accuracy'])}; "
-        f"by |yaw|: {yaw}; report {paths['markdown']}"
+        f"by |yaw|: {yaw}"
+        + (f" (the forest alone: frontal {_fmt(result['forest_alone']['by_yaw'][0]['pixel_accuracy'])})"
+           if "forest_alone" in result else "")
+        + f"; report {paths['markdown']}"
     )
     return result

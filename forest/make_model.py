@@ -64,6 +64,9 @@ def eval_summary(result: dict, folder: Path, seed: int, report_name: str) -> dic
         "by_distance": [{k: b[k] for k in keys} for b in result["by_distance"]],
         "frontal_target": result["frontal_target"],
         "frontal_legs": {p: frontal_parts.get(p) for p in CALLED_OUT_PARTS},
+        "smoothing": result.get("smoothing"),
+        "forest_alone_frontal": result["forest_alone"]["by_yaw"][0]["pixel_accuracy"] if "forest_alone" in result
+        else result["by_yaw"][0]["pixel_accuracy"],
         "report": report_name,
     }
 
@@ -84,7 +87,10 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
             ("frontal (abs yaw < 30 deg) pixel accuracy", held["by_yaw"][0]["pixel_accuracy"],
              left["by_yaw"][0]["pixel_accuracy"]),
             ("frontal mean class accuracy", held["by_yaw"][0]["mean_class_accuracy"],
-             left["by_yaw"][0]["mean_class_accuracy"])]
+             left["by_yaw"][0]["mean_class_accuracy"]),
+            ("frontal pixel accuracy, the forest alone (no smoothing)",
+             held.get("forest_alone", held)["by_yaw"][0]["pixel_accuracy"],
+             left.get("forest_alone", left)["by_yaw"][0]["pixel_accuracy"])]
     rows += [(f"frontal {p}", held["by_yaw"][0]["per_part"].get(p), left["by_yaw"][0]["per_part"].get(p))
              for p in CALLED_OUT_PARTS]
     intro = (f"Left out of training entirely: bodies wearing {', '.join(family['garments']) or 'nothing listed'} "
@@ -98,7 +104,10 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
 
 
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
-    """The training report of ``out`` when it was trained from these datasets with this config, else None."""
+    """The training report of ``out`` when it was trained from these datasets with this config, else None.
+
+    The ``[eval]`` table does not make the trees, so a changed one re-evaluates the model without retraining it.
+    """
     rep = train.report_path(out)
     if not (out.is_file() and rep.is_file()):
         return None
@@ -110,7 +119,10 @@ def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | Non
 
     want = [Dataset(f).fingerprint() for f in folders]
     have = [d.get("fingerprint") for d in report.get("datasets", [])]
-    return report if have == want and report.get("config") == dsconfig.to_dict(config) else None
+    def trees(cfg: dict) -> dict:
+        return {k: v for k, v in cfg.items() if k != "eval"}
+
+    return report if have == want and trees(report.get("config") or {}) == trees(dsconfig.to_dict(config)) else None
 
 
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",
@@ -152,7 +164,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
                                                     dc.workers), 1)
     start = time.perf_counter()
     report = _trained(out, config, [train_dir])
-    if report is not None:
+    trained_before = report is not None
+    if trained_before:
         summary(f"forest make-model: {out} is up to date with {train_dir}; training skipped")
     else:
         report = train.main(config, [train_dir], out, backend=backend, scheduler=scheduler, progress=progress)
@@ -187,8 +200,10 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
         atomic_write_text(md, md.read_text() + generalization_markdown(result, left, family))
     times["evaluate"] = round(time.perf_counter() - start, 1)
     times["total"] = round(time.perf_counter() - t0, 1)
-    report["make_model_time_s"] = times
-    report["peak_memory_mb"] = peak_memory_mb()
+    # a rerun that found the model trained keeps the times of the run that made it
+    report["rerun_time_s" if trained_before and "make_model_time_s" in report else "make_model_time_s"] = times
+    report["rerun_peak_memory_mb" if trained_before and "peak_memory_mb" in report else "peak_memory_mb"] = \
+        peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
     data_s = times["generate_train"] + times["generate_heldout"] + times.get("generate_leftout", 0.0)
     left_txt = "" if left is None else (

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
 from depthskel.joints import JOINT_NAMES
+from forest.smoothing import DEPTH_TOLERANCE_M, RADIUS_M
 
 
 @dataclass
@@ -358,6 +359,14 @@ class ClassifyConfig:
                          "cameras' own, fuse.camera_views_stride; 60 frames of the 11 suite recordings, multi-fused, "
                          "2 / 3 / 4 / 5: 50.9 / 50.2 / 49.8 / 51.3 mm, the old renders 57.1 / 57.1 / 56.7; "
                          "single-detect 85.4 at 2, 82.1 at 4; RUNTIME.md)", lo=1, hi=8)
+    smooth_radius_m: float = option(
+        RADIUS_M, "metres: each classified pixel's part probabilities are averaged over the classified pixels "
+        "within this on the body and smooth_depth_tolerance_m in depth, then relabelled (forest.smoothing; "
+        "frontal pixel accuracy of the shipped model on its held-out / left-out images 0.716 / 0.686 -> "
+        "0.776 / 0.751, forest/FOREST.md); 0 = the forest's own labels", lo=0.0, hi=0.5)
+    smooth_depth_tolerance_m: float = option(
+        DEPTH_TOLERANCE_M, "metres: neighbours farther in depth than this from the pixel are not averaged",
+        lo=0.0, hi=1.0)
     threads: int = option(2, "threads of the classification (the project machine has 2 cores)", lo=1, hi=64)
     backend: str = option(
         "auto", "who walks the forest's trees: 'compiled' (numba over the model file's own tables, forest.compiled: "

@@ -30,7 +30,13 @@ from depthskel.skeletons import Person
 from runtime.alphabeta import MIN_DT, AlphaBetaFilter
 from runtime.assignment import gated_assignment
 from runtime.background import BackgroundModel, load_models, save_models
-from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
+from runtime.classify import (
+    PartClassifierLike,
+    check_training_view,
+    classify_with_votes,
+    foreground_pixels,
+    smooth_labels,
+)
 from runtime.cloud import camera_cloud, camera_stride, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import Detection, detect_people
@@ -532,10 +538,24 @@ class Tracker:
             side = -facing if frontal.mirrored else facing
             view = self._virtual_view(person, side, frontal.world_from_virtual, cull)
         with self.times("classify"):
-            pixels = foreground_pixels(view.depth, stride or self.config.classify.stride)
+            stride = stride or self.config.classify.stride
+            pixels = foreground_pixels(view.depth, stride)
             labels, probs, votes = classify_with_votes(self.classifier, view.depth, pixels,
                                                        frontal.world_from_virtual, self.virtual_intrinsics)
+            labels, probs = self.smoothed_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx, stride)
         return frontal, view, pixels, labels, probs, votes
+
+    def smoothed_labels(self, depth, pixels, labels, probs, fx: float, stride: int):
+        """A view's labels after ``classify.smooth_radius_m``'s averaging, and the forest's own probabilities.
+
+        The probabilities stay the forest's: the person gate (``track.min_forest_confidence``) and the facing
+        rules compare their mean maximum with thresholds set on them, and the average's maximum is lower (with
+        the averaged ones the suite's calibration recording lost 55 person-frames of 60).
+        """
+        c = self.config.classify
+        if c.smooth_radius_m <= 0:
+            return labels, probs
+        return smooth_labels(depth, pixels, probs, fx, stride, c.smooth_radius_m, c.smooth_depth_tolerance_m)[0], probs
 
     def _virtual_view(self, person: FusedPerson, facing: np.ndarray, world_from_virtual: np.ndarray,
                       cull: bool = True) -> VirtualView:
@@ -976,6 +996,7 @@ class Tracker:
         with self.times("classify"):
             pixels = foreground_pixels(depth, self.config.classify.stride)
             labels, probs, votes = classify_with_votes(self.classifier, depth, pixels, cam.world_from_camera, intr)
+            labels, probs = self.smoothed_labels(depth, pixels, labels, probs, intr.fx, self.config.classify.stride)
         with self.times("joints"):
             joints, conf = self._joints_from_view(view, pixels, labels, probs, 1.0, votes)
         if not np.isfinite(joints).all(axis=1).any():

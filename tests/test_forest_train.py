@@ -68,6 +68,23 @@ def test_eval_reports_yaw_and_distance_bins(toy, tmp_path):
     assert conf.shape == (24, 24) and conf.sum() == fg
 
 
+def test_eval_with_smoothing_reports_the_forest_alone_beside_it(toy, tmp_path):
+    out = toy["root"] / "models" / "smooth.onnx"
+    train.main(tiny(), [toy["train"]], out, progress=False)
+    clf = PartClassifier(out)
+    plain = evaluate.evaluate(clf, [toy["held"]], progress=False)
+    smooth = evaluate.evaluate(clf, [toy["held"]], progress=False, smooth_radius_m=0.06)
+    assert "forest_alone" not in plain and smooth["smoothing"]["radius_m"] == 0.06
+    # the forest's own figures are those of the evaluation without smoothing, bin for bin
+    assert smooth["forest_alone"]["overall"] == {k: plain["overall"][k] for k in smooth["forest_alone"]["overall"]}
+    assert [b["pixel_accuracy"] for b in smooth["forest_alone"]["by_yaw"]] == [
+        b["pixel_accuracy"] for b in plain["by_yaw"]]
+    assert smooth["overall"]["pixels"] == plain["overall"]["pixels"]
+    assert smooth["overall"]["pixel_accuracy"] != plain["overall"]["pixel_accuracy"]
+    md = evaluate.markdown(smooth, {k: "x.png" for k in ("yaw", "distance", "parts", "confusion")})
+    assert "the forest alone: pixel accuracy" in md
+
+
 def test_mirrored_labels_score_worse(toy, tmp_path):
     cfg = tiny()
     good = train.main(cfg, [toy["train"]], tmp_path / "good.onnx", progress=False)
@@ -153,3 +170,10 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
     capsys.readouterr()
     make_model.main(cfg, tmp_path / "work", out, progress=False)
     assert "training skipped" in capsys.readouterr().out
+    # another [eval] table re-evaluates the same trees; another learner retrains
+    again = make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
+                                    "eval.smooth_radius_m": 0.0}), tmp_path / "work", out, progress=False)
+    assert "training skipped" in capsys.readouterr().out and again["heldout_eval"]["smoothing"] is None
+    make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
+                            "learner.max_depth": 6}), tmp_path / "work", out, progress=False)
+    assert "training skipped" not in capsys.readouterr().out

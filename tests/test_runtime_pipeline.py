@@ -370,8 +370,11 @@ def test_each_cameras_own_view_outvotes_a_wrong_fused_view():
     errors = {}
     for views in (False, True):
         clf = _FirstViewSwapped()
+        # the stand-in's labels are the silhouette's geometry, already without speckle: averaging its flat
+        # probabilities over 6 cm eats the mannequin's thin arms (the forest's case is tests/test_smoothing.py)
         cfg = load(RuntimeConfig, None, {"fuse.camera_views": views, "frontalize.birth_facing": "feet",
-                                         "track.birth_hits": 1, "track.skeleton": False})
+                                         "track.birth_hits": 1, "track.skeleton": False,
+                                         "classify.smooth_radius_m": 0.0})
         tracker = Tracker(rig, clf, cfg)
         clf.new_frame()
         (p,) = tracker.process(frames, 0, 0.0)

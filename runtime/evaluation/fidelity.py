@@ -177,7 +177,11 @@ def run_one(rec: Recording, bodies_of_frame, classifier, config: RuntimeConfig, 
                 correct_b, scored_b = correct_b + c, scored_b + s
                 px = foreground_pixels(ideal, config.classify.stride)
                 if len(px):
-                    lab, _ = classify_pixels(classifier, ideal, px, vr.view.world_from_virtual, vr.view.intrinsics)
+                    lab, probs = classify_pixels(classifier, ideal, px, vr.view.world_from_virtual,
+                                                 vr.view.intrinsics)
+                    # labelled as the tracker labels its built views
+                    lab, _ = tracker.smoothed_labels(ideal, px, lab, probs, vr.view.intrinsics.fx,
+                                                     config.classify.stride)
                     truth = ideal_labels[px[:, 0], px[:, 1]]
                     correct_i += int((lab == truth).sum())
                     scored_i += len(px)

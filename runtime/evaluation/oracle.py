@@ -188,8 +188,14 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     -------
     Tracker, with ``.classifier`` the :class:`OracleClassifier`
     """
+    import dataclasses
+
+    from runtime.config import RuntimeConfig
     from runtime.evaluation import methods
 
+    config = config or RuntimeConfig()
+    # the labels are exact: averaging them over neighbours would only blur the parts' boundaries
+    config = dataclasses.replace(config, classify=dataclasses.replace(config.classify, smooth_radius_m=0.0))
     oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view)
     tracker = methods.make(method, rig, oracle, config)
     attach(tracker, oracle, SceneBodies(recording))
