@@ -22,7 +22,7 @@ from depthskel.tolerances import YAW_BIN_EDGES_DEG
 from forest import sampling
 from forest.classifier import PartClassifier
 from forest.config import ForestConfig
-from forest.smoothing import DEPTH_TOLERANCE_M, smooth_probabilities
+from forest.smoothing import DEPTH_TOLERANCE_M, smoothed_labels
 
 YAW_BINS = tuple(zip(YAW_BIN_EDGES_DEG[:-1], YAW_BIN_EDGES_DEG[1:], strict=True))
 """|yaw| bins, degrees: 0 = facing the camera, 180 = back to it."""
@@ -84,6 +84,18 @@ def confusion_figures(confusion: np.ndarray) -> dict:
     }
 
 
+def _yaw_figures(confusions: np.ndarray, images: np.ndarray) -> list[dict]:
+    """The "by_yaw" rows of a result: each |yaw| bin's label, bounds, images and :func:`confusion_figures`."""
+    return [{"bin": _bin_label(lo, hi, "deg"), "lo": lo, "hi": hi, "images": int(images[k]),
+             **confusion_figures(confusions[k])} for k, (lo, hi) in enumerate(YAW_BINS)]
+
+
+def forest_alone(result: dict) -> dict:
+    """The figures of the forest's own labels in an :func:`evaluate` result ("overall", "by_yaw"): its
+    "forest_alone" with smoothing, the result itself without."""
+    return result.get("forest_alone", result)
+
+
 def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_image: int = 0,
              seed: int = 0, progress: bool = True, smooth_radius_m: float = 0.0,
              smooth_depth_tolerance_m: float = DEPTH_TOLERANCE_M) -> dict:
@@ -135,17 +147,15 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
                     if smooth_radius_m > 0:
                         # the neighbours are every foreground pixel, as the runtime's are every classified one
                         pred_alone, probs = classifier.predict(depth, pixels)
-                        probs = smooth_probabilities(depth, pixels, probs, float(arrays["intrinsics"][i, 0]),
-                                                     smooth_radius_m, smooth_depth_tolerance_m)
-                        pred, pred_alone = probs[chosen].argmax(axis=1) + 1, pred_alone[chosen]
-                        pixels = pixels[chosen]
+                        pred = smoothed_labels(depth, pixels, probs, float(arrays["intrinsics"][i, 0]),
+                                               smooth_radius_m, smooth_depth_tolerance_m)[chosen]
+                        pred_alone, pixels = pred_alone[chosen], pixels[chosen]
                     else:
                         pixels = pixels[chosen]
-                        pred, _ = classifier.predict(depth, pixels)
-                        pred_alone = pred
+                        pred_alone = pred = classifier.predict(depth, pixels)[0]
                     true = labels[pixels[:, 0], pixels[:, 1]]
                     conf = confusion_matrix(true, pred)
-                    conf_alone = confusion_matrix(true, pred_alone) if smooth_radius_m > 0 else conf
+                    conf_alone = conf if pred_alone is pred else confusion_matrix(true, pred_alone)
                     overall += conf
                     alone += conf_alone
                     n_images += 1
@@ -167,11 +177,7 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
         "images": n_images,
         "pixels_scored": "all foreground" if not max_pixels_per_image else f"at most {max_pixels_per_image} per image",
         "overall": confusion_figures(overall),
-        "by_yaw": [
-            {"bin": _bin_label(lo, hi, "deg"), "lo": lo, "hi": hi, "images": int(images_yaw[k]),
-             **confusion_figures(by_yaw[k])}
-            for k, (lo, hi) in enumerate(YAW_BINS)
-        ],
+        "by_yaw": _yaw_figures(by_yaw, images_yaw),
         "by_distance": [
             {"bin": _bin_label(lo, hi, "m"), "lo": lo, "hi": hi if np.isfinite(hi) else None,
              "images": int(images_dist[k]), **confusion_figures(by_dist[k])}
@@ -182,14 +188,8 @@ def evaluate(classifier: PartClassifier, data: list[str | Path], max_pixels_per_
         "time_s": round(seconds, 2),
     }
     if smooth_radius_m > 0:
-        keys = ("pixels", "pixel_accuracy", "mean_class_accuracy", "per_part")
         result["smoothing"] = {"radius_m": smooth_radius_m, "depth_tolerance_m": smooth_depth_tolerance_m}
-        result["forest_alone"] = {
-            "overall": {k: v for k, v in confusion_figures(alone).items() if k in keys},
-            "by_yaw": [{"bin": _bin_label(lo, hi, "deg"), "lo": lo, "hi": hi, "images": int(images_yaw[k]),
-                        **{k2: v for k2, v in confusion_figures(alone_by_yaw[k]).items() if k2 in keys}}
-                       for k, (lo, hi) in enumerate(YAW_BINS)],
-        }
+        result["forest_alone"] = {"overall": confusion_figures(alone), "by_yaw": _yaw_figures(alone_by_yaw, images_yaw)}
     frontal = result["by_yaw"][0]["pixel_accuracy"]
     result["frontal_target"] = {
         "target": FRONTAL_TARGET,
@@ -205,9 +205,9 @@ def _fmt(v) -> str:
 
 def _smoothing_lines(result: dict) -> list[str]:
     """The report's lines on the smoothing and the forest's own figures (none without smoothing)."""
-    if "forest_alone" not in result:
+    if "smoothing" not in result:
         return ["- labels: the forest's own (no smoothing)"]
-    sm, alone = result["smoothing"], result["forest_alone"]
+    sm, alone = result["smoothing"], forest_alone(result)
     return [f"- labels: the forest's probabilities averaged within {sm['radius_m']:g} m on the body and "
             f"{sm['depth_tolerance_m']:g} m in depth (forest.smoothing, as the runtime classifies)",
             f"- the forest alone: pixel accuracy {_fmt(alone['overall']['pixel_accuracy'])}, mean per-class "
@@ -245,7 +245,7 @@ def markdown(result: dict, files: dict[str, str]) -> str:
     lines += ["", f"![accuracy by distance]({files['distance']})", "", "## Per part", "",
               "| part | accuracy | frontal (abs yaw < 30 deg) | frontal, the forest alone |", "|---|---|---|---|"]
     frontal_parts = result["by_yaw"][0]["per_part"]
-    alone_parts = result.get("forest_alone", result)["by_yaw"][0]["per_part"]
+    alone_parts = forest_alone(result)["by_yaw"][0]["per_part"]
     for name, v in o["per_part"].items():
         lines.append(f"| {name} | {_fmt(v)} | {_fmt(frontal_parts.get(name))} | {_fmt(alone_parts.get(name))} |")
     lines += ["", f"![per-part accuracy]({files['parts']})", "", "## Confusion matrix (rows normalised)", "",
@@ -343,8 +343,8 @@ def main(config: ForestConfig, model: str | Path, data: list[str | Path], out: s
         f"forest eval: {result['images']} images, {o['pixels']:,} pixels in {result['time_s']:.0f} s: "
         f"pixel accuracy {_fmt(o['pixel_accuracy'])}, mean class {_fmt(o['mean_class_accuracy'])}; "
         f"by |yaw|: {yaw}"
-        + (f" (the forest alone: frontal {_fmt(result['forest_alone']['by_yaw'][0]['pixel_accuracy'])})"
-           if "forest_alone" in result else "")
+        + (f" (the forest alone: frontal {_fmt(forest_alone(result)['by_yaw'][0]['pixel_accuracy'])})"
+           if "smoothing" in result else "")
         + f"; report {paths['markdown']}"
     )
     return result

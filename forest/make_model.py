@@ -65,8 +65,7 @@ def eval_summary(result: dict, folder: Path, seed: int, report_name: str) -> dic
         "frontal_target": result["frontal_target"],
         "frontal_legs": {p: frontal_parts.get(p) for p in CALLED_OUT_PARTS},
         "smoothing": result.get("smoothing"),
-        "forest_alone_frontal": result["forest_alone"]["by_yaw"][0]["pixel_accuracy"] if "forest_alone" in result
-        else result["by_yaw"][0]["pixel_accuracy"],
+        "forest_alone_frontal": evaluate.forest_alone(result)["by_yaw"][0]["pixel_accuracy"],
         "report": report_name,
     }
 
@@ -89,8 +88,8 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
             ("frontal mean class accuracy", held["by_yaw"][0]["mean_class_accuracy"],
              left["by_yaw"][0]["mean_class_accuracy"]),
             ("frontal pixel accuracy, the forest alone (no smoothing)",
-             held.get("forest_alone", held)["by_yaw"][0]["pixel_accuracy"],
-             left.get("forest_alone", left)["by_yaw"][0]["pixel_accuracy"])]
+             evaluate.forest_alone(held)["by_yaw"][0]["pixel_accuracy"],
+             evaluate.forest_alone(left)["by_yaw"][0]["pixel_accuracy"])]
     rows += [(f"frontal {p}", held["by_yaw"][0]["per_part"].get(p), left["by_yaw"][0]["per_part"].get(p))
              for p in CALLED_OUT_PARTS]
     intro = (f"Left out of training entirely: bodies wearing {', '.join(family['garments']) or 'nothing listed'} "
@@ -101,6 +100,10 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
              "| figure | ordinary held-out | left-out |", "|---|---|---|"]
     lines += [f"| {name} | {fmt(a)} | {fmt(b)} |" for name, a, b in rows]
     return "\n".join(lines) + "\n"
+
+
+NOT_TRAINING = ("eval",)
+"""Config tables that do not make the trees: a model trained with other values of them is up to date."""
 
 
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
@@ -119,10 +122,9 @@ def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | Non
 
     want = [Dataset(f).fingerprint() for f in folders]
     have = [d.get("fingerprint") for d in report.get("datasets", [])]
-    def trees(cfg: dict) -> dict:
-        return {k: v for k, v in cfg.items() if k != "eval"}
-
-    return report if have == want and trees(report.get("config") or {}) == trees(dsconfig.to_dict(config)) else None
+    old_trees = {k: v for k, v in (report.get("config") or {}).items() if k not in NOT_TRAINING}
+    new_trees = {k: v for k, v in dsconfig.to_dict(config).items() if k not in NOT_TRAINING}
+    return report if have == want and old_trees == new_trees else None
 
 
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",

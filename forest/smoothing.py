@@ -108,3 +108,11 @@ def smooth_probabilities(depth: np.ndarray, pixels: np.ndarray, probs: np.ndarra
 
     return neighbour_sums(cell_index, cells, z, np.ascontiguousarray(probs), offsets, reach,
                           np.float32(depth_tolerance_m))
+
+
+def smoothed_labels(depth: np.ndarray, pixels: np.ndarray, probs: np.ndarray, fx: float, radius_m: float,
+                    depth_tolerance_m: float, stride: int = 1) -> np.ndarray:
+    """(n,) uint8, part ids 1..24: the most probable part of each pixel's :func:`smooth_probabilities`
+    (arguments as there)."""
+    averaged = smooth_probabilities(depth, pixels, probs, fx, radius_m, depth_tolerance_m, stride)
+    return (np.argmax(averaged, axis=1) + 1).astype(np.uint8)

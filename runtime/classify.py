@@ -16,7 +16,6 @@ from depthskel.camera import Intrinsics, is_reflection
 from depthskel.errors import DataError, bad_value, check_shape
 from depthskel.parts import N_PARTS
 from depthskel.resources import shipped
-from forest.smoothing import smooth_probabilities
 
 DEFAULT_MODEL = shipped("models/forest.onnx")
 """The shipped forest (the checkout's, or the installed package's), used when no model is named."""
@@ -244,29 +243,6 @@ def classify_pixels(
         return np.zeros(0, np.uint8), np.zeros((0, N_PARTS), np.float32)
     labels, probs = classifier.predict(np.ascontiguousarray(depth, dtype=np.float32), pixels)
     return _checked_outputs(labels, probs, len(pixels))
-
-
-def smooth_labels(depth: np.ndarray, pixels: np.ndarray, probs: np.ndarray, fx: float, stride: int,
-                  radius_m: float, depth_tolerance_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """The classified pixels' probabilities averaged over their neighbours on the same surface, and the
-    labels they give (:func:`forest.smoothing.smooth_probabilities`; ``classify.smooth_radius_m``).
-
-    Parameters
-    ----------
-    depth : (h, w) float32, metres, 0 = no measurement
-    pixels : (n, 2) int64, (row, col), on a grid of ``stride``
-    probs : (n, 24) float32
-    fx : float, pixels, the image's focal length
-    stride : int, the grid step of ``pixels``
-    radius_m, depth_tolerance_m : float, metres (a radius of 0 keeps the forest's own)
-
-    Returns
-    -------
-    labels : (n,) uint8, part ids 1..24, the most probable part after averaging
-    probs : (n, 24) float32
-    """
-    probs = smooth_probabilities(depth, pixels, probs, fx, radius_m, depth_tolerance_m, stride)
-    return (np.argmax(probs, axis=1) + 1).astype(np.uint8), probs
 
 
 def _checked_outputs(labels, probs, n: int, votes=None) -> tuple:

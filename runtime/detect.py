@@ -636,14 +636,14 @@ def merge_floating_parts(points: np.ndarray, origin: np.ndarray, voxels: np.ndar
     if len(people) < 2 or not np.all(np.isfinite(origin)):
         return people
     bottoms = np.array([voxels[sel, 2].min() for sel, _ in people])
-    grounded = np.flatnonzero(bottoms <= max_float)
-    if not len(grounded):
-        return people
+    grounded, floating = np.flatnonzero(bottoms <= max_float), np.flatnonzero(bottoms > max_float)
+    if not (len(grounded) and len(floating)):
+        return people  # the usual frame: nothing floats, and no person's tree is wanted
     sight = LinesOfSight(points, origin) if sight is None else sight
     out = [list(p) for p in people]
     trees = {int(g): cKDTree(voxels[people[g][0], :2]) for g in grounded}
     merged = set()
-    for k in np.flatnonzero(bottoms > max_float):
+    for k in floating:
         sel = people[k][0]
         reach = {g: float(tree.query(voxels[sel, :2])[0].min()) for g, tree in trees.items()}
         g = min(reach, key=reach.get)

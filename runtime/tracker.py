@@ -27,16 +27,11 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
+from forest.smoothing import smoothed_labels
 from runtime.alphabeta import MIN_DT, AlphaBetaFilter
 from runtime.assignment import gated_assignment
 from runtime.background import BackgroundModel, load_models, save_models
-from runtime.classify import (
-    PartClassifierLike,
-    check_training_view,
-    classify_with_votes,
-    foreground_pixels,
-    smooth_labels,
-)
+from runtime.classify import PartClassifierLike, check_training_view, classify_with_votes, foreground_pixels
 from runtime.cloud import camera_cloud, camera_stride, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import Detection, detect_people
@@ -527,7 +522,7 @@ class Tracker:
         self.times.add("detect", wall * (1.0 - share))
 
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True,
-                             stride: int | None = None):
+                             stride: int | None = None, smooth: bool = True):
         with self.times("frontalize"):
             seen_by = None
             if self.config.frontalize.mirror_back:
@@ -542,20 +537,22 @@ class Tracker:
             pixels = foreground_pixels(view.depth, stride)
             labels, probs, votes = classify_with_votes(self.classifier, view.depth, pixels,
                                                        frontal.world_from_virtual, self.virtual_intrinsics)
-            labels, probs = self.smoothed_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx, stride)
+            if smooth:
+                labels = self.view_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx, stride)
         return frontal, view, pixels, labels, probs, votes
 
-    def smoothed_labels(self, depth, pixels, labels, probs, fx: float, stride: int):
-        """A view's labels after ``classify.smooth_radius_m``'s averaging, and the forest's own probabilities.
+    def view_labels(self, depth, pixels, labels, probs, fx: float, stride: int) -> np.ndarray:
+        """A view's labels after ``classify.smooth_radius_m``'s averaging (the forest's own at 0).
 
-        The probabilities stay the forest's: the person gate (``track.min_forest_confidence``) and the facing
-        rules compare their mean maximum with thresholds set on them, and the average's maximum is lower (with
-        the averaged ones the suite's calibration recording lost 55 person-frames of 60).
+        Only the labels change. The probabilities passed on stay the forest's: the person gate
+        (``track.min_forest_confidence``) and the facing rules compare their mean maximum with thresholds set on
+        them, and the average's maximum is lower (with the averaged ones the suite's calibration recording missed
+        57 person-frames of 60, 2 without).
         """
         c = self.config.classify
         if c.smooth_radius_m <= 0:
-            return labels, probs
-        return smooth_labels(depth, pixels, probs, fx, stride, c.smooth_radius_m, c.smooth_depth_tolerance_m)[0], probs
+            return labels
+        return smoothed_labels(depth, pixels, probs, fx, c.smooth_radius_m, c.smooth_depth_tolerance_m, stride)
 
     def _virtual_view(self, person: FusedPerson, facing: np.ndarray, world_from_virtual: np.ndarray,
                       cull: bool = True) -> VirtualView:
@@ -624,8 +621,8 @@ class Tracker:
         results = {}
 
         def forest_scores(cands):
-            for i, c in enumerate(cands):
-                results[i] = self._render_and_classify(person, c, cull=False)
+            for i, c in enumerate(cands):  # labels averaged only for the candidate chosen, below
+                results[i] = self._render_and_classify(person, c, cull=False, smooth=False)
             return [float(r[4].max(axis=1).mean()) if len(r[4]) else 0.0 for r in results.values()]
 
         recheck = False
@@ -648,6 +645,11 @@ class Tracker:
         done = results.get(decision.forest_choice) if decision.forest_choice is not None else None
         if done is not None and self.config.virtual.cull_back_faces and self.config.virtual.renderer == "surfaces":
             done = None  # classified without culling: render the chosen side again as the pipeline does
+        if done is not None:
+            frontal, view, pixels, labels, probs, votes = done
+            labels = self.view_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx,
+                                      self.config.classify.stride)
+            done = (frontal, view, pixels, labels, probs, votes)
         return decision.facing, done
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
@@ -996,7 +998,7 @@ class Tracker:
         with self.times("classify"):
             pixels = foreground_pixels(depth, self.config.classify.stride)
             labels, probs, votes = classify_with_votes(self.classifier, depth, pixels, cam.world_from_camera, intr)
-            labels, probs = self.smoothed_labels(depth, pixels, labels, probs, intr.fx, self.config.classify.stride)
+            labels = self.view_labels(depth, pixels, labels, probs, intr.fx, self.config.classify.stride)
         with self.times("joints"):
             joints, conf = self._joints_from_view(view, pixels, labels, probs, 1.0, votes)
         if not np.isfinite(joints).all(axis=1).any():

@@ -180,8 +180,7 @@ def run_one(rec: Recording, bodies_of_frame, classifier, config: RuntimeConfig, 
                     lab, probs = classify_pixels(classifier, ideal, px, vr.view.world_from_virtual,
                                                  vr.view.intrinsics)
                     # labelled as the tracker labels its built views
-                    lab, _ = tracker.smoothed_labels(ideal, px, lab, probs, vr.view.intrinsics.fx,
-                                                     config.classify.stride)
+                    lab = tracker.view_labels(ideal, px, lab, probs, vr.view.intrinsics.fx, config.classify.stride)
                     truth = ideal_labels[px[:, 0], px[:, 1]]
                     correct_i += int((lab == truth).sum())
                     scored_i += len(px)
