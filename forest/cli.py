@@ -1,4 +1,4 @@
-"""The ``forest`` command: train, eval, make-model and info (print a model's metadata)."""
+"""The ``forest`` command: train, eval, make-model, votes, build-views and info (print a model's metadata)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,15 @@ def _votes(args) -> None:
 
     votes.main(args.model, args.data, args.out, pixels_per_image=args.pixels_per_image, seed=args.seed,
                progress=not args.quiet, max_images=args.max_images, mirror=not args.no_mirror,
-               mirror_data=args.mirror_data)
+               mirror_data=args.mirror_data, joint_data=args.joint_data, data_joints=args.data_joint or ())
+
+
+def _build_views(args) -> None:
+    from forest import built_views
+
+    built_views.main(args.data, args.out, max_images=args.max_images, facing_error_deg=args.facing_error_deg,
+                     max_source_yaw_deg=args.max_source_yaw_deg, seed=args.seed, workers=args.workers,
+                     progress=not args.quiet)
 
 
 def _info(args) -> None:
@@ -95,8 +103,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no tables for mirrored back views (learnt from the images that see the back)")
     p.add_argument("--mirror-data", action="append",
                    help="dataset folder whose back views teach the mirrored tables (repeatable; default --data)")
+    p.add_argument("--joint-data", action="append",
+                   help="dataset folder (repeatable) that teaches the front tables of every joint not named by "
+                        "--data-joint (e.g. rendered images for the legs, --data rebuilt views for the upper body)")
+    p.add_argument("--data-joint", action="append",
+                   help="with --joint-data: a joint (name of depthskel.joints) learnt from --data (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_votes)
+
+    p = sub.add_parser("build-views", help="rebuild a dataset's images as the runtime builds its virtual view")
+    p.add_argument("--data", required=True, help="source dataset folder (synth generate)")
+    p.add_argument("--out", required=True, help="dataset folder to write (resumed when it holds a finished part)")
+    p.add_argument("--max-images", type=int, default=0, help="the first shards holding at most this many images "
+                                                             "(0: all)")
+    p.add_argument("--facing-error-deg", type=float, default=5.0,
+                   help="degrees: standard deviation of the error added to the true facing")
+    p.add_argument("--max-source-yaw-deg", type=float, default=90.0,
+                   help="degrees: images of a person turned farther from their camera are left out")
+    p.add_argument("--seed", type=int, default=0, help="root seed of the facing errors")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_build_views)
 
     p = sub.add_parser("info", help="print a model's metadata")
     p.add_argument("--model", required=True)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
+from depthskel.joints import JOINT_NAMES
 from depthskel.seeds import HELDOUT_SEED_MIN, TRAINING_SEED_LIMIT
 from forest.features import SHOTTON_MAX_OFFSET
 from forest.model import LEAF_DTYPES, LEARNERS
@@ -109,6 +110,13 @@ class DataConfig:
     leftout_pose_set_fraction: float = option(1.0, "share of left-out poses taken from leftout_pose_set", lo=0.0,
                                               hi=1.0)
     workers: int = option(2, "parallel synth workers", lo=1, hi=256)
+    built_views_images: int = option(
+        0, "training images (the training set's first shards) also rebuilt as the runtime builds its virtual view "
+        "(forest.built_views: its cloud stride, voxel grid, frontal camera and hole filling) and trained on beside "
+        "the rendered ones; images that see the back are left out; 0 = none", lo=0)
+    built_views_facing_error_deg: float = option(
+        5.0, "degrees: standard deviation of the error added to the true facing of those rebuilt views (the "
+        "runtime's facing is an estimate)", lo=0.0, hi=45.0)
 
 
 @dataclass
@@ -123,6 +131,10 @@ class VotesConfig:
                                 "mirrored back views' tables, of which the back views (about half) are used; 0: "
                                 "the training images' back views (77 of 1200 see the back)", lo=0)
     mirror_seed: int = option(3000, "root seed of those images", lo=0)
+    built_joints: list[str] = option(
+        [], "joints whose front tables are learnt from the training images rebuilt as the runtime's views "
+        "(data.built_views_images, the same number of images) instead of the rendered ones; names of "
+        "depthskel.joints", choices=JOINT_NAMES)
 
 
 @dataclass

@@ -32,7 +32,7 @@ from depthskel.errors import ConfigError
 from depthskel.io import atomic_write_json, atomic_write_text, check_writable_dir
 from depthskel.progress import summary
 from depthskel.provenance import peak_memory_mb
-from forest import evaluate, train, votes
+from forest import built_views, evaluate, train, votes
 from forest.classifier import read_metadata
 from forest.config import ForestConfig
 
@@ -102,14 +102,16 @@ def generalization_markdown(held: dict, left: dict, family: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-NOT_TRAINING = ("eval",)
-"""Config tables that do not make the trees: a model trained with other values of them is up to date."""
+NOT_TRAINING = ("eval", "votes")
+"""Config tables that do not make the trees: a model trained with other values of them is up to date (other
+``[votes]`` values relearn the votes only)."""
 
 
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
     """The training report of ``out`` when it was trained from these datasets with this config, else None.
 
-    The ``[eval]`` table does not make the trees, so a changed one re-evaluates the model without retraining it.
+    The ``[eval]`` and ``[votes]`` tables do not make the trees, so a changed one re-evaluates the model (and
+    relearns its votes) without retraining it.
     """
     rep = train.report_path(out)
     if not (out.is_file() and rep.is_file()):
@@ -125,6 +127,41 @@ def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | Non
     old_trees = {k: v for k, v in (report.get("config") or {}).items() if k not in NOT_TRAINING}
     new_trees = {k: v for k, v in dsconfig.to_dict(config).items() if k not in NOT_TRAINING}
     return report if have == want and old_trees == new_trees else None
+
+
+def _built_views(config: ForestConfig, train_dir: Path, work: Path, times: dict, progress: bool) -> list[Path]:
+    """The training set's first ``data.built_views_images`` rebuilt as the runtime's views: [folder], or []."""
+    dc = config.data
+    if not dc.built_views_images:
+        return []
+    start = time.perf_counter()
+    built_dir = work / "train_built"
+    built_views.main(train_dir, built_dir, max_images=dc.built_views_images,
+                     facing_error_deg=dc.built_views_facing_error_deg, seed=dc.train_seed, workers=dc.workers,
+                     progress=progress)
+    times["build_views"] = round(time.perf_counter() - start, 1)
+    return [built_dir]
+
+
+def _votes(config: ForestConfig, out: Path, work: Path, train_sets: list[Path], synth_path: Path, times: dict,
+           progress: bool) -> dict:
+    """Store the leaves' joint votes in ``out``, learnt from the training images; the votes' report."""
+    import synth.generate
+
+    dc, train_dir = config.data, train_sets[0]
+    mirror_data = None
+    if config.votes.mirror_images:
+        back_dir = work / "votes_back"
+        back_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path, {"views.frontal_fraction": 0.0})
+        times["generate_votes_back"] = round(_generate(back_cfg, back_dir, config.votes.mirror_images,
+                                                       config.votes.mirror_seed, dc.workers), 1)
+        mirror_data = [back_dir]
+    # the joints of votes.built_joints from the rebuilt views, the others from the rendered images
+    built = config.votes.built_joints
+    return votes.main(out, [train_sets[-1] if built else train_dir], out,
+                      pixels_per_image=config.votes.pixels_per_image, seed=config.votes.seed, progress=progress,
+                      max_images=config.votes.images, mirror_data=mirror_data,
+                      joint_data=[train_dir] if built else None, data_joints=built)
 
 
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",
@@ -143,6 +180,9 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     train_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path,
                               {"views.frontal_fraction": config.data.train_frontal_fraction})
     dc = config.data
+    if config.votes.built_joints and not dc.built_views_images:
+        raise ConfigError("votes.built_joints: needs data.built_views_images > 0 (the rebuilt views they are learnt "
+                          "from)")
     if dc.leftout_images:
         if dc.leftout_pose_set and not Path(dc.leftout_pose_set).is_file():
             raise ConfigError(f"data.leftout_pose_set: {dc.leftout_pose_set} not found (paths are relative to the "
@@ -164,27 +204,22 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     if dc.leftout_images:
         times["generate_leftout"] = round(_generate(left_cfg, left_dir, dc.leftout_images, dc.leftout_seed,
                                                     dc.workers), 1)
+    train_sets = [train_dir] + _built_views(config, train_dir, work, times, progress)
     start = time.perf_counter()
-    report = _trained(out, config, [train_dir])
+    report = _trained(out, config, train_sets)
     trained_before = report is not None
     if trained_before:
         summary(f"forest make-model: {out} is up to date with {train_dir}; training skipped")
     else:
-        report = train.main(config, [train_dir], out, backend=backend, scheduler=scheduler, progress=progress)
+        report = train.main(config, train_sets, out, backend=backend, scheduler=scheduler, progress=progress)
     times["train"] = round(time.perf_counter() - start, 1)
     start = time.perf_counter()
-    if config.votes.images and "votes" not in read_metadata(out):
-        # the leaves' joint votes, from the training images (a rerun keeps the votes a finished run stored)
-        mirror_data = None
-        if config.votes.mirror_images:
-            back_dir = work / "votes_back"
-            back_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path, {"views.frontal_fraction": 0.0})
-            times["generate_votes_back"] = round(_generate(back_cfg, back_dir, config.votes.mirror_images,
-                                                           config.votes.mirror_seed, dc.workers), 1)
-            mirror_data = [back_dir]
-        report["votes"] = votes.main(out, [train_dir], out, pixels_per_image=config.votes.pixels_per_image,
-                                     seed=config.votes.seed, progress=progress, max_images=config.votes.images,
-                                     mirror_data=mirror_data)
+    votes_config = dsconfig.to_dict(config)["votes"]
+    stale = (report.get("config") or {}).get("votes") != votes_config or "votes" not in read_metadata(out)
+    if config.votes.images and stale:
+        report["votes"] = _votes(config, out, work, train_sets, synth_path, times, progress)
+    # the report names the config its votes and figures were made with
+    report["config"] = dict(report.get("config") or {}, votes=votes_config, eval=dsconfig.to_dict(config)["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)
     start = time.perf_counter()
     prefix = out.stem + "."

@@ -35,7 +35,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.dataset import Dataset
-from depthskel.errors import DataError
+from depthskel.errors import ConfigError, DataError
 from depthskel.io import atomic_write_bytes
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS, facing_direction
 from depthskel.progress import bar, summary
@@ -99,7 +99,7 @@ def with_leaf_output(model: onnx.ModelProto) -> onnx.ModelProto:
 
 def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
                  per_leaf: int = VOTES_PER_LEAF) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Reduce per-sample joint offsets to per-leaf vote tables.
+    """Reduce per-sample joint offsets to per-leaf vote tables (:func:`leaf_modes`, :func:`strongest_votes`).
 
     Parameters
     ----------
@@ -113,6 +113,25 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
     vote_offsets : (n_leaves, K, 3) float16, metres
     vote_weights : (n_leaves, K) float16, share of the leaf's samples in the mode
     vote_joints : (n_leaves, K) int8, joint index, -1 where the leaf has no vote
+    """
+    return strongest_votes(*leaf_modes(leaves, offsets, n_leaves), per_leaf)
+
+
+def leaf_modes(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each leaf's mode of the offsets to every joint, and its weight.
+
+    Parameters
+    ----------
+    leaves : (s, T) int64, leaf index (global over trees) of each sample in each tree
+    offsets : (s, 15, 3) float32, metres, camera frame: joint minus surface point
+    n_leaves : int, leaves of the whole forest
+
+    Returns
+    -------
+    mode : (n_leaves, 15, 3) float64, metres
+        Mean of the offsets within :data:`MODE_RADIUS` of the mean of those shorter than the joint's radius.
+    weight : (n_leaves, 15) float64
+        Share of the leaf's samples in the mode (0: no vote).
     """
     s, n_trees = leaves.shape
     if offsets.shape != (s, N_JOINTS, 3):
@@ -136,12 +155,48 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
             np.stack([np.bincount(lf, o[:, a], n_leaves) for a in range(3)], axis=1) / np.maximum(m, 1)[:, None]
         )
         weight[:, j] = m / np.maximum(count, 1)
-    k = per_leaf
-    top = np.argsort(-weight, axis=1)[:, :k]  # (L, K)
+    return mode, weight
+
+
+def strongest_votes(mode: np.ndarray, weight: np.ndarray, per_leaf: int = VOTES_PER_LEAF):
+    """The ``per_leaf`` strongest of each leaf's joint modes (:func:`leaf_modes`), as stored in a model.
+
+    Returns
+    -------
+    vote_offsets : (n_leaves, K, 3) float16, vote_weights : (n_leaves, K) float16,
+    vote_joints : (n_leaves, K) int8 (-1 where the leaf has no vote)
+    """
+    n_leaves = len(weight)
+    top = np.argsort(-weight, axis=1)[:, :per_leaf]  # (L, K)
     rows = np.arange(n_leaves)[:, None]
     w = weight[rows, top]
     joints = np.where(w > 0, top, -1).astype(np.int8)
     return mode[rows, top].astype(np.float16), w.astype(np.float16), joints
+
+
+def merged_votes(sources: list[tuple[np.ndarray, np.ndarray, list[int]]], n_leaves: int,
+                 per_leaf: int = VOTES_PER_LEAF):
+    """Vote tables whose joints are learnt from different training images.
+
+    Parameters
+    ----------
+    sources : list of (leaves (s, T) int64, offsets (s, 15, 3) float32, joint indices)
+        Each joint's modes come from the one source listing it (every joint exactly once).
+    n_leaves : int
+    per_leaf : int
+
+    Returns
+    -------
+    The tables of :func:`strongest_votes`.
+    """
+    listed = sorted(j for _, _, joints in sources for j in joints)
+    if listed != list(range(N_JOINTS)):
+        raise ValueError(f"sources: expected every joint index 0..{N_JOINTS - 1} exactly once, got {listed}")
+    mode, weight = np.zeros((n_leaves, N_JOINTS, 3)), np.zeros((n_leaves, N_JOINTS))
+    for leaves, offsets, joints in sources:
+        m, w = leaf_modes(leaves, offsets, n_leaves)
+        mode[:, joints], weight[:, joints] = m[:, joints], w[:, joints]
+    return strongest_votes(mode, weight, per_leaf)
 
 
 def _gather_tables(g, leaf: str, prefix: str, outputs: tuple[str, str, str], tables) -> None:
@@ -342,12 +397,24 @@ def collect_offsets(model: onnx.ModelProto, datasets: list[Dataset], pixels_per_
 
 def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels_per_image: int = 1000,
          seed: int = 0, progress: bool = True, max_images: int = 0, mirror: bool = True,
-         mirror_data: list[str | Path] | None = None) -> dict:
+         mirror_data: list[str | Path] | None = None, joint_data: list[str | Path] | None = None,
+         data_joints: list[str] | tuple[str, ...] = ()) -> dict:
     """Compute the vote tables of a forest model from training datasets and write the model with them.
 
     With ``mirror`` (default) also the mirrored back views' tables, from the images of ``mirror_data``
-    (default: of ``data``) that see the person's back (:func:`mirrored_back_view`)."""
+    (default: of ``data``) that see the person's back (:func:`mirrored_back_view`).
+
+    With ``joint_data``, the front tables of every joint not in ``data_joints`` are learnt from the images of
+    ``joint_data`` instead (the same ``max_images``, ``pixels_per_image`` and ``seed``; :func:`merged_votes`):
+    e.g. the upper body's from training images rebuilt as the runtime's views (:mod:`forest.built_views`), the
+    legs' from rendered ones."""
     start = time.perf_counter()
+    if data_joints and not joint_data:
+        raise ConfigError("data_joints: given without joint_data; expected the datasets of the other joints too")
+    unknown = [j for j in data_joints if j not in JOINT_NAMES]
+    if unknown:
+        raise ConfigError(f"data_joints: {', '.join(map(repr, unknown))} not joint names; expected names of "
+                          "depthskel.joints.JOINT_NAMES")
     model_path, out = Path(model_path), Path(out)
     if not model_path.is_file():
         raise DataError(f"{model_path}: model file not found")
@@ -359,12 +426,22 @@ def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels
     mirror_sets = [Dataset(Path(d)) for d in mirror_data] if mirror_data else None
     collected = collect_offsets(model, datasets, pixels_per_image, seed, progress, max_images, mirror, mirror_sets)
     leaves, offsets, images = collected[:3]
-    vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
     info = {
         "per_leaf": VOTES_PER_LEAF, "radius_m": VOTE_RADIUS, "mode_radius_m": MODE_RADIUS,
         "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image, "seed": seed,
-        "datasets": [str(d) for d in data], "leaves_with_votes": float((vj[:, 0] >= 0).mean()),
+        "datasets": [str(d) for d in data],
     }
+    if joint_data:
+        own = [JOINT_NAMES.index(j) for j in data_joints]
+        other = [j for j in range(N_JOINTS) if j not in own]
+        j_leaves, j_offsets, j_images = collect_offsets(model, [Dataset(Path(d)) for d in joint_data],
+                                                        pixels_per_image, seed, progress, max_images)
+        vo, vw, vj = merged_votes([(leaves, offsets, own), (j_leaves, j_offsets, other)], n_leaves)
+        info.update({"data_joints": [JOINT_NAMES[j] for j in own], "joint_datasets": [str(d) for d in joint_data],
+                     "joint_images": j_images, "joint_samples": int(len(j_leaves))})
+    else:
+        vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
+    info["leaves_with_votes"] = float((vj[:, 0] >= 0).mean())
     tables = None
     if mirror and collected[5] == 0:
         log.warning("votes: no back views among the images of %s: no mirrored back views' tables",

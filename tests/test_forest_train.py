@@ -174,6 +174,17 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
     again = make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
                                     "eval.smooth_radius_m": 0.0}), tmp_path / "work", out, progress=False)
     assert "training skipped" in capsys.readouterr().out and again["heldout_eval"]["smoothing"] is None
+    # another [votes] table relearns the votes of the same trees
+    relearnt = make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4,
+                                       "sampling.holdout_fraction": 0.0, "votes.pixels_per_image": 50}),
+                               tmp_path / "work", out, progress=False)
+    assert "training skipped" in capsys.readouterr().out and relearnt["votes"]["pixels_per_image"] == 50
+    # the training images rebuilt as the runtime's views are trained on beside them, the head's votes learnt there
+    built = make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
+                                    "data.built_views_images": 8, "votes.built_joints": ["head"]}),
+                            tmp_path / "work", tmp_path / "built" / "forest.onnx", progress=False)
+    assert len(built["datasets"]) == 2 and built["votes"]["data_joints"] == ["head"]
+    assert json.loads((tmp_path / "work" / "train_built" / "manifest.json").read_text())["complete"]
     make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
                             "learner.max_depth": 6}), tmp_path / "work", out, progress=False)
     assert "training skipped" not in capsys.readouterr().out

@@ -1,0 +1,318 @@
+"""Training images rebuilt the way the runtime builds its virtual view (``forest build-views``).
+
+The runtime never classifies a camera's image. It back-projects every ``cloud.pixel_stride``-th pixel, voxelizes the
+person's points (``fuse.voxel``), turns the person to face a virtual camera placed like the training camera
+(:func:`runtime.frontalize.virtual_pose`) and renders the cloud into it (:func:`runtime.virtual.render_virtual`:
+z-buffer, see-through removal, hole filling). That view differs from a rendered one: its outline is grown by the
+hole filling, the far side of an oblique body is missing, and thin parts are sparse. A forest trained only on
+rendered images learns part shapes and joint offsets that the runtime's views do not have (``runtime fidelity``
+measures the gap: RUNTIME.md).
+
+:func:`built_view` turns one rendered training image into such a view with the runtime's own functions, and labels
+each of its pixels with the part of the nearest surface point of the source image. :func:`main` does it to a whole
+dataset and writes a dataset of the same layout (:mod:`depthskel.dataset`), shard by shard, resumable.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from depthskel.camera import Intrinsics, points_from_pixels, transform_points
+from depthskel.dataset import MANIFEST, Dataset, file_sha256
+from depthskel.dataset import manifest as dataset_manifest
+from depthskel.errors import ConfigError, DataError, check_shape
+from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir, npz_bytes
+from depthskel.joints import JOINT_IDS
+from depthskel.progress import bar, summary
+
+LABEL_REACH_M = 0.08
+"""metres: a built pixel farther than this from every source surface point is labelled ignore (255): a hole filled
+across a gap wider than a body part is not any part."""
+
+IGNORE = 255
+"""The dataset's ignore label (not scored, not sampled)."""
+
+FORMAT_NOTE = "built-views/1"
+"""``manifest["built_views"]["format"]``: the derivation recorded in a built dataset's manifest."""
+
+
+def _runtime():
+    """The runtime's stage functions (imported late: the runtime imports the forest)."""
+    from runtime.cloud import camera_stride, points_from_depth_strided, voxel_downsample
+    from runtime.config import CloudConfig, DetectConfig, FuseConfig, VirtualConfig
+    from runtime.frontalize import virtual_pose
+    from runtime.virtual import render_virtual
+
+    return (camera_stride, points_from_depth_strided, voxel_downsample, CloudConfig, DetectConfig, FuseConfig,
+            VirtualConfig, virtual_pose, render_virtual)
+
+
+def heading_from_yaw(torso_xy: np.ndarray, camera_xy: np.ndarray, yaw_deg: float) -> float:
+    """The direction a person faces (radians about z, 0 = +x) from the dataset's ``yaw_deg`` relative to a camera.
+
+    The inverse of :func:`synth.views.yaw_to_camera_deg`: yaw is the angle from the body's front to the direction
+    from the torso to the camera.
+
+    Parameters
+    ----------
+    torso_xy : (2,) float, metres, world frame
+    camera_xy : (2,) float, metres, world frame
+    yaw_deg : float, degrees
+
+    Examples
+    --------
+    >>> round(float(np.degrees(heading_from_yaw(np.zeros(2), np.array([0.0, 3.0]), 0.0))), 6)
+    90.0
+    >>> round(float(np.degrees(heading_from_yaw(np.zeros(2), np.array([3.0, 0.0]), 30.0))), 6)
+    -30.0
+    """
+    d = np.asarray(camera_xy, dtype=np.float64) - np.asarray(torso_xy, dtype=np.float64)
+    return float(np.arctan2(d[1], d[0]) - np.radians(yaw_deg))
+
+
+def built_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, world_from_camera: np.ndarray,
+               torso_world: np.ndarray, yaw_deg: float, view: dict, facing_error_deg: float = 0.0,
+               cloud_config=None, voxel: float | None = None, virtual_config=None,
+               floor_clearance: float | None = None):
+    """One rendered training image as the runtime's frontal virtual view of the same person.
+
+    Parameters
+    ----------
+    depth : (h, w) float, metres, 0 = nothing
+    labels : (h, w) uint8, part ids, 0 = background, 255 = ignore
+    intr : Intrinsics
+        Of the source image; the virtual camera has the same.
+    world_from_camera : (4, 4) float64
+        Pose of the source camera.
+    torso_world : (3,) float, metres, world frame
+        The torso joint (the point the dataset's yaw is measured from).
+    yaw_deg : float, degrees
+        The person's yaw relative to the source camera (the dataset's ``yaw_deg``).
+    view : dict
+        ``distance_m``, ``camera_height_m`` and ``pitch_deg`` of the virtual camera
+        (:func:`runtime.frontalize.virtual_pose`).
+    facing_error_deg : float, degrees
+        Added to the true facing, as the runtime's estimate of the facing is off by a few degrees; the person's
+        yaw relative to the virtual camera is then minus this.
+    cloud_config, voxel, virtual_config, floor_clearance : optional
+        The runtime's ``CloudConfig``, ``fuse.voxel`` (metres), ``VirtualConfig`` and ``detect.floor_clearance``
+        (metres; the training world's floor is z = 0); default: the runtime's defaults.
+
+    Returns
+    -------
+    depth : (h, w) float32, metres, 0 = nothing
+    labels : (h, w) uint8, part ids, 0 = background, 255 = ignore
+    world_from_virtual : (4, 4) float64
+    """
+    (camera_stride, points_from_depth_strided, voxel_downsample, CloudConfig, DetectConfig, FuseConfig,
+     VirtualConfig, virtual_pose, render_virtual) = _runtime()
+    check_shape("depth", depth, (intr.height, intr.width))
+    check_shape("labels", labels, (intr.height, intr.width))
+    check_shape("world_from_camera", world_from_camera, (4, 4))
+    check_shape("torso_world", torso_world, (3,))
+    cloud_config = CloudConfig() if cloud_config is None else cloud_config
+    voxel = FuseConfig().voxel if voxel is None else float(voxel)
+    virtual_config = VirtualConfig() if virtual_config is None else virtual_config
+    floor_clearance = DetectConfig().floor_clearance if floor_clearance is None else float(floor_clearance)
+    depth = np.asarray(depth, dtype=np.float32)
+    person = (labels > 0) & (depth > 0)
+    out_depth = np.zeros(depth.shape, np.float32)
+    out_labels = np.zeros(depth.shape, np.uint8)
+    pose = np.asarray(world_from_camera, dtype=np.float64)
+    # the runtime's camera cloud (every stride-th pixel of the person) and its voxel grid
+    cam, _ = points_from_depth_strided(np.where(person, depth, 0.0), intr, camera_stride(cloud_config, intr),
+                                       cloud_config.min_depth, cloud_config.max_depth)
+    if len(cam) < 3:
+        return out_depth, out_labels, pose.copy()
+    world = transform_points(pose, cam)
+    # the floor is z = 0 in training worlds; detection drops what is lower than its clearance (the soles)
+    world = world[world[:, 2] >= floor_clearance]
+    if len(world) < 3:
+        return out_depth, out_labels, pose.copy()
+    cloud, _ = voxel_downsample(world, voxel)
+    heading = heading_from_yaw(torso_world[:2], pose[:2, 3], yaw_deg) + np.radians(facing_error_deg)
+    centre = cloud[:, :2].mean(axis=0)
+    world_from_virtual = virtual_pose(centre, np.array([np.cos(heading), np.sin(heading)]), view)
+    rendered = render_virtual(cloud, world_from_virtual, intr, virtual_config)
+    rows, cols = np.nonzero(rendered.depth > 0)
+    if not len(rows):
+        return out_depth, out_labels, world_from_virtual
+    # each built pixel takes the part of the nearest surface point of the source image
+    from scipy.spatial import cKDTree
+
+    src_pixels = np.argwhere(person)
+    src_world = transform_points(pose, points_from_pixels(depth, src_pixels, intr))
+    built_world = transform_points(world_from_virtual,
+                                   points_from_pixels(rendered.depth, np.stack([rows, cols], axis=1), intr))
+    dist, nearest = cKDTree(src_world).query(built_world, k=1)
+    part = labels[src_pixels[nearest, 0], src_pixels[nearest, 1]]
+    out_depth[rows, cols] = rendered.depth[rows, cols]
+    out_labels[rows, cols] = np.where(dist <= LABEL_REACH_M, part, IGNORE)
+    return out_depth, out_labels, world_from_virtual
+
+
+def _view_of(arrays: dict, i: int) -> dict:
+    return {"distance_m": float(arrays["distance_m"][i]), "camera_height_m": float(arrays["camera_height_m"][i]),
+            "pitch_deg": float(arrays["pitch_deg"][i])}
+
+
+def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_deg: float,
+                max_source_yaw_deg: float = 90.0) -> dict:
+    """The images of one shard seen within ``max_source_yaw_deg`` of the front, rebuilt (:func:`built_view`).
+
+    An image of the back is left out: the runtime shows a person whom every camera sees from behind in the
+    mirrored back view, never in a frontal view built from the back alone.
+
+    Returns
+    -------
+    dict
+        The arrays of the built shard (as many images or fewer).
+    """
+    rng = np.random.default_rng(shard_seed)
+    keep = np.flatnonzero(np.abs(arrays["yaw_deg"]) <= max_source_yaw_deg)
+    arrays = {k: v[keep] for k, v in arrays.items()}
+    n, h, w = arrays["depth"].shape
+    depth_out = np.zeros((n, h, w), np.uint16)
+    labels_out = np.zeros((n, h, w), np.uint8)
+    poses = np.zeros((n, 4, 4), np.float64)
+    yaws = np.zeros(n, np.float32)
+    metas = []
+    torso = JOINT_IDS["torso"]
+    for i in range(n):
+        fx, fy, cx, cy = (float(v) for v in arrays["intrinsics"][i])
+        intr = Intrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=depth_scale)
+        error = float(rng.normal(0.0, facing_error_deg)) if facing_error_deg > 0 else 0.0
+        d, lab, pose = built_view(arrays["depth"][i].astype(np.float32) * depth_scale, arrays["labels"][i], intr,
+                                  arrays["world_from_camera"][i], arrays["joints_world"][i, torso].astype(np.float64),
+                                  float(arrays["yaw_deg"][i]), _view_of(arrays, i), error)
+        depth_out[i] = np.clip(np.rint(d / depth_scale), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+        labels_out[i], poses[i], yaws[i] = lab, pose, -error
+        meta = json.loads(str(arrays["meta_json"][i]))
+        meta["built_view"] = {"source_yaw_deg": float(arrays["yaw_deg"][i]), "facing_error_deg": round(error, 3)}
+        metas.append(json.dumps(meta, sort_keys=True))
+    out = dict(arrays)
+    out.update({"depth": depth_out, "labels": labels_out, "world_from_camera": poses, "yaw_deg": yaws,
+                "meta_json": np.array(metas)})
+    return out
+
+
+def _shard_task(src_path: Path, dst: Path, name: str, image_shape, depth_scale: float, seed: int,
+                facing_error_deg: float, max_source_yaw_deg: float) -> dict:
+    from depthskel.dataset import read_shard
+
+    built = build_shard(read_shard(src_path, image_shape), depth_scale, seed, facing_error_deg, max_source_yaw_deg)
+    path = atomic_write_bytes(dst / name, npz_bytes(built))
+    return {"name": name, "images": int(built["depth"].shape[0]), "bytes": path.stat().st_size,
+            "sha256": file_sha256(path), "source_sha256": file_sha256(src_path)}
+
+
+def _finished_shards(manifest_path: Path, settings: dict, entries: list[dict]) -> list[dict]:
+    """The manifest entries of the shards a previous run finished from the same source shards and settings."""
+    if not manifest_path.is_file():
+        return []
+    try:
+        previous = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{manifest_path}: not valid JSON ({exc}); delete the folder to start afresh") from None
+    # the source's path and fingerprint may change (a dataset grown by a resumed synth run): each shard's
+    # source sha256 decides whether it is still current
+    same = {k: v for k, v in previous.get("built_views", {}).items() if k not in ("source", "source_fingerprint")}
+    if same != {k: v for k, v in settings.items() if k not in ("source", "source_fingerprint")}:
+        raise DataError(f"{manifest_path}: built with other settings ({previous.get('built_views')}); "
+                        "expected the same, or delete the folder to start afresh")
+    old = {e["name"]: e for e in previous.get("shards", [])}
+    folder = manifest_path.parent
+    return [old[e["name"]] for e in entries if e["name"] in old and (folder / e["name"]).is_file()
+            and old[e["name"]].get("source_sha256") == e.get("sha256")
+            and file_sha256(folder / e["name"]) == old[e["name"]]["sha256"]]
+
+
+def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_deg: float = 5.0,
+         max_source_yaw_deg: float = 90.0, seed: int = 0, workers: int = 1, progress: bool = True) -> dict:
+    """Rebuild the images of dataset ``source`` as the runtime's virtual views into dataset ``out``.
+
+    Parameters
+    ----------
+    source, out : path
+        Dataset folders (``out`` is created; a finished shard whose source did not change is kept, so an
+        interrupted run resumes).
+    max_images : int
+        Rebuild the first shards holding at most this many images (0: all).
+    facing_error_deg : float, degrees
+        Standard deviation of the error added to the true facing (:func:`built_view`).
+    max_source_yaw_deg : float, degrees
+        Images of a person turned farther from their camera are left out (:func:`build_shard`).
+    seed : int
+        Root seed of the facing errors (shard ``k`` draws from ``seed + k``).
+    workers : int
+        Parallel processes (joblib).
+
+    Returns
+    -------
+    dict
+        The manifest written.
+    """
+    from joblib import Parallel, delayed
+
+    if facing_error_deg < 0:
+        raise ConfigError(f"facing_error_deg: expected >= 0, got {facing_error_deg}")
+    if not 0 < max_source_yaw_deg <= 180:
+        raise ConfigError(f"max_source_yaw_deg: expected in (0, 180], got {max_source_yaw_deg}")
+    if max_images < 0:
+        raise ConfigError(f"max_images: expected >= 0, got {max_images}")
+    src, out = Dataset(Path(source)), Path(out)
+    if out.resolve() == src.folder.resolve():
+        raise ConfigError(f"out: {out} is the source dataset; expected another folder")
+    check_writable_dir(out, "built-views output folder")
+    entries = src.manifest["shards"]
+    if max_images:
+        kept, total = [], 0
+        for e in entries:
+            if total + e["images"] > max_images and kept:
+                break
+            kept.append(e)
+            total += e["images"]
+        entries = kept
+    settings = {"format": FORMAT_NOTE, "source": str(src.folder), "source_fingerprint": src.fingerprint(),
+                "facing_error_deg": facing_error_deg,
+                "max_source_yaw_deg": max_source_yaw_deg, "seed": seed, "label_reach_m": LABEL_REACH_M}
+    manifest_path = out / MANIFEST
+    done = _finished_shards(manifest_path, settings, entries)
+    source_count = {e["name"]: int(e["images"]) for e in entries}
+    done_names = {e["name"] for e in done}
+    todo = [e for e in entries if e["name"] not in done_names]
+    source_images = int(sum(e["images"] for e in entries))
+    config = dict(src.manifest.get("config", {}))
+
+    def write_manifest(shards):
+        # complete once every source shard is rebuilt (a built shard may hold fewer images than its source)
+        names = {s["name"] for s in shards}
+        images = sum(e["images"] for e in shards) + sum(e["images"] for e in entries if e["name"] not in names)
+        atomic_write_json(manifest_path, dataset_manifest(
+            src.image_shape, src.depth_scale, int(src.manifest.get("seed", 0)), images, shards, config,
+            built_views=settings, shard_size=src.manifest.get("shard_size")))
+
+    write_manifest(done)
+    start = time.perf_counter()
+    index = {e["name"]: k for k, e in enumerate(entries)}
+    tasks = (delayed(_shard_task)(src.folder / e["name"], out, e["name"], src.image_shape, src.depth_scale,
+                                  seed + index[e["name"]], facing_error_deg, max_source_yaw_deg)
+             for e in todo)
+    ticker = bar(total=sum(e["images"] for e in todo), desc="build-views", unit="img", disable=not progress)
+    finished = list(done)
+    for entry in Parallel(n_jobs=workers, return_as="generator_unordered")(tasks):
+        finished.append(entry)
+        write_manifest(finished)
+        ticker.update(source_count[entry["name"]])
+    ticker.close()
+    seconds = time.perf_counter() - start
+    read = sum(e["images"] for e in todo)
+    built = sum(e["images"] for e in finished) - sum(e["images"] for e in done)
+    summary(f"forest build-views: {read} images read from {src.folder}, {built} rebuilt into {out} (the rest see "
+            f"the back), {len(done)} shards kept, in {seconds:.0f} s ({read / max(seconds, 1e-9):.1f} images/s); "
+            f"{source_images} source images in all")
+    return json.loads(manifest_path.read_text())
