@@ -46,7 +46,7 @@ lint: setup
 
 # Doctests of the small pure functions: modules that import no EGL/pyrender at
 # import time (pytest imports every module it collects).
-DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py forest/smoothing.py \
+DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py forest/smoothing.py forest/built_views.py \
 	synth/body.py synth/generate.py synth/bvh.py \
 	depthskel/camera.py depthskel/rig.py runtime/virtual.py runtime/votes.py runtime/skeleton.py runtime/evaluation/fidelity.py \
 	runtime/frontalize.py depthskel/joints.py runtime/cloud.py
