@@ -429,10 +429,13 @@ class TrackConfig:
                              "none and 7", lo=1, hi=100)
     death_misses: int = option(10, "consecutive misses after which a track is dropped", lo=1, hi=1000)
     min_forest_confidence: float = option(
-        0.4, "a track is reported only while the forest's mean max-probability over its views so far is at "
-        "least this (0: off). Measured with the shipped model on seven suite recordings: people's views 0.42-0.80 "
-        "(per recording means 0.52-0.62), the coat stand's 0.35-0.40 (mean 0.37); a model of your own wants it "
-        "measured again; not applied to single-raw, whose view is the whole image", lo=0.0, hi=1.0,
+        0.38, "a track is reported only while the forest's mean max-probability over its views so far is at "
+        "least this (0: off). Measured with the twelfth round's model on seven suite recordings: people's views "
+        "0.42-0.80 (per recording means 0.52-0.62), the coat stand's 0.35-0.40 (mean 0.37). The thirteenth round's "
+        "4-tree model is less sure: the calibration recording's person 0.39-0.41 in its first frames (0.41-0.43 "
+        "before), so 0.4 missed 3 more person-frames; 0.38 and 0.36 gave no spurious person on the suite and the "
+        "demo's furnished room. A model of your own wants it measured again; not applied to single-raw, whose view "
+        "is the whole image", lo=0.0, hi=1.0,
     )
     sure_birth_confidence: float = option(
         0.5, "a track whose views so far have a mean forest max-probability of at least this is reported from its "
