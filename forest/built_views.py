@@ -15,40 +15,41 @@ dataset and writes a dataset of the same layout (:mod:`depthskel.dataset`), shar
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
-from depthskel.dataset import MANIFEST, Dataset, file_sha256
+from depthskel.dataset import MANIFEST, Dataset, file_sha256, read_shard
 from depthskel.dataset import manifest as dataset_manifest
 from depthskel.errors import ConfigError, DataError, check_shape
 from depthskel.io import atomic_write_bytes, atomic_write_json, check_writable_dir, npz_bytes
 from depthskel.joints import JOINT_IDS
+from depthskel.parts import IGNORE
 from depthskel.progress import bar, summary
+from runtime.cloud import camera_stride, points_from_depth_strided, voxel_downsample
+from runtime.config import CloudConfig, DetectConfig, FuseConfig, VirtualConfig
+from runtime.frontalize import virtual_pose
+from runtime.virtual import render_virtual
 
 LABEL_REACH_M = 0.08
 """metres: a built pixel farther than this from every source surface point is labelled ignore (255): a hole filled
 across a gap wider than a body part is not any part."""
 
-IGNORE = 255
-"""The dataset's ignore label (not scored, not sampled)."""
+FACING_ERROR_DEG = 5.0
+"""degrees: default standard deviation of the error added to the true facing (the runtime's facing is an
+estimate)."""
+
+MAX_SOURCE_YAW_DEG = 90.0
+"""degrees: default limit of the source image's yaw; images of a person turned farther from the camera see the
+back and are left out."""
 
 FORMAT_NOTE = "built-views/1"
 """``manifest["built_views"]["format"]``: the derivation recorded in a built dataset's manifest."""
-
-
-def _runtime():
-    """The runtime's stage functions (imported late: the runtime imports the forest)."""
-    from runtime.cloud import camera_stride, points_from_depth_strided, voxel_downsample
-    from runtime.config import CloudConfig, DetectConfig, FuseConfig, VirtualConfig
-    from runtime.frontalize import virtual_pose
-    from runtime.virtual import render_virtual
-
-    return (camera_stride, points_from_depth_strided, voxel_downsample, CloudConfig, DetectConfig, FuseConfig,
-            VirtualConfig, virtual_pose, render_virtual)
 
 
 def heading_from_yaw(torso_xy: np.ndarray, camera_xy: np.ndarray, yaw_deg: float) -> float:
@@ -108,8 +109,6 @@ def built_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, world_fr
     labels : (h, w) uint8, part ids, 0 = background, 255 = ignore
     world_from_virtual : (4, 4) float64
     """
-    (camera_stride, points_from_depth_strided, voxel_downsample, CloudConfig, DetectConfig, FuseConfig,
-     VirtualConfig, virtual_pose, render_virtual) = _runtime()
     check_shape("depth", depth, (intr.height, intr.width))
     check_shape("labels", labels, (intr.height, intr.width))
     check_shape("world_from_camera", world_from_camera, (4, 4))
@@ -142,8 +141,6 @@ def built_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, world_fr
     if not len(rows):
         return out_depth, out_labels, world_from_virtual
     # each built pixel takes the part of the nearest surface point of the source image
-    from scipy.spatial import cKDTree
-
     src_pixels = np.argwhere(person)
     src_world = transform_points(pose, points_from_pixels(depth, src_pixels, intr))
     built_world = transform_points(world_from_virtual,
@@ -160,8 +157,8 @@ def _view_of(arrays: dict, i: int) -> dict:
             "pitch_deg": float(arrays["pitch_deg"][i])}
 
 
-def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_deg: float,
-                max_source_yaw_deg: float = 90.0) -> dict:
+def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_deg: float = FACING_ERROR_DEG,
+                max_source_yaw_deg: float = MAX_SOURCE_YAW_DEG) -> dict:
     """The images of one shard seen within ``max_source_yaw_deg`` of the front, rebuilt (:func:`built_view`).
 
     An image of the back is left out: the runtime shows a person whom every camera sees from behind in the
@@ -200,14 +197,14 @@ def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_
     return out
 
 
-def _shard_task(src_path: Path, dst: Path, name: str, image_shape, depth_scale: float, seed: int,
-                facing_error_deg: float, max_source_yaw_deg: float) -> dict:
-    from depthskel.dataset import read_shard
-
+def _shard_task(src_path: Path, source_sha256: str | None, dst: Path, name: str, image_shape, depth_scale: float,
+                seed: int, facing_error_deg: float, max_source_yaw_deg: float) -> dict:
     built = build_shard(read_shard(src_path, image_shape), depth_scale, seed, facing_error_deg, max_source_yaw_deg)
-    path = atomic_write_bytes(dst / name, npz_bytes(built))
-    return {"name": name, "images": int(built["depth"].shape[0]), "bytes": path.stat().st_size,
-            "sha256": file_sha256(path), "source_sha256": file_sha256(src_path)}
+    data = npz_bytes(built)
+    atomic_write_bytes(dst / name, data)
+    # the hashes of the bytes in hand; the source's from its manifest entry (hashed only if that has none)
+    return {"name": name, "images": int(built["depth"].shape[0]), "bytes": len(data),
+            "sha256": hashlib.sha256(data).hexdigest(), "source_sha256": source_sha256 or file_sha256(src_path)}
 
 
 def _finished_shards(manifest_path: Path, settings: dict, entries: list[dict]) -> list[dict]:
@@ -231,8 +228,9 @@ def _finished_shards(manifest_path: Path, settings: dict, entries: list[dict]) -
             and file_sha256(folder / e["name"]) == old[e["name"]]["sha256"]]
 
 
-def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_deg: float = 5.0,
-         max_source_yaw_deg: float = 90.0, seed: int = 0, workers: int = 1, progress: bool = True) -> dict:
+def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_deg: float = FACING_ERROR_DEG,
+         max_source_yaw_deg: float = MAX_SOURCE_YAW_DEG, seed: int = 0, workers: int = 1,
+         progress: bool = True) -> dict:
     """Rebuild the images of dataset ``source`` as the runtime's virtual views into dataset ``out``.
 
     Parameters
@@ -299,8 +297,8 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
     write_manifest(done)
     start = time.perf_counter()
     index = {e["name"]: k for k, e in enumerate(entries)}
-    tasks = (delayed(_shard_task)(src.folder / e["name"], out, e["name"], src.image_shape, src.depth_scale,
-                                  seed + index[e["name"]], facing_error_deg, max_source_yaw_deg)
+    tasks = (delayed(_shard_task)(src.folder / e["name"], e.get("sha256"), out, e["name"], src.image_shape,
+                                  src.depth_scale, seed + index[e["name"]], facing_error_deg, max_source_yaw_deg)
              for e in todo)
     ticker = bar(total=sum(e["images"] for e in todo), desc="build-views", unit="img", disable=not progress)
     finished = list(done)

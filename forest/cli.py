@@ -9,6 +9,7 @@ import sys
 from depthskel import config as dsconfig
 from depthskel import version_text
 from depthskel.errors import ProjectError
+from forest.built_views import FACING_ERROR_DEG, MAX_SOURCE_YAW_DEG
 from forest.config import ForestConfig
 
 
@@ -116,9 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="dataset folder to write (resumed when it holds a finished part)")
     p.add_argument("--max-images", type=int, default=0, help="the first shards holding at most this many images "
                                                              "(0: all)")
-    p.add_argument("--facing-error-deg", type=float, default=5.0,
+    p.add_argument("--facing-error-deg", type=float, default=FACING_ERROR_DEG,
                    help="degrees: standard deviation of the error added to the true facing")
-    p.add_argument("--max-source-yaw-deg", type=float, default=90.0,
+    p.add_argument("--max-source-yaw-deg", type=float, default=MAX_SOURCE_YAW_DEG,
                    help="degrees: images of a person turned farther from their camera are left out")
     p.add_argument("--seed", type=int, default=0, help="root seed of the facing errors")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")

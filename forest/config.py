@@ -14,6 +14,7 @@ from depthskel.config import option
 from depthskel.errors import ConfigError, bad_value
 from depthskel.joints import JOINT_NAMES
 from depthskel.seeds import HELDOUT_SEED_MIN, TRAINING_SEED_LIMIT
+from forest.built_views import FACING_ERROR_DEG
 from forest.features import SHOTTON_MAX_OFFSET
 from forest.model import LEAF_DTYPES, LEARNERS
 from forest.smoothing import DEPTH_TOLERANCE_M, RADIUS_M
@@ -115,8 +116,8 @@ class DataConfig:
         "(forest.built_views: its cloud stride, voxel grid, frontal camera and hole filling) and trained on beside "
         "the rendered ones; images that see the back are left out; 0 = none", lo=0)
     built_views_facing_error_deg: float = option(
-        5.0, "degrees: standard deviation of the error added to the true facing of those rebuilt views (the "
-        "runtime's facing is an estimate)", lo=0.0, hi=45.0)
+        FACING_ERROR_DEG, "degrees: standard deviation of the error added to the true facing of those rebuilt "
+        "views (the runtime's facing is an estimate)", lo=0.0, hi=45.0)
 
 
 @dataclass

@@ -129,26 +129,27 @@ def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | Non
     return report if have == want and old_trees == new_trees else None
 
 
-def _built_views(config: ForestConfig, train_dir: Path, work: Path, times: dict, progress: bool) -> list[Path]:
-    """The training set's first ``data.built_views_images`` rebuilt as the runtime's views: [folder], or []."""
+def _built_views(config: ForestConfig, train_dir: Path, work: Path, times: dict, progress: bool) -> Path | None:
+    """The folder of the training set's first ``data.built_views_images`` rebuilt as the runtime's views (None
+    without)."""
     dc = config.data
     if not dc.built_views_images:
-        return []
+        return None
     start = time.perf_counter()
     built_dir = work / "train_built"
     built_views.main(train_dir, built_dir, max_images=dc.built_views_images,
                      facing_error_deg=dc.built_views_facing_error_deg, seed=dc.train_seed, workers=dc.workers,
                      progress=progress)
     times["build_views"] = round(time.perf_counter() - start, 1)
-    return [built_dir]
+    return built_dir
 
 
-def _votes(config: ForestConfig, out: Path, work: Path, train_sets: list[Path], synth_path: Path, times: dict,
-           progress: bool) -> dict:
+def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_dir: Path | None, synth_path: Path,
+           times: dict, progress: bool) -> dict:
     """Store the leaves' joint votes in ``out``, learnt from the training images; the votes' report."""
     import synth.generate
 
-    dc, train_dir = config.data, train_sets[0]
+    dc = config.data
     mirror_data = None
     if config.votes.mirror_images:
         back_dir = work / "votes_back"
@@ -158,7 +159,7 @@ def _votes(config: ForestConfig, out: Path, work: Path, train_sets: list[Path], 
         mirror_data = [back_dir]
     # the joints of votes.built_joints from the rebuilt views, the others from the rendered images
     built = config.votes.built_joints
-    return votes.main(out, [train_sets[-1] if built else train_dir], out,
+    return votes.main(out, [built_dir if built else train_dir], out,
                       pixels_per_image=config.votes.pixels_per_image, seed=config.votes.seed, progress=progress,
                       max_images=config.votes.images, mirror_data=mirror_data,
                       joint_data=[train_dir] if built else None, data_joints=built)
@@ -204,7 +205,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     if dc.leftout_images:
         times["generate_leftout"] = round(_generate(left_cfg, left_dir, dc.leftout_images, dc.leftout_seed,
                                                     dc.workers), 1)
-    train_sets = [train_dir] + _built_views(config, train_dir, work, times, progress)
+    built_dir = _built_views(config, train_dir, work, times, progress)
+    train_sets = [train_dir] + ([built_dir] if built_dir else [])
     start = time.perf_counter()
     report = _trained(out, config, train_sets)
     trained_before = report is not None
@@ -214,12 +216,12 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
         report = train.main(config, train_sets, out, backend=backend, scheduler=scheduler, progress=progress)
     times["train"] = round(time.perf_counter() - start, 1)
     start = time.perf_counter()
-    votes_config = dsconfig.to_dict(config)["votes"]
-    stale = (report.get("config") or {}).get("votes") != votes_config or "votes" not in read_metadata(out)
+    resolved = dsconfig.to_dict(config)
+    stale = (report.get("config") or {}).get("votes") != resolved["votes"] or "votes" not in read_metadata(out)
     if config.votes.images and stale:
-        report["votes"] = _votes(config, out, work, train_sets, synth_path, times, progress)
+        report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress)
     # the report names the config its votes and figures were made with
-    report["config"] = dict(report.get("config") or {}, votes=votes_config, eval=dsconfig.to_dict(config)["eval"])
+    report["config"] = dict(report.get("config") or {}, votes=resolved["votes"], eval=resolved["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)
     start = time.perf_counter()
     prefix = out.stem + "."

@@ -117,14 +117,17 @@ def leaf_offsets(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
     return strongest_votes(*leaf_modes(leaves, offsets, n_leaves), per_leaf)
 
 
-def leaf_modes(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each leaf's mode of the offsets to every joint, and its weight.
+def leaf_modes(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int,
+               joints=range(N_JOINTS)) -> tuple[np.ndarray, np.ndarray]:
+    """Each leaf's mode of the offsets to each of ``joints`` (default: every joint), and its weight.
 
     Parameters
     ----------
     leaves : (s, T) int64, leaf index (global over trees) of each sample in each tree
     offsets : (s, 15, 3) float32, metres, camera frame: joint minus surface point
     n_leaves : int, leaves of the whole forest
+    joints : iterable of int
+        Joint indices whose modes are computed; the others' rows stay 0 (no vote).
 
     Returns
     -------
@@ -142,7 +145,7 @@ def leaf_modes(leaves: np.ndarray, offsets: np.ndarray, n_leaves: int) -> tuple[
     count = np.bincount(flat_leaf, minlength=n_leaves).astype(np.float64)
     mode = np.zeros((n_leaves, N_JOINTS, 3))
     weight = np.zeros((n_leaves, N_JOINTS))
-    for j in range(N_JOINTS):
+    for j in joints:
         off = offsets[sample, j].astype(np.float64)  # (s T, 3)
         near = np.linalg.norm(off, axis=1) <= radius[j]
         lf, o = flat_leaf[near], off[near]
@@ -194,7 +197,7 @@ def merged_votes(sources: list[tuple[np.ndarray, np.ndarray, list[int]]], n_leav
         raise ValueError(f"sources: expected every joint index 0..{N_JOINTS - 1} exactly once, got {listed}")
     mode, weight = np.zeros((n_leaves, N_JOINTS, 3)), np.zeros((n_leaves, N_JOINTS))
     for leaves, offsets, joints in sources:
-        m, w = leaf_modes(leaves, offsets, n_leaves)
+        m, w = leaf_modes(leaves, offsets, n_leaves, joints)
         mode[:, joints], weight[:, joints] = m[:, joints], w[:, joints]
     return strongest_votes(mode, weight, per_leaf)
 
@@ -431,16 +434,17 @@ def main(model_path: str | Path, data: list[str | Path], out: str | Path, pixels
         "images": images, "samples": int(len(leaves)), "pixels_per_image": pixels_per_image, "seed": seed,
         "datasets": [str(d) for d in data],
     }
+    # every joint from ``data``, or those of data_joints and the others from ``joint_data``
+    own = [JOINT_NAMES.index(j) for j in data_joints] if joint_data else list(range(N_JOINTS))
+    sources = [(leaves, offsets, own)]
     if joint_data:
-        own = [JOINT_NAMES.index(j) for j in data_joints]
         other = [j for j in range(N_JOINTS) if j not in own]
         j_leaves, j_offsets, j_images = collect_offsets(model, [Dataset(Path(d)) for d in joint_data],
                                                         pixels_per_image, seed, progress, max_images)
-        vo, vw, vj = merged_votes([(leaves, offsets, own), (j_leaves, j_offsets, other)], n_leaves)
+        sources.append((j_leaves, j_offsets, other))
         info.update({"data_joints": [JOINT_NAMES[j] for j in own], "joint_datasets": [str(d) for d in joint_data],
                      "joint_images": j_images, "joint_samples": int(len(j_leaves))})
-    else:
-        vo, vw, vj = leaf_offsets(leaves, offsets, n_leaves)
+    vo, vw, vj = merged_votes(sources, n_leaves)
     info["leaves_with_votes"] = float((vj[:, 0] >= 0).mean())
     tables = None
     if mirror and collected[5] == 0:
