@@ -258,9 +258,11 @@ class FrontalizeConfig:
     birth_facing: str = option(
         "auto",
         "front/back choice of a new track: 'auto' ('forest' for a person seen by one camera, 'feet' for one "
-        "fused from several: the rules measured right in 100 % and 86 % of those views), classify both "
-        "candidates and keep the surer one ('forest'), the side the feet point to ('feet'; the reference "
-        "camera's side when they are not seen), or the side facing the reference camera ('camera')",
+        "fused from several: the rules measured right in 100 % and 86 % of those views, before the mirrored "
+        "back view), classify both candidates and keep the surer one ('forest'; not when the two views are "
+        "mirror images of each other, as for one camera with mirror_back: then the feet), the side the feet "
+        "point to ('feet'; the reference camera's side when they are not seen), or the side facing the "
+        "reference camera ('camera')",
         choices=("auto", "forest", "feet", "camera"),
     )
     walking_speed: float = option(
@@ -286,6 +288,12 @@ class FrontalizeConfig:
         True, "a person whom every camera sees from behind the shoulder line is viewed from behind, mirrored (a "
         "back so seen has a front's relief and sides; the frontal view of it shows the surface from inside): "
         "on the suite 111.7 -> 89.5 mm, one camera from behind 283.7 -> 108.3 mm",
+    )
+    feet_min_cameras: int = option(
+        2, "the feet vote on a carried heading of a person seen by at least this many cameras (2: fused clouds "
+        "only). In one camera's cloud they pointed the true way in 29-100 % of the frames (15 one-camera runs of "
+        "suite recordings: frontal 29 %, crouch 50 %, two_person 52-62 %; cameras_4 97-100 %); with 1 the "
+        "suite's single-detect crouch went 117.9 -> 132.0 mm", lo=1, hi=16,
     )
     forest_margin: float = option(
         0.02, "a recheck votes only when the two views' mean max-probabilities differ by at least this",

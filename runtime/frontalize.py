@@ -21,10 +21,10 @@ candidate nearest it, by at most ``max_turn_rate_deg`` per second
 angle and a shoulder line that swings for a frame (arms raised, a poor
 view) cannot flip it. The heading flips only on evidence gathered over
 time (:func:`front_evidence`): walking faster than ``walking_speed``
-straight backwards (within :data:`WALK_AGREEMENT_DEG`) or, for fused
-clouds and when not walking along the facing axis, feet pointing
-backwards, count against it; walking forwards or feet pointing forwards
-count for it. Once the evidence against adds up to ``flip_s`` seconds, the
+straight backwards (within :data:`WALK_AGREEMENT_DEG`) or, when not walking
+along the facing axis, feet pointing backwards (seen by at least
+``feet_min_cameras`` cameras), count against it; walking forwards or feet
+pointing forwards count for it. Once the evidence against adds up to ``flip_s`` seconds, the
 front was wrong and is turned round, unless walking did not call for it and
 the forest, shown both candidate views, is surer of the carried front
 (``confirm_flip``)."""
@@ -269,6 +269,42 @@ def seen_from_back(facing: np.ndarray, centre: np.ndarray, camera_xy: np.ndarray
     return bool((d @ np.asarray(facing, dtype=np.float64)).max() < 0)
 
 
+def candidates_mirror_each_other(candidates: np.ndarray, centre: np.ndarray, camera_xy: np.ndarray | None) -> bool:
+    """Whether the two facing candidates' views are mirror images of one surface (no front/back evidence).
+
+    When every camera that sees the person stands on one side of the shoulder line, one candidate puts them in
+    front (the frontal view) and the other behind (the mirrored back view, :func:`frontalize`): both virtual
+    cameras stand on the cameras' side and render the same points, one view reflected. The forest, trained on
+    left-right mirrored poses as well, is about as sure of either: over 15 one-camera runs of the suite's
+    recordings its surer view was the true front in 25-80 % of the comparisons (about half overall), and on
+    cameras_4 a recheck that happened to clear ``forest_margin`` turned a right facing round for two seconds
+    (surfaces renderer). Without the mirrored back view (``camera_xy`` None) the two views differ (a back from
+    inside against a front).
+
+    Parameters
+    ----------
+    candidates : (2, 2) float, the two unit facing directions (:func:`facing_candidates`)
+    centre : (2,) float, metres, floor position of the person
+    camera_xy : (k, 2) float, metres, floor positions of the cameras that see the person, or None
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> cands = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    >>> candidates_mirror_each_other(cands, np.zeros(2), np.array([[3.0, 0.5]]))
+    True
+    >>> candidates_mirror_each_other(cands, np.zeros(2), np.array([[3.0, 0.5], [-3.0, 0.0]]))
+    False
+    """
+    check_shape("candidates", candidates, (2, 2))
+    if camera_xy is None:
+        return False
+    return seen_from_back(candidates[0], centre, camera_xy) != seen_from_back(candidates[1], centre, camera_xy)
+
+
 def frontalize(cloud: np.ndarray, facing: np.ndarray, view: dict, camera_xy: np.ndarray | None = None) -> Frontal:
     """The frontal view of a person facing ``facing`` (2,), looking at the cloud's floor centre.
 
@@ -319,22 +355,26 @@ class FacingDecision:
 def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, reference_xy: np.ndarray,
                   heading: np.ndarray | None, against_s: float, velocity: np.ndarray, hits: int,
                   standing_height: float, dt: float, config, forest_scores=None,
-                  recheck: bool = False) -> FacingDecision:
+                  recheck: bool = False, *, seen_by: np.ndarray | None = None) -> FacingDecision:
     """The front/back policy of one person in one frame (stage 4's decision, the tracker only calls it).
 
     - Frontalization off: the side facing the reference camera.
     - A new track (``heading`` None) takes ``config.birth_facing``: 'auto'
       is 'forest' for a person seen by one camera and 'feet' for a fused
       one; 'forest' classifies both candidate views (``forest_scores``) and
-      keeps the surer one (when they differ by less than ``forest_margin``:
-      the feet, else the side facing the reference camera).
+      keeps the surer one (when they differ by less than ``forest_margin``,
+      or the views are mirror images: the feet, else the side facing the
+      reference camera).
     - A carried heading turns toward the nearer candidate at most
       ``max_turn_rate_deg`` x ``dt`` and flips only on evidence summed over
-      ``flip_s``: walking along the facing axis, the feet in fused views
-      while upright (:data:`UPRIGHT_FRACTION`), and, when ``recheck`` is
-      set (every ``recheck_s`` for people seen by one camera), the forest's
+      ``flip_s``: walking along the facing axis, the feet while upright
+      (:data:`UPRIGHT_FRACTION`; from ``feet_min_cameras`` cameras), and,
+      when ``recheck`` is set (every ``recheck_s`` for people seen by one
+      camera) and the views are not mirror images, the forest's
       comparison of both views, so that a wrong facing of someone standing
-      still does not persist.
+      still does not persist. A flip the evidence calls for is still put to
+      the forest (``confirm_flip``), mirror images or not: there it can only
+      delay a flip.
 
     Parameters
     ----------
@@ -354,6 +394,12 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         of the classified candidate views); needed by the 'forest' rules.
     recheck : bool
         Let the forest vote on a carried heading this frame.
+    seen_by : (k, 2) float, metres, optional
+        Floor positions of the cameras that see the person, given when the
+        mirrored back view is on. Where the two candidate views are then one
+        view and its mirror image (:func:`candidates_mirror_each_other`),
+        the forest's comparison is no evidence of front or back: it neither
+        chooses at birth nor votes at a recheck.
 
     Returns
     -------
@@ -364,18 +410,19 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         d = np.asarray(reference_xy, dtype=np.float64) - centre
         return FacingDecision(d / max(np.linalg.norm(d), 1e-9), 0.0)
     cands = facing_candidates(cloud, tuple(config.torso_band))
+    mirror_images = candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)
     if heading is not None:
         k = choose_by_heading(cands, heading)
         nearest = cands[k]
         walking = walking_vote(nearest, velocity, config.walking_speed) if hits > 2 else 0
         upright = float(cloud[:, 2].max()) >= UPRIGHT_FRACTION * standing_height
         feet = None
-        if not walking and n_cameras > 1 and upright:
+        if not walking and n_cameras >= config.feet_min_cameras and upright:
             side = choose_by_feet(cloud, cands)
             feet = None if side is None else (1 if side == k else -1)
         vote = front_evidence(walking, feet)
         forest_choice, scores = None, None
-        if not vote and recheck and forest_scores is not None:
+        if not vote and recheck and forest_scores is not None and not mirror_images:
             scores = np.asarray(forest_scores(cands), dtype=np.float64)
             if abs(scores[0] - scores[1]) >= config.forest_margin:
                 forest_choice = choose_by_confidence(scores)
@@ -400,11 +447,11 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         return FacingDecision(cands[k if k is not None else choose_by_camera(cands, centre, reference_xy)], 0.0)
     if birth == "camera" or forest_scores is None:
         return FacingDecision(cands[choose_by_camera(cands, centre, reference_xy)], 0.0)
-    scores = np.asarray(forest_scores(cands), dtype=np.float64)
-    if abs(scores[0] - scores[1]) < config.forest_margin:
+    scores = None if mirror_images else np.asarray(forest_scores(cands), dtype=np.float64)
+    if scores is None or abs(scores[0] - scores[1]) < config.forest_margin:
         # no clear verdict (a view and its mirror image look alike to the forest): the feet, else the camera
         k = choose_by_feet(cloud, cands)
         k = choose_by_camera(cands, centre, reference_xy) if k is None else k
     else:
         k = choose_by_confidence(scores)
-    return FacingDecision(cands[k], 0.0, forest_choice=k)
+    return FacingDecision(cands[k], 0.0, forest_choice=None if scores is None else k)

@@ -524,10 +524,7 @@ class Tracker:
     def _render_and_classify(self, person: FusedPerson, facing: np.ndarray, cull: bool = True,
                              stride: int | None = None, smooth: bool = True):
         with self.times("frontalize"):
-            seen_by = None
-            if self.config.frontalize.mirror_back:
-                seen_by = np.array([self.rig.camera(d.camera).world_from_camera[:2, 3] for d in person.detections])
-            frontal = frontalize(person.cloud, facing, self.training_view, seen_by)
+            frontal = frontalize(person.cloud, facing, self.training_view, self._seen_by(person))
         with self.times("virtual"):
             # the cameras kept are those on the virtual camera's side (behind the person in a mirrored back view)
             side = -facing if frontal.mirrored else facing
@@ -540,6 +537,13 @@ class Tracker:
             if smooth:
                 labels = self.view_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx, stride)
         return frontal, view, pixels, labels, probs, votes
+
+    def _seen_by(self, person: FusedPerson) -> np.ndarray | None:
+        """(k, 2) floor positions of the cameras that see ``person``, for the mirrored back view (None when
+        ``frontalize.mirror_back`` is off)."""
+        if not self.config.frontalize.mirror_back:
+            return None
+        return np.array([self.rig.camera(d.camera).world_from_camera[:2, 3] for d in person.detections])
 
     def view_labels(self, depth, pixels, labels, probs, fx: float, stride: int) -> np.ndarray:
         """A view's labels after ``classify.smooth_radius_m``'s averaging (the forest's own at 0).
@@ -615,7 +619,8 @@ class Tracker:
         The policy is :func:`runtime.frontalize.decide_facing`; the tracker
         only supplies the track's state and, for the forest's rules, renders
         and classifies the candidate views (without back-face culling: from
-        the side no camera sees, a culled view would be empty and lose).
+        the side no camera sees, a culled view would be empty and lose),
+        and where the cameras that see the person stand.
         """
         fcfg = self.config.frontalize
         results = {}
@@ -639,7 +644,8 @@ class Tracker:
                 self.rig.reference_camera.world_from_camera[:2, 3],
                 heading, 0.0 if track is None else track.against_s,
                 np.zeros(2) if track is None else track.velocity, 0 if track is None else track.hits,
-                person.height if track is None else track.standing_height, dt, fcfg, forest_scores, recheck)
+                person.height if track is None else track.standing_height, dt, fcfg, forest_scores, recheck,
+                seen_by=self._seen_by(person))
         if track is not None:
             track.against_s = decision.against_s
         done = results.get(decision.forest_choice) if decision.forest_choice is not None else None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from depthskel.config import load
@@ -26,41 +28,84 @@ def _cloud(person, cameras=1):
     return np.concatenate(clouds), cfg.frontalize, rig
 
 
-def test_a_wrong_heading_of_someone_standing_still_is_turned_round_within_a_second():
-    # one camera, a person facing it (yaw -90: towards cam0 on the -y side), the track born facing away;
-    # the forest's two views say, at each recheck, that the side towards the camera is the front
-    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
-    truth = np.array([0.0, -1.0])
-    heading, against = -truth, 0.0
-
-    def scores(cands):
-        return [0.6 if c @ truth > 0 else 0.4 for c in cands]
-
-    flipped_at = None
-    since = 0.0
-    for f in range(60):
+def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60):
+    """A one-camera track carrying ``heading`` for ``frames`` frames of the same cloud, the forest (``scores``)
+    asked every ``recheck_s``: the headings, frame by frame."""
+    headings, against, since = [], 0.0, 0.0
+    for f in range(frames):
         since += 1.0 / FPS
-        recheck = since >= fcfg.recheck_s
+        recheck = scores is not None and since >= fcfg.recheck_s
         if recheck:
             since = 0.0
         d = decide_facing(cloud, 1, np.zeros(2), rig.cameras[0].world_from_camera[:2, 3], heading, against,
                           np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, scores, recheck)
         heading, against = d.facing, d.against_s
-        if flipped_at is None and heading @ truth > 0:
-            flipped_at = f
-    assert flipped_at is not None and flipped_at / FPS <= 1.0, flipped_at
-    assert heading @ truth > 0.9  # and it stays right
+        headings.append(heading)
+    return np.array(headings)
 
 
-def test_without_rechecks_nothing_turns_a_standing_person_round():
+def _turned_within_a_second(headings, truth):
+    right = np.flatnonzero(headings @ truth > 0)
+    return len(right) > 0 and right[0] / FPS <= 1.0 and headings[-1] @ truth > 0.9  # and it stays right
+
+
+def test_a_wrong_heading_of_someone_standing_still_is_turned_round_within_a_second():
+    # one camera, a person facing it (yaw -90: towards cam0 on the -y side), the track born facing away;
+    # the forest's two views say, at each recheck, that the side towards the camera is the front (as they can
+    # where the two views differ); the feet are kept out so that only the rechecks can turn it
+    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
+    fcfg = dataclasses.replace(fcfg, feet_min_cameras=2)
+    truth = np.array([0.0, -1.0])
+
+    def scores(cands):
+        return [0.6 if c @ truth > 0 else 0.4 for c in cands]
+
+    assert _turned_within_a_second(_stand_still(cloud, rig, fcfg, -truth, scores), truth)
+    # without rechecks (and without the feet) nothing turns it
+    assert (_stand_still(cloud, rig, fcfg, -truth) @ truth < -0.9).all()
+
+
+def test_with_feet_min_cameras_1_the_feet_of_one_camera_turn_a_wrong_heading_round():
+    # one camera, the person facing it and standing still, the track born facing away, no forest at all: the
+    # default keeps one camera's feet out (they point the true way in 29-100 % of the suite's frames)
     cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
     truth = np.array([0.0, -1.0])
-    heading = -truth
-    for f in range(60):
-        d = decide_facing(cloud, 1, np.zeros(2), rig.cameras[0].world_from_camera[:2, 3], heading, 0.0,
-                          np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, None, False)
-        heading = d.facing
-    assert heading @ truth < -0.9
+    assert (_stand_still(cloud, rig, fcfg, -truth) @ truth < -0.9).all()
+    one = dataclasses.replace(fcfg, feet_min_cameras=1)
+    assert _turned_within_a_second(_stand_still(cloud, rig, one, -truth), truth)
+
+
+def test_mirror_image_views_neither_choose_at_birth_nor_vote_at_a_recheck_but_still_confirm():
+    # one camera with the mirrored back view: the two candidate views are one view and its mirror image. A forest
+    # "surer" of the wrong side is not asked at birth (the feet choose) nor at a recheck; a flip the evidence
+    # calls for is still put to it
+    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
+    truth = np.array([0.0, -1.0])
+    camera_xy = rig.cameras[0].world_from_camera[:2, 3]
+    asked = []
+
+    def wrong(cands):
+        asked.append(len(cands))
+        return [0.6 if c @ truth < 0 else 0.4 for c in cands]
+
+    forest = dataclasses.replace(fcfg, birth_facing="forest")
+    birth = decide_facing(cloud, 1, np.zeros(2), camera_xy, None, 0.0, np.zeros(2), 0, 1.75, 1.0 / FPS, forest,
+                          wrong, seen_by=camera_xy[None])
+    assert birth.facing @ truth > 0.9 and birth.forest_choice is None and asked == []
+    again = decide_facing(cloud, 1, np.zeros(2), camera_xy, birth.facing, 0.0, np.zeros(2), 30, 1.75, 1.0 / FPS,
+                          fcfg, wrong, True, seen_by=camera_xy[None])
+    assert again.facing @ truth > 0.9 and again.against_s == 0.0 and asked == []
+    # without the cameras' positions (mirrored back view off) the same forest decides both
+    assert decide_facing(cloud, 1, np.zeros(2), camera_xy, None, 0.0, np.zeros(2), 0, 1.75, 1.0 / FPS, forest,
+                         wrong).facing @ truth < -0.9
+    # the feet (one camera's, let in) call for a flip of a wrong heading: the forest is asked and, surer of it, keeps it
+    one = dataclasses.replace(fcfg, feet_min_cameras=1)
+    heading, against = -truth, 0.0
+    for f in range(30):
+        d = decide_facing(cloud, 1, np.zeros(2), camera_xy, heading, against, np.zeros(2), 30 + f, 1.75, 1.0 / FPS,
+                          one, wrong, False, seen_by=camera_xy[None])
+        heading, against = d.facing, d.against_s
+    assert asked and heading @ truth < -0.9
 
 
 def test_the_feet_vote_only_while_upright():

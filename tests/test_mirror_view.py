@@ -11,7 +11,7 @@ from depthskel.config import load
 from runtime.cloud import camera_cloud
 from runtime.config import RuntimeConfig
 from runtime.detect import detect_people
-from runtime.frontalize import MIRROR_X, frontalize, seen_from_back, virtual_pose
+from runtime.frontalize import MIRROR_X, candidates_mirror_each_other, frontalize, seen_from_back, virtual_pose
 from runtime.fuse import fuse
 from runtime.virtual import camera_patch, render_surfaces, render_virtual
 from support.mannequin import DEFAULT_TRAINING_VIEW, Mannequin, Scene, render, ring_rig
@@ -105,3 +105,34 @@ def test_the_surfaces_renderer_culls_the_same_faces_in_a_mirrored_view(cfg):
     assert same.mean() > 0.99
     both = (m.depth > 0) & (flipped > 0)
     assert np.median(np.abs(m.depth[both] - flipped[both])) < 1e-3
+
+
+@pytest.mark.parametrize("renderer", ["points", "surfaces"])
+def test_one_camera_s_two_facing_candidates_are_one_view_and_its_mirror_image(cfg, renderer):
+    # why the forest cannot choose front or back for a person seen by one camera (candidates_mirror_each_other):
+    # facing the camera gives the frontal view, facing away the mirrored back view, and both render the same points
+    # from the same place, one reflected; with a second camera behind the person the two views differ
+    person, cam, facing = _person_facing_away(cfg)
+    cands = np.array([facing, -facing])
+    seen_by = cam.world_from_camera[:2, 3][None]
+    assert candidates_mirror_each_other(cands, person.cloud[:, :2].mean(axis=0), seen_by)
+    away, toward = (frontalize(person.cloud, c, DEFAULT_TRAINING_VIEW, seen_by) for c in cands)
+    assert away.mirrored and not toward.mirrored
+    if renderer == "points":
+        a = render_virtual(person.cloud, away.world_from_virtual, VIEW_INTRINSICS, cfg.virtual).depth
+        t = render_virtual(person.cloud, toward.world_from_virtual, VIEW_INTRINSICS, cfg.virtual).depth
+    else:
+        bg = cfg.background
+        patches = [camera_patch(d.camera, d.points_cam, d.pixels, d.points_world, cam.intrinsics.fx,
+                                cfg.cloud.pixel_stride, cfg.virtual, (bg.sigma_a, bg.sigma_b, bg.sigma_z0))
+                   for d in person.detections]
+        vcfg = dataclasses.replace(cfg.virtual, cull_back_faces=False)  # as the candidates are classified
+        a = render_surfaces(patches, away.world_from_virtual, VIEW_INTRINSICS, vcfg).depth
+        t = render_surfaces(patches, toward.world_from_virtual, VIEW_INTRINSICS, vcfg).depth
+    flipped = t[:, ::-1]
+    both, either = (a > 0) & (flipped > 0), (a > 0) | (flipped > 0)
+    # the surfaces renderer's outline is not mirror-symmetric to the pixel (IoU 0.91 here, the depths agree)
+    assert (a > 0).sum() > 2000 and both.sum() / either.sum() > (0.97 if renderer == "points" else 0.88)
+    assert np.median(np.abs(a[both] - flipped[both])) < 1e-3
+    behind_too = np.vstack([seen_by, 2.0 * person.cloud[:, :2].mean(axis=0) - seen_by])  # opposite side
+    assert not candidates_mirror_each_other(cands, person.cloud[:, :2].mean(axis=0), behind_too)
