@@ -410,7 +410,7 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         d = np.asarray(reference_xy, dtype=np.float64) - centre
         return FacingDecision(d / max(np.linalg.norm(d), 1e-9), 0.0)
     cands = facing_candidates(cloud, tuple(config.torso_band))
-    mirror_images = candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)
+    # whether the two views are mirror images is asked only where the forest would decide, not every frame
     if heading is not None:
         k = choose_by_heading(cands, heading)
         nearest = cands[k]
@@ -422,7 +422,8 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
             feet = None if side is None else (1 if side == k else -1)
         vote = front_evidence(walking, feet)
         forest_choice, scores = None, None
-        if not vote and recheck and forest_scores is not None and not mirror_images:
+        if (not vote and recheck and forest_scores is not None
+                and not candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)):
             scores = np.asarray(forest_scores(cands), dtype=np.float64)
             if abs(scores[0] - scores[1]) >= config.forest_margin:
                 forest_choice = choose_by_confidence(scores)
@@ -447,6 +448,7 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         return FacingDecision(cands[k if k is not None else choose_by_camera(cands, centre, reference_xy)], 0.0)
     if birth == "camera" or forest_scores is None:
         return FacingDecision(cands[choose_by_camera(cands, centre, reference_xy)], 0.0)
+    mirror_images = candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)
     scores = None if mirror_images else np.asarray(forest_scores(cands), dtype=np.float64)
     if scores is None or abs(scores[0] - scores[1]) < config.forest_margin:
         # no clear verdict (a view and its mirror image look alike to the forest): the feet, else the camera

@@ -28,9 +28,9 @@ def _cloud(person, cameras=1):
     return np.concatenate(clouds), cfg.frontalize, rig
 
 
-def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60):
+def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60, seen_by=None):
     """A one-camera track carrying ``heading`` for ``frames`` frames of the same cloud, the forest (``scores``)
-    asked every ``recheck_s``: the headings, frame by frame."""
+    asked every ``recheck_s`` (``seen_by`` as decide_facing's): the headings, frame by frame."""
     headings, against, since = [], 0.0, 0.0
     for f in range(frames):
         since += 1.0 / FPS
@@ -38,7 +38,7 @@ def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60):
         if recheck:
             since = 0.0
         d = decide_facing(cloud, 1, np.zeros(2), rig.cameras[0].world_from_camera[:2, 3], heading, against,
-                          np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, scores, recheck)
+                          np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, scores, recheck, seen_by=seen_by)
         heading, against = d.facing, d.against_s
         headings.append(heading)
     return np.array(headings)
@@ -98,14 +98,11 @@ def test_mirror_image_views_neither_choose_at_birth_nor_vote_at_a_recheck_but_st
     # without the cameras' positions (mirrored back view off) the same forest decides both
     assert decide_facing(cloud, 1, np.zeros(2), camera_xy, None, 0.0, np.zeros(2), 0, 1.75, 1.0 / FPS, forest,
                          wrong).facing @ truth < -0.9
-    # the feet (one camera's, let in) call for a flip of a wrong heading: the forest is asked and, surer of it, keeps it
+    # the feet (one camera's, let in) call for a flip of a wrong heading: the rechecks say nothing, the flip is put
+    # to the forest and, surer of the wrong heading, it keeps it
     one = dataclasses.replace(fcfg, feet_min_cameras=1)
-    heading, against = -truth, 0.0
-    for f in range(30):
-        d = decide_facing(cloud, 1, np.zeros(2), camera_xy, heading, against, np.zeros(2), 30 + f, 1.75, 1.0 / FPS,
-                          one, wrong, False, seen_by=camera_xy[None])
-        heading, against = d.facing, d.against_s
-    assert asked and heading @ truth < -0.9
+    headings = _stand_still(cloud, rig, one, -truth, wrong, frames=30, seen_by=camera_xy[None])
+    assert asked and headings[-1] @ truth < -0.9
 
 
 def test_the_feet_vote_only_while_upright():
