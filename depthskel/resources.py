@@ -12,7 +12,9 @@ from pathlib import Path
 REPOSITORY = Path(__file__).resolve().parents[1]
 SHIPPED = Path(__file__).resolve().parent / "_shipped"
 """Folder of the package-data copies of ``models/`` and ``configs/`` in an installed package."""
-SHIPPED_FILES = ("models/forest.onnx", "models/forest.report.md", "models/forest.config.toml", "configs")
+SHIPPED_FILES = (
+    "models/forest.onnx", "models/forest.report.md", "models/forest.config.toml", "models/frontback.onnx", "configs",
+)
 """What is shipped as package data (a folder: its TOML files)."""
 
 

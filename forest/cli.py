@@ -1,4 +1,5 @@
-"""The ``forest`` command: train, eval, make-model, votes, build-views and info (print a model's metadata)."""
+"""The ``forest`` command: train, eval, make-model, votes, build-views, train-frontback and info (print a model's
+metadata)."""
 
 from __future__ import annotations
 
@@ -51,6 +52,13 @@ def _build_views(args) -> None:
     built_views.main(args.data, args.out, max_images=args.max_images, facing_error_deg=args.facing_error_deg,
                      max_source_yaw_deg=args.max_source_yaw_deg, seed=args.seed, workers=args.workers,
                      progress=not args.quiet)
+
+
+def _train_frontback(args) -> None:
+    from forest import frontback
+
+    frontback.main(args.data, args.out, _config(args).frontback, progress=not args.quiet,
+                   frontal_data=args.frontal_data or ())
 
 
 def _info(args) -> None:
@@ -125,6 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_build_views)
+
+    p = sub.add_parser("train-frontback", help="train the front/back classifier of one camera's depth of a person "
+                                               "(forest/frontback.py) on datasets of every yaw")
+    p.add_argument("--data", action="append", required=True, help="dataset folder (repeatable)")
+    p.add_argument("--frontal-data", action="append", help="mostly frontal dataset folder (repeatable): its back "
+                   "views and frontback.train_front_keep of its front views")
+    p.add_argument("--out", required=True, help="model path, e.g. models/frontback.onnx")
+    common(p, backend=False)
+    p.set_defaults(func=_train_frontback)
 
     p = sub.add_parser("info", help="print a model's metadata")
     p.add_argument("--model", required=True)

@@ -11,6 +11,10 @@ Steps, each resumable (a rerun skips finished work):
    (``data.leftout_pose_set``, e.g. CMU subject 131); synth resumes a
    partly written dataset shard by shard. Different root seeds give
    disjoint per-image SeedSequences, so held-out bodies and poses are new.
+   With ``data.extra_images`` > 0, ``WORK/train_extra`` (seed
+   ``data.extra_seed``) holds training images posed only by the sampler's
+   ``data.extra_kinds`` (e.g. ``touch``), trained on beside ``WORK/train``
+   and ``WORK/train_built``.
 2. ``forest train`` writes the model ``OUT`` and ``OUT.report.json``; it is
    skipped when both exist and the report names the same datasets (shard
    hashes) and config.
@@ -19,6 +23,8 @@ Steps, each resumable (a rerun skips finished work):
    ``OUT.leftout.report.md`` / ``OUT.leftout.eval.json`` / plots; their key
    figures (frontal accuracy, knees and feet per part) and every step's time
    are added to ``OUT.report.json``.
+4. With ``frontback.images`` > 0, ``WORK/frontback`` (every yaw) and the front/back classifier
+   ``frontback.onnx`` beside ``OUT``, trained on it, ``WORK/votes_back`` and ``WORK/train``'s back views.
 """
 
 from __future__ import annotations
@@ -165,6 +171,53 @@ def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_d
                       joint_data=[train_dir] if built else None, data_joints=built)
 
 
+def _extra_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict) -> list[Path]:
+    """``[WORK/train_extra]``: ``data.extra_images`` training images posed only by the sampler's
+    ``data.extra_kinds`` (``[]`` without)."""
+    import synth.generate
+
+    dc = config.data
+    if not dc.extra_images:
+        return []
+    cfg = dsconfig.load(synth.generate.SynthConfig, synth_path,
+                        {"views.frontal_fraction": dc.train_frontal_fraction, "poses.kinds": dc.extra_kinds,
+                         "poses.kind_weights": [], "poses.pose_set_fraction": 0.0})
+    folder = work / "train_extra"
+    times["generate_extra"] = round(_generate(cfg, folder, dc.extra_images, dc.extra_seed, dc.workers), 1)
+    return [folder]
+
+
+def _frontback(config: ForestConfig, out: Path, work: Path, times: dict, progress: bool) -> None:
+    """Generate ``WORK/frontback`` and train ``frontback.onnx`` beside ``out`` on it, ``WORK/votes_back`` (when
+    the votes made it) and the back views of ``WORK/train``; skipped when the file's report names the same
+    datasets and config. Nothing without ``frontback.images``; the seconds taken in ``times["frontback"]``."""
+    import synth.generate
+    from depthskel.dataset import Dataset
+    from forest import frontback
+
+    if not config.frontback.images:
+        return
+    start = time.perf_counter()
+    dc = config.data
+    cfg = dsconfig.load(synth.generate.SynthConfig, Path(dc.synth_config), {"views.frontal_fraction": 0.0})
+    data = [work / "frontback"]
+    _generate(cfg, data[0], config.frontback.images, config.frontback.seed, dc.workers)
+    if (work / "votes_back").is_dir():
+        data.append(work / "votes_back")
+    target = out.parent / "frontback.onnx"
+    rep = target.with_suffix(".report.json")
+    frontal = [work / "train"] if config.frontback.train_front_keep > 0 else []
+    if target.is_file() and rep.is_file():
+        old = json.loads(rep.read_text())
+        if (old.get("datasets") == [Dataset(d).fingerprint() for d in data + frontal]
+                and old.get("config") == dsconfig.to_dict(config.frontback)):
+            summary(f"forest make-model: {target} is up to date with its datasets; front/back classifier kept")
+            times["frontback"] = round(time.perf_counter() - start, 1)
+            return
+    frontback.main(data, target, config.frontback, progress=progress, frontal_data=frontal)
+    times["frontback"] = round(time.perf_counter() - start, 1)
+
+
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",
          scheduler: str | None = None, progress: bool = True) -> dict:
     """Build the shipped model from scratch (or resume); return the final report."""
@@ -207,6 +260,7 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
                                                     dc.workers), 1)
     built_dir = _built_views(config, train_dir, work, times, progress)
     train_sets = [train_dir] + ([built_dir] if built_dir else [])
+    train_sets += _extra_sets(config, synth_path, work, times)
     start = time.perf_counter()
     report = _trained(out, config, train_sets)
     trained_before = report is not None
@@ -220,6 +274,7 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     stale = (report.get("config") or {}).get("votes") != resolved["votes"] or "votes" not in read_metadata(out)
     if config.votes.images and stale:
         report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress)
+    _frontback(config, out, work, times, progress)
     # the report names the config its votes and figures were made with
     report["config"] = dict(report.get("config") or {}, votes=resolved["votes"], eval=resolved["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)
@@ -244,7 +299,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     report["rerun_peak_memory_mb" if trained_before and "peak_memory_mb" in report else "peak_memory_mb"] = \
         peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
-    data_s = times["generate_train"] + times["generate_heldout"] + times.get("generate_leftout", 0.0)
+    data_s = (times["generate_train"] + times["generate_heldout"] + times.get("generate_leftout", 0.0)
+              + times.get("generate_extra", 0.0))
     left_txt = "" if left is None else (
         f", left-out {evaluate._fmt(left['frontal_target']['frontal_pixel_accuracy'])}")
     summary(

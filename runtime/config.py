@@ -299,6 +299,21 @@ class FrontalizeConfig:
         0.02, "a recheck votes only when the two views' mean max-probabilities differ by at least this",
         lo=0.0, hi=1.0,
     )
+    frontback_model: str = option(
+        "models/frontback.onnx", "front/back classifier of the cameras' own depth of a person (forest/frontback.py, "
+        "forest train-frontback): where every camera that sees the person stands on one side of the shoulder line "
+        "(the two candidate views are then mirror images), it votes on the track's front every frame (not at birth); "
+        "a path relative to the repository (or the installed package) or the working directory; empty: off",
+    )
+    frontback_margin: float = option(
+        0.25, "the front/back classifier votes only when its probability is at least this far from 0.5",
+        lo=0.0, hi=0.5,
+    )
+    frontback_max_side_deg: float = option(
+        60.0, "degrees: a camera votes with the front/back classifier only when it sees the person within this of "
+        "straight from the front or the back (the shipped classifier on held-out images: right in 95 / 89 / 49 / 84 / "
+        "95 / 86 % at 0-30 / 30-60 / 60-90 / 90-120 / 120-150 / 150-180 deg of yaw)", lo=0.0, hi=90.0,
+    )
     confirm_flip: bool = option(
         True, "a flip that walking backwards did not call for (the feet, the rechecks) is made only if the "
         "forest, classifying both candidate views, is not surer of the carried front by forest_margin: the feet "

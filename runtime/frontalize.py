@@ -352,10 +352,49 @@ class FacingDecision:
     forest_choice: int | None = None
 
 
+def front_probabilities(front_probability, candidates: np.ndarray) -> np.ndarray | None:
+    """(2,) float64 probabilities that each candidate is the true front, or None (no classifier or no crop)."""
+    if front_probability is None:
+        return None
+    p = front_probability(candidates)
+    return None if p is None else np.asarray(p, dtype=np.float64)
+
+
+def frontback_vote(p_carried: float, margin: float) -> int:
+    """One frame's vote of the front/back classifier on a carried heading whose probability of being the
+    true front is ``p_carried``: +1 for it, -1 against, 0 when within ``margin`` of a coin flip.
+
+    >>> frontback_vote(0.9, 0.25), frontback_vote(0.1, 0.25), frontback_vote(0.6, 0.25)
+    (1, -1, 0)
+    """
+    if p_carried >= 0.5 + margin:
+        return 1
+    return -1 if p_carried <= 0.5 - margin else 0
+
+
+def _mirror_and_front(cands, cloud, seen_by, front_probability) -> tuple[bool, np.ndarray | None]:
+    """Whether the candidate views are mirror images, and then the front/back classifier's probabilities."""
+    mirror = candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)
+    return mirror, front_probabilities(front_probability, cands) if mirror else None
+
+
+def _flip_refused(config, cands, k: int, walking: int, forest_scores, scores, p_front) -> bool:
+    """Whether a flip the evidence calls for is refused: by the front/back classifier where it speaks (mirror
+    images), else (``confirm_flip``, unless walking backwards called for it) by the forest's two views when they
+    are surer of the carried front by ``forest_margin``."""
+    if p_front is not None:  # the classifier of the cameras' crops, not the forest of mirror images
+        return bool(p_front[k] >= 0.5)
+    if not (config.confirm_flip and walking >= 0 and forest_scores is not None):
+        return False
+    # the feet (or rechecks) said back, the forest's two views say front: keep it, start afresh
+    return forest_prefers(forest_scores(cands) if scores is None else scores, k, config.forest_margin)
+
+
 def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, reference_xy: np.ndarray,
                   heading: np.ndarray | None, against_s: float, velocity: np.ndarray, hits: int,
                   standing_height: float, dt: float, config, forest_scores=None,
-                  recheck: bool = False, *, seen_by: np.ndarray | None = None) -> FacingDecision:
+                  recheck: bool = False, *, seen_by: np.ndarray | None = None,
+                  front_probability=None) -> FacingDecision:
     """The front/back policy of one person in one frame (stage 4's decision, the tracker only calls it).
 
     - Frontalization off: the side facing the reference camera.
@@ -373,8 +412,15 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
       camera) and the views are not mirror images, the forest's
       comparison of both views, so that a wrong facing of someone standing
       still does not persist. A flip the evidence calls for is still put to
-      the forest (``confirm_flip``), mirror images or not: there it can only
-      delay a flip.
+      the forest (``confirm_flip``) unless the views are mirror images and
+      the front/back classifier speaks (below): there it can only delay a
+      flip.
+    - Where the views are mirror images, the front/back classifier of the
+      cameras' own depth (``front_probability``, forest/frontback.py)
+      votes on a carried heading every frame while it is surer than
+      ``frontback_margin``, and a flip it called for is confirmed by it
+      rather than by the forest. It does not choose at birth: one frame of
+      it is wrong too often (summed over ``flip_s`` it is not).
 
     Parameters
     ----------
@@ -400,6 +446,10 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         view and its mirror image (:func:`candidates_mirror_each_other`),
         the forest's comparison is no evidence of front or back: it neither
         chooses at birth nor votes at a recheck.
+    front_probability : callable, optional
+        ``front_probability(candidates) -> (2,) probabilities or None``: that
+        each candidate is the person's true front, from the front/back
+        classifier of the cameras' crops (None: no crop to classify).
 
     Returns
     -------
@@ -422,8 +472,10 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
             feet = None if side is None else (1 if side == k else -1)
         vote = front_evidence(walking, feet)
         forest_choice, scores = None, None
-        if (not vote and recheck and forest_scores is not None
-                and not candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)):
+        mirror, p_front = (None, None) if vote else _mirror_and_front(cands, cloud, seen_by, front_probability)
+        if p_front is not None:
+            vote = frontback_vote(p_front[k], config.frontback_margin)
+        if (not vote and p_front is None and recheck and forest_scores is not None and not mirror):
             scores = np.asarray(forest_scores(cands), dtype=np.float64)
             if abs(scores[0] - scores[1]) >= config.forest_margin:
                 forest_choice = choose_by_confidence(scores)
@@ -434,11 +486,8 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
         against_s = max(0.0, against_s - vote * dt)
         turned = turn_toward(heading, nearest, np.radians(config.max_turn_rate_deg) * dt)
         if config.flip_s > 0 and against_s >= config.flip_s:
-            confirm = config.confirm_flip and walking >= 0 and forest_scores is not None
-            if confirm and forest_prefers(forest_scores(cands) if scores is None else scores, k, config.forest_margin):
-                # the feet (or rechecks) said back, the forest's two views say front: keep it, start afresh
-                return FacingDecision(turned, 0.0)
-            return FacingDecision(-nearest, 0.0)
+            keep = _flip_refused(config, cands, k, walking, forest_scores, scores, p_front)
+            return FacingDecision(turned if keep else -nearest, 0.0)
         return FacingDecision(turned, against_s)
     birth = config.birth_facing
     if birth == "auto":

@@ -27,6 +27,7 @@ from depthskel.errors import ConfigError, DataError, bad_value
 from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
+from forest.frontback import crop_features, load_frontback
 from forest.smoothing import smoothed_labels
 from runtime.alphabeta import MIN_DT, AlphaBetaFilter
 from runtime.assignment import gated_assignment
@@ -304,6 +305,9 @@ class Tracker:
             check_training_view(getattr(classifier, "training_view", None), "classifier")
         self.classifier = classifier
         cfg = self.config
+        self.frontback = None
+        if classifier is not None and cfg.frontalize.enabled and cfg.frontalize.frontback_model:
+            self.frontback = load_frontback(cfg.frontalize.frontback_model)
         names = list(cfg.cameras) or rig.names
         for n in names:
             rig.camera(n)  # raises naming the unknown camera
@@ -538,6 +542,39 @@ class Tracker:
                 labels = self.view_labels(view.depth, pixels, labels, probs, self.virtual_intrinsics.fx, stride)
         return frontal, view, pixels, labels, probs, votes
 
+    def _front_probability(self, person: FusedPerson):
+        """``front_probability`` of :func:`runtime.frontalize.decide_facing` for ``person`` (None without the
+        front/back classifier): each camera's crop classified once, on first use, its log-odds of facing that
+        camera averaged over the cameras."""
+        if self.frontback is None:
+            return None
+        cache: list = []
+
+        def probabilities(cands):
+            if not cache:
+                feats, cams = [], []
+                for d in person.detections:
+                    f = crop_features(d.pixels, d.points_cam[:, 2], self.cloud_stride(d.camera))
+                    if f is not None:
+                        feats.append(f)
+                        cams.append(self.rig.camera(d.camera).world_from_camera[:2, 3])
+                p = self.frontback.p_front(np.stack(feats)) if feats else None  # timed in "frontalize"
+                cache.append((p, np.array(cams)))
+            p, cams = cache[0]
+            if p is None:
+                return None
+            logit = np.log(np.clip(p, 1e-4, 1 - 1e-4) / np.clip(1 - p, 1e-4, 1.0))  # (cameras,)
+            rays = cams - person.floor_xy
+            cos = np.asarray(cands) @ (rays / np.maximum(np.linalg.norm(rays, axis=1), 1e-9)[:, None]).T
+            # a camera that sees the person side-on does not vote (its crops are right about as often as not)
+            seen = np.abs(cos[0]) >= np.cos(np.radians(self.config.frontalize.frontback_max_side_deg))
+            if not seen.any():
+                return None
+            mean = np.where(cos[:, seen] > 0, logit[seen], -logit[seen]).mean(axis=1)  # (2,)
+            return 1.0 / (1.0 + np.exp(-mean))
+
+        return probabilities
+
     def _seen_by(self, person: FusedPerson) -> np.ndarray | None:
         """(k, 2) floor positions of the cameras that see ``person``, for the mirrored back view (None when
         ``frontalize.mirror_back`` is off)."""
@@ -645,7 +682,7 @@ class Tracker:
                 heading, 0.0 if track is None else track.against_s,
                 np.zeros(2) if track is None else track.velocity, 0 if track is None else track.hits,
                 person.height if track is None else track.standing_height, dt, fcfg, forest_scores, recheck,
-                seen_by=self._seen_by(person))
+                seen_by=self._seen_by(person), front_probability=self._front_probability(person))
         if track is not None:
             track.against_s = decision.against_s
         done = results.get(decision.forest_choice) if decision.forest_choice is not None else None

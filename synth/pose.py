@@ -29,7 +29,7 @@ import numpy as np
 from synth import skeleton as sk
 from synth.shape import BodyShape
 
-POSE_KINDS: tuple[str, ...] = ("stand", "walk", "reach", "arms_raised", "crouch", "turn", "lean", "mix")
+POSE_KINDS: tuple[str, ...] = ("stand", "walk", "reach", "arms_raised", "crouch", "turn", "lean", "mix", "touch")
 """Families of the pose sampler."""
 
 DEFAULT_KIND_WEIGHTS: dict[str, float] = {
@@ -41,8 +41,11 @@ DEFAULT_KIND_WEIGHTS: dict[str, float] = {
     "turn": 0.10,
     "lean": 0.10,
     "mix": 0.12,
+    "touch": 0.0,
 }
-"""Default probability of each kind when :func:`sample_pose` picks one."""
+"""Default probability of each kind when :func:`sample_pose` picks one. ``touch`` is not in the default mix
+(the shipped model's training images were rendered without it); ``forest make-model`` renders it as an extra
+set of its own (``[data] extra_kinds``)."""
 
 JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
     "trunk_flexion": (-25.0, 95.0),
@@ -79,6 +82,22 @@ TORSO_CLEAR_HALF_WIDTH = 0.090
 """Fraction of stature: half width of that ellipse."""
 THIGH_CLEAR_RADIUS = 0.045
 """Fraction of stature: hands closer than this to a thigh axis are inside it."""
+
+TOUCH_STANDOFF = {"hip": 0.108, "thigh": 0.060, "belly": 0.090, "chest": 0.092, "head": 0.075}
+"""Fraction of stature: distance of the palm centre from the body axis it rests on, per contact (just outside
+the keep-out volumes of :func:`arms_clear_of_body`, so that a resting hand touches the average body's skin)."""
+TOUCH_WEIGHTS = {"hip": 0.28, "thigh": 0.28, "belly": 0.16, "chest": 0.18, "head": 0.10}
+"""Probability of each contact of a touching hand."""
+TOUCH_TOLERANCE = 0.02
+"""Fraction of stature: the arm is accepted when the palm centre reaches this close to its contact point."""
+TOUCH_CANDIDATES = 384
+"""Random arm configurations tried per contact (then refined around the best, :data:`TOUCH_REFINE_DEG`)."""
+TOUCH_REFINE_DEG = (15.0, 8.0, 4.0, 2.0)
+TOUCH_TARGET_TRIES = 3
+"""Contact points drawn for a hand (same contact) before it is given up and the arm relaxed."""
+TOUCH_CLEAR_TRIES = 12
+"""Nearest arms of a contact tested against :func:`arms_clear_of_body` before the contact is given up."""
+"""Standard deviations, degrees, of the successive refinements of a contact's arm angles."""
 
 
 @dataclass
@@ -538,6 +557,158 @@ def _lean(rng) -> dict:
     return rot
 
 
+def _touch_target(P: np.ndarray, G: np.ndarray, side: int, contact: str, H: float, rng) -> np.ndarray:
+    """A point where a hand of ``side`` rests on the posed body (body frame, metres)."""
+    tag = "l" if side > 0 else "r"
+    off = TOUCH_STANDOFF[contact] * H
+
+    def axes(joint):
+        R = G[sk.INDEX[joint], :3, :3]
+        return P[sk.INDEX[joint]], R[:, 0], R[:, 1], R[:, 2]  # position, forward, left, up
+
+    if contact == "hip":  # on the side of the pelvis, a little forward or back
+        o, fwd, left, up = axes("pelvis")
+        a = np.radians(_u(rng, -25, 35))
+        return o + off * (np.cos(a) * side * left + np.sin(a) * fwd) + _u(rng, 0.0, 0.05) * H * up
+    if contact == "thigh":  # the front or outer side of the same thigh, along its upper two thirds
+        a, b = P[sk.INDEX[f"hip_{tag}"]], P[sk.INDEX[f"knee_{tag}"]]
+        _, fwd, left, _ = axes(f"hip_{tag}")
+        ang = np.radians(_u(rng, 0, 80))
+        return a + _u(rng, 0.25, 0.8) * (b - a) + off * (np.cos(ang) * fwd + np.sin(ang) * side * left)
+    if contact == "belly":
+        o, fwd, left, up = axes("spine_lower")
+        return o + off * fwd + _u(rng, -0.04, 0.05) * H * side * left + _u(rng, -0.02, 0.06) * H * up
+    if contact == "chest":  # across the body: the other side of the chest, the arms folded
+        o, fwd, left, up = axes("chest")
+        return o + off * fwd - _u(rng, 0.02, 0.09) * H * side * left + _u(rng, -0.06, 0.04) * H * up
+    o, fwd, left, up = axes("head")  # the side of the head or the chin
+    a = np.radians(_u(rng, -40, 70))
+    return o + off * (np.cos(a) * side * left + np.sin(a) * fwd) + _u(rng, -0.04, 0.02) * H * up
+
+
+def _arm_draws(rng, n: int, centre: np.ndarray | None = None, spread: float = 0.0) -> np.ndarray:
+    """(n, 6) arm angles (elevation, azimuth, twist, elbow, wrist, pronation), degrees, within the limits."""
+    keys = ("arm_elevation", "arm_azimuth", "arm_twist", "elbow_flexion", "wrist_flexion", "forearm_pronation")
+    lo = np.array([JOINT_LIMITS_DEG[k][0] for k in keys])
+    hi = np.array([JOINT_LIMITS_DEG[k][1] for k in keys])
+    hi[0] = 150.0  # a resting hand: the upper arm below 150 degrees
+    lo[4], hi[4] = -30.0, 30.0
+    if centre is None:
+        return rng.uniform(lo, hi, size=(n, 6))
+    return np.clip(centre + rng.normal(0.0, spread, size=(n, 6)), lo, hi)
+
+
+def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations by ``angle`` (n,) radians about the unit ``axis`` ((3,) or (n, 3))."""
+    k = np.broadcast_to(axis, (len(angle), 3))
+    K = np.zeros((len(angle), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    return np.eye(3) + np.sin(angle)[:, None, None] * K + (1.0 - np.cos(angle))[:, None, None] * (K @ K)
+
+
+def arm_rotations(side: int, draws: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`set_arm` for many arms at once (no clavicle protraction).
+
+    Parameters
+    ----------
+    side : int
+        +1 left, -1 right.
+    draws : (n, 6) float64, degrees
+        Elevation, azimuth, twist, elbow, wrist, pronation of each arm (clipped to the limits as
+        :func:`set_arm` clips them).
+
+    Returns
+    -------
+    dict of str to (n, 3, 3) float64
+        The clavicle's, shoulder's, elbow's and wrist's local rotations.
+    """
+    if draws.ndim != 2 or draws.shape[1] != 6:
+        raise ValueError(f"draws: expected shape (n, 6), got {draws.shape}")
+    s = 1 if side > 0 else -1
+    tag = "l" if s > 0 else "r"
+    keys = ("arm_elevation", "arm_azimuth", "arm_twist", "elbow_flexion", "wrist_flexion", "forearm_pronation")
+    lo = np.array([JOINT_LIMITS_DEG[k][0] for k in keys])
+    hi = np.array([JOINT_LIMITS_DEG[k][1] for k in keys])
+    el, az, tw, elbow, wrist, pron = np.radians(np.clip(draws, lo, hi)).T
+    ce = np.radians(np.clip(0.25 * np.maximum(0.0, np.degrees(el) - 80.0), *JOINT_LIMITS_DEG["clavicle_elevation"]))
+    clav = _rodrigues(np.array([1.0, 0.0, 0.0]), s * ce)
+    rest = sk.rest_arm_direction(s)
+    rest = rest / np.linalg.norm(rest)
+    target = np.stack([np.sin(el) * np.cos(az), s * np.sin(el) * np.sin(az), -np.cos(el)], axis=1)
+    # the smallest rotation from the rest direction onto each target (never antiparallel: the rest arm hangs
+    # out to the side and every target of the limits keeps within 180 degrees of it)
+    axis = np.cross(rest, target)
+    sin = np.linalg.norm(axis, axis=1)
+    angle = np.arctan2(sin, target @ rest)
+    swing = _rodrigues(axis / np.maximum(sin, 1e-12)[:, None], angle)
+    aim = _rodrigues(target, s * tw) @ swing
+    k = np.cross(rest, [1.0, 0.0, 0.0])
+    k = k / np.linalg.norm(k)
+    return {f"clavicle_{tag}": clav, f"shoulder_{tag}": np.swapaxes(clav, 1, 2) @ aim,
+            f"elbow_{tag}": _rodrigues(k, elbow), f"wrist_{tag}": _rodrigues(k, wrist) @ _rodrigues(rest, s * pron)}
+
+
+def _reach_point(rot: dict, side: int, target: np.ndarray, rng) -> float:
+    """Set the arm of ``side`` in ``rot`` so that its palm centre lands on ``target``, clear of the trunk and
+    thighs (random search over the arm's angles, refined around the best); the distance left, metres (inf when
+    no arm near enough is clear)."""
+    tag = "l" if side > 0 else "r"
+    skel = _canonical()
+    wrist, end = sk.INDEX[f"wrist_{tag}"], sk.INDEX[f"hand_end_{tag}"]
+    base = Pose(rotations=rot).local_rotations()
+
+    def palms(draws):
+        R = np.broadcast_to(base, (len(draws),) + base.shape).copy()
+        for name, m in arm_rotations(side, draws).items():
+            R[:, sk.INDEX[name]] = m
+        P = sk.forward_kinematics(skel.offsets, R)[..., :3, 3]
+        return 0.5 * (P[:, wrist] + P[:, end])
+
+    tried = _arm_draws(rng, TOUCH_CANDIDATES)
+    miss = np.linalg.norm(palms(tried) - target, axis=1)
+    for spread in TOUCH_REFINE_DEG:
+        draws = _arm_draws(rng, TOUCH_CANDIDATES // 3, tried[int(np.argmin(miss))], spread)
+        tried = np.vstack([tried, draws])
+        miss = np.concatenate([miss, np.linalg.norm(palms(draws) - target, axis=1)])
+    # the nearest arms first; the first clear of the body wins (a forearm across the belly can cut the trunk)
+    for k in np.argsort(miss)[:TOUCH_CLEAR_TRIES]:
+        if miss[k] > TOUCH_TOLERANCE * skel.stature:
+            break
+        trial = dict(rot)
+        d = tried[k]
+        set_arm(trial, side, elevation=d[0], azimuth=d[1], twist=d[2], elbow=d[3], wrist=d[4], pronation=d[5])
+        if arms_clear_of_body(Pose(rotations=trial), sides=(tag,)):
+            rot.update(trial)
+            return float(miss[k])
+    return float("inf")
+
+
+def _touch(rng) -> dict:
+    """Hands resting on the body (on the hips, the thighs, the belly, across the chest, behind the back, at the
+    head) while standing, leaning or crouching: the contacts the other kinds keep away from
+    (:func:`arms_clear_of_body` rejects arms that come near the trunk or a thigh)."""
+    rot = _SAMPLERS[str(rng.choice(["stand", "lean", "crouch"], p=[0.6, 0.2, 0.2]))](rng)
+    skel = _canonical()
+    G = sk.forward_kinematics(skel.offsets, Pose(rotations=rot).local_rotations())
+    P = G[:, :3, 3]
+    contacts = list(TOUCH_WEIGHTS)
+    p = np.array([TOUCH_WEIGHTS[c] for c in contacts])
+    both_same = rng.random() < 0.5  # both hands on the hips, the arms folded, ...
+    first = str(rng.choice(contacts, p=p / p.sum()))
+    lead = int(rng.choice([1, -1]))
+    for side in (lead, -lead):
+        if side != lead and rng.random() < 0.25:
+            continue  # one hand only: the other keeps its kind's arm
+        contact = first if (side == lead or both_same) else str(rng.choice(contacts, p=p / p.sum()))
+        for _ in range(TOUCH_TARGET_TRIES):
+            if np.isfinite(_reach_point(rot, side, _touch_target(P, G, side, contact, skel.stature, rng), rng)):
+                break
+        else:
+            _relaxed_arm(rot, rng, side)
+    return rot
+
+
 _LOWER = ("pelvis", "hip_l", "knee_l", "ankle_l", "toe_l", "hip_r", "knee_r", "ankle_r", "toe_r")
 
 
@@ -558,6 +729,7 @@ _SAMPLERS = {
     "turn": _turn,
     "lean": _lean,
     "mix": _mix,
+    "touch": _touch,
 }
 
 
@@ -566,7 +738,7 @@ def _canonical() -> sk.Skeleton:
     return sk.rest_skeleton(BodyShape())
 
 
-def arms_clear_of_body(pose: Pose, skeleton: sk.Skeleton | None = None) -> bool:
+def arms_clear_of_body(pose: Pose, skeleton: sk.Skeleton | None = None, sides: tuple[str, ...] = ("l", "r")) -> bool:
     """Cheap self-intersection test: elbows and hands outside the trunk and thighs.
 
     Parameters
@@ -574,6 +746,8 @@ def arms_clear_of_body(pose: Pose, skeleton: sk.Skeleton | None = None) -> bool:
     pose : Pose
     skeleton : Skeleton, optional
         Rest skeleton to test with (default: the average body).
+    sides : tuple of str
+        The arms to test: ``"l"``, ``"r"`` or both.
 
     Returns
     -------
@@ -586,7 +760,7 @@ def arms_clear_of_body(pose: Pose, skeleton: sk.Skeleton | None = None) -> bool:
     G = sk.forward_kinematics(skel.offsets, pose.local_rotations())
     P = G[:, :3, 3]
     pts = []
-    for t in ("l", "r"):
+    for t in sides:
         e, w, h = P[sk.INDEX[f"elbow_{t}"]], P[sk.INDEX[f"wrist_{t}"]], P[sk.INDEX[f"hand_end_{t}"]]
         pts += [e, 0.5 * (e + w), w, 0.5 * (w + h), h]
     pts = np.array(pts)

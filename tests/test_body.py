@@ -211,6 +211,57 @@ def test_arm_through_the_chest_is_rejected():
     assert arms_clear_of_body(Pose(rot))
 
 
+def test_batched_arm_rotations_are_set_arm():
+    from synth.pose import arm_rotations, set_arm
+
+    rng = np.random.default_rng(3)
+    draws = np.column_stack([rng.uniform(0, 180, 50), rng.uniform(-50, 130, 50), rng.uniform(-60, 60, 50),
+                             rng.uniform(0, 145, 50), rng.uniform(-60, 60, 50), rng.uniform(-70, 70, 50)])
+    for side in (1, -1):
+        batch = arm_rotations(side, draws)
+        for i, d in enumerate(draws):
+            rot: dict = {}
+            set_arm(rot, side, elevation=d[0], azimuth=d[1], twist=d[2], elbow=d[3], wrist=d[4], pronation=d[5])
+            assert rot.keys() == batch.keys()
+            for name, R in rot.items():
+                np.testing.assert_allclose(batch[name][i], R, atol=1e-12)
+    with pytest.raises(ValueError, match=r"expected shape \(n, 6\)"):
+        arm_rotations(1, draws[:, :4])
+
+
+def test_touch_poses_rest_a_hand_on_the_body():
+    """The touch kind puts palms on the hips, thighs, belly, chest or head: far nearer the body than the
+    sampler's other kinds, and never inside the trunk or a thigh."""
+    from synth.pose import TOUCH_STANDOFF
+
+    skel = sk.rest_skeleton(BodyShape())
+
+    def nearest_body_axis_m(pose):
+        P = sk.forward_kinematics(skel.offsets, pose.local_rotations())[:, :3, 3]
+        out = []
+        for t in "lr":
+            palm = 0.5 * (P[sk.INDEX[f"wrist_{t}"]] + P[sk.INDEX[f"hand_end_{t}"]])
+            axes = [("hip_l", "knee_l"), ("hip_r", "knee_r"), ("pelvis", "neck_base"), ("neck_base", "head_top")]
+            d = []
+            for a, b in axes:
+                a, b = P[sk.INDEX[a]], P[sk.INDEX[b]]
+                u = np.clip(np.dot(palm - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+                d.append(np.linalg.norm(palm - (a + u * (b - a))))
+            out.append(min(d))
+        return min(out)
+
+    rng = np.random.default_rng(11)
+    touch = [sample_pose(rng, kind="touch") for _ in range(30)]
+    other = [sample_pose(rng, kind=k) for k in ("stand", "reach", "lean") for _ in range(10)]
+    assert all(arms_clear_of_body(p) and p.kind == "touch" for p in touch)
+    near = np.array([nearest_body_axis_m(p) for p in touch])
+    far = np.array([nearest_body_axis_m(p) for p in other])
+    # a resting palm sits at its contact's standoff from the axis (the hip's is the largest, ~0.19 m)
+    resting = near < (max(TOUCH_STANDOFF.values()) + 0.02) * skel.stature
+    assert resting.mean() >= 0.8, near
+    assert np.median(near) < np.median(far) - 0.05, (np.median(near), np.median(far))
+
+
 def test_interpolation_and_walk_cycle():
     a, b = walk_cycle(0.0, heading_rad=3.0), walk_cycle(0.5, heading_rad=-3.0, position_xy=(1.0, 0.0))
     start, end = interpolate_pose(a, b, 0.0), interpolate_pose(a, b, 1.0)

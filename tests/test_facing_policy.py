@@ -28,9 +28,10 @@ def _cloud(person, cameras=1):
     return np.concatenate(clouds), cfg.frontalize, rig
 
 
-def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60, seen_by=None):
+def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60, seen_by=None, front_probability=None):
     """A one-camera track carrying ``heading`` for ``frames`` frames of the same cloud, the forest (``scores``)
-    asked every ``recheck_s`` (``seen_by`` as decide_facing's): the headings, frame by frame."""
+    asked every ``recheck_s`` (``seen_by``, ``front_probability`` as decide_facing's): the headings, frame by
+    frame."""
     headings, against, since = [], 0.0, 0.0
     for f in range(frames):
         since += 1.0 / FPS
@@ -38,10 +39,27 @@ def _stand_still(cloud, rig, fcfg, heading, scores=None, frames=60, seen_by=None
         if recheck:
             since = 0.0
         d = decide_facing(cloud, 1, np.zeros(2), rig.cameras[0].world_from_camera[:2, 3], heading, against,
-                          np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, scores, recheck, seen_by=seen_by)
+                          np.zeros(2), 30 + f, 1.75, 1.0 / FPS, fcfg, scores, recheck, seen_by=seen_by,
+                          front_probability=front_probability)
         heading, against = d.facing, d.against_s
         headings.append(heading)
     return np.array(headings)
+
+
+def _facing_one_camera():
+    """A person facing the one camera of the rig (yaw -90: towards cam0 on the -y side): cloud, frontalize config,
+    rig, the true facing, the camera's floor position."""
+    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
+    return cloud, fcfg, rig, np.array([0.0, -1.0]), rig.cameras[0].world_from_camera[:2, 3]
+
+
+def _forest_surer_of(side, asked):
+    """A stand-in for the forest's two views that is surer of the candidate along ``side``; calls go to ``asked``."""
+    def scores(cands):
+        asked.append(len(cands))
+        return [0.6 if c @ side > 0 else 0.4 for c in cands]
+
+    return scores
 
 
 def _turned_within_a_second(headings, truth):
@@ -79,14 +97,9 @@ def test_mirror_image_views_neither_choose_at_birth_nor_vote_at_a_recheck_but_st
     # one camera with the mirrored back view: the two candidate views are one view and its mirror image. A forest
     # "surer" of the wrong side is not asked at birth (the feet choose) nor at a recheck; a flip the evidence
     # calls for is still put to it
-    cloud, fcfg, rig = _cloud(Mannequin(0.0, 0.0, -90.0))
-    truth = np.array([0.0, -1.0])
-    camera_xy = rig.cameras[0].world_from_camera[:2, 3]
+    cloud, fcfg, rig, truth, camera_xy = _facing_one_camera()
     asked = []
-
-    def wrong(cands):
-        asked.append(len(cands))
-        return [0.6 if c @ truth < 0 else 0.4 for c in cands]
+    wrong = _forest_surer_of(-truth, asked)
 
     forest = dataclasses.replace(fcfg, birth_facing="forest")
     birth = decide_facing(cloud, 1, np.zeros(2), camera_xy, None, 0.0, np.zeros(2), 0, 1.75, 1.0 / FPS, forest,
@@ -135,3 +148,32 @@ def test_the_forest_confirms_a_flip_the_feet_call_for():
                               np.zeros(2), 30 + f, float(cloud[:, 2].max()), 1.0 / FPS, fcfg, scores, False)
             heading, against = d.facing, d.against_s
         assert (heading @ feet_side > 0) == expect_flip, preferred
+
+
+def test_the_front_back_classifier_turns_a_mirror_image_track_round_within_a_second():
+    # one camera, mirrored back view on: the forest's two views are mirror images and say nothing; the classifier
+    # of the camera's crop (forest/frontback.py) does: a track carrying the wrong heading is turned round within
+    # a second, the forest (surer of the wrong side) never asked
+    cloud, fcfg, rig, truth, camera_xy = _facing_one_camera()
+    asked = []
+    wrong_forest = _forest_surer_of(-truth, asked)
+
+    def classifier(p_true):
+        return lambda cands: np.array([p_true if c @ truth > 0 else 1.0 - p_true for c in cands])
+
+    # not asked at birth (one frame of it is wrong too often): the feet choose, as without it
+    birth = decide_facing(cloud, 1, np.zeros(2), camera_xy, None, 0.0, np.zeros(2), 0, 1.75, 1.0 / FPS,
+                          dataclasses.replace(fcfg, birth_facing="forest"), wrong_forest, seen_by=camera_xy[None],
+                          front_probability=classifier(0.1))
+    assert birth.facing @ truth > 0.9 and asked == []
+    headings = _stand_still(cloud, rig, fcfg, -truth, wrong_forest, seen_by=camera_xy[None],
+                            front_probability=classifier(0.9))
+    assert _turned_within_a_second(headings, truth) and asked == []
+    # a classifier within frontback_margin of a coin flip does not vote: the wrong heading stays, and the
+    # forest of mirror images is not asked in its place
+    unsure = _stand_still(cloud, rig, fcfg, -truth, wrong_forest, seen_by=camera_xy[None],
+                          front_probability=classifier(0.5 + 0.9 * fcfg.frontback_margin))
+    assert (unsure @ truth < -0.9).all() and asked == []
+    # no crop to classify (None): the policy without the classifier (here nothing turns it)
+    assert (_stand_still(cloud, rig, fcfg, -truth, None, seen_by=camera_xy[None],
+                         front_probability=lambda cands: None) @ truth < -0.9).all()

@@ -159,8 +159,10 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
     out = tmp_path / "models" / "forest.onnx"
     report = make_model.main(cfg, tmp_path / "work", out, progress=False)
     for name in ("forest.onnx", "forest.report.json", "forest.report.md", "forest.eval.json",
-                 "forest.accuracy_by_yaw.png", "forest.confusion.png"):
+                 "forest.accuracy_by_yaw.png", "forest.confusion.png", "frontback.onnx", "frontback.report.json"):
         assert (out.parent / name).is_file(), name
+    fb = json.loads((out.parent / "frontback.report.json").read_text())
+    assert fb["config"]["images"] == 12 and len(fb["datasets"]) == 3  # WORK/frontback, votes_back, train
     assert report["heldout_eval"]["images"] == 4
     assert [b["bin"] for b in report["heldout_eval"]["by_yaw"]][0] == "0-30 deg"
     assert set(report["make_model_time_s"]) >= {"generate_train", "generate_heldout", "generate_votes_back", "train",
@@ -169,7 +171,8 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
     assert held["seed"] == cfg.data.heldout_seed != cfg.data.train_seed
     capsys.readouterr()
     make_model.main(cfg, tmp_path / "work", out, progress=False)
-    assert "training skipped" in capsys.readouterr().out
+    rerun = capsys.readouterr().out
+    assert "training skipped" in rerun and "front/back classifier kept" in rerun
     # another [eval] table re-evaluates the same trees; another learner retrains
     again = make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
                                     "eval.smooth_radius_m": 0.0}), tmp_path / "work", out, progress=False)
