@@ -76,6 +76,22 @@ def _parse_metadata(props: dict, path) -> dict:
     return meta
 
 
+def cpu_session(path: str | os.PathLike, threads: int = 1):
+    """An onnxruntime CPU session of the model file ``path`` on ``threads`` intra-op threads, quiet, its idle
+    threads not spinning (onnxruntime's errors for unreadable files pass through)."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = int(threads)
+    opts.inter_op_num_threads = 1
+    # Idle worker threads would otherwise spin for a while after each run,
+    # taking a core from whatever the caller does next (the next frame's
+    # detection threads in the runtime).
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.log_severity_level = 3
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
 class PartClassifier:
     """Per-pixel body-part classifier backed by onnxruntime.
 
@@ -98,24 +114,14 @@ class PartClassifier:
     """
 
     def __init__(self, path: str | os.PathLike, threads: int = 1, backend: str = "auto"):
-        import onnxruntime as ort
-
         if backend not in BACKENDS:
             raise ValueError(bad_value("PartClassifier", "backend", backend, "one of " + ", ".join(BACKENDS)))
 
         self.path = Path(path)
         if not self.path.is_file():
             raise DataError(f"{self.path}: model file not found")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        # Idle worker threads would otherwise spin for a while after each run,
-        # taking a core from whatever the caller does next (the next frame's
-        # detection threads in the runtime).
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        opts.log_severity_level = 3
         try:
-            self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+            self._session = cpu_session(self.path, threads)
         except Exception as exc:  # onnxruntime raises its own errors for non-ONNX bytes
             raise DataError(f"{self.path}: not an ONNX model ({type(exc).__name__})") from None
         # the metadata from the session: parsing the file a second time with onnx cost ~40 ms

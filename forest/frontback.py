@@ -91,57 +91,63 @@ def mirrored(features: np.ndarray) -> np.ndarray:
     return f.reshape(f.shape[:-1] + (GRID_ROWS, GRID_COLS))[..., ::-1].reshape(f.shape)
 
 
-def image_features(units: np.ndarray, labels: np.ndarray, depth_scale: float, stride: int,
-                   world_from_camera: np.ndarray, intrinsics: np.ndarray, floor_cut_m: float) -> np.ndarray | None:
+def image_features(units: np.ndarray, labels: np.ndarray, intr, stride: int, world_from_camera: np.ndarray,
+                   floor_cut_m: float) -> np.ndarray | None:
     """:func:`crop_features` of one rendered image, its person sampled as the runtime samples a camera.
 
     Parameters
     ----------
     units : (h, w) uint16, depth units; labels : (h, w) uint8, part ids (0 background)
-    depth_scale : float, metres per depth unit
-    stride : int, the runtime's cloud stride (``cloud.stride``)
+    intr : depthskel.camera.Intrinsics, the image's camera (its ``depth_scale`` converts the units)
+    stride : int, the runtime's cloud stride for that camera (``runtime.cloud.camera_stride``)
     world_from_camera : (4, 4) float64, OpenCV camera to world
-    intrinsics : (4,) float64, fx, fy, cx, cy in pixels
     floor_cut_m : float, metres: person points this close to the floor are left out, as the runtime's floor cut does
     """
+    from depthskel.camera import points_from_pixels, transform_points
     from forest import sampling
 
     fg = sampling.foreground(labels, units)
     grid = np.zeros_like(fg)
     grid[::stride, ::stride] = True
-    rows, cols = np.nonzero(fg & grid)
-    if len(rows) < MIN_PIXELS:
+    pixels = np.argwhere(fg & grid)
+    if len(pixels) < MIN_PIXELS:
         return None
-    z = units[rows, cols].astype(np.float64) * depth_scale
-    fx, fy, cx, cy = intrinsics
-    cam = np.stack([(cols - cx) / fx * z, (rows - cy) / fy * z, z], axis=1)
-    height = cam @ world_from_camera[2, :3] + world_from_camera[2, 3]
-    keep = height >= floor_cut_m
-    return crop_features(np.stack([rows, cols], axis=1)[keep], z[keep], stride)
+    # float64 metres, not the runtime's float32 (sampling.depth_metres): the shipped classifier was trained so
+    cam = points_from_pixels(units.astype(np.float64) * intr.depth_scale, pixels, intr)
+    keep = transform_points(world_from_camera, cam)[:, 2] >= floor_cut_m
+    return crop_features(pixels[keep], cam[keep, 2], stride)
 
 
-def training_set(folders, pixel_stride: int, stride_focal_px: float, floor_cut_m: float, front_keep: float = 1.0,
-                 seed: int = 0, progress: bool = True):
-    """Features and labels of the images of ``folders``, each image also mirrored.
+def training_set(folders, front_keep: float = 1.0, seed: int = 0, progress: bool = True, mirror: bool = True,
+                 cloud=None, floor_cut_m: float | None = None):
+    """Features and labels of the images of ``folders``, each image also mirrored (with ``mirror``).
 
     Parameters
     ----------
     folders : list of path-like, ``synth generate`` datasets
-    pixel_stride, stride_focal_px : the runtime's ``cloud`` sampling (an image of focal length fx is sampled every
-        round(pixel_stride x fx / stride_focal_px) pixels, as ``runtime.cloud.camera_stride`` does)
-    floor_cut_m : float, metres: the runtime's floor clearance
     front_keep : float
         Share of the front views (|yaw| < 90 deg) kept, at random (training sets are mostly frontal; all the
         back views are kept).
     seed : int, of that draw
+    mirror : bool
+        Also each crop mirrored left-right (training); without, the crops as seen (evaluation).
+    cloud : runtime.config.CloudConfig, optional
+        The runtime's sampling of a camera (``runtime.cloud.camera_stride``); default the runtime's.
+    floor_cut_m : float, metres, optional
+        The runtime's floor clearance (default ``DetectConfig.floor_clearance``).
 
     Returns
     -------
     X : (n, N_FEATURES) float32; faces_camera : (n,) bool; abs_yaw_deg : (n,) float32
     """
+    from depthskel.camera import Intrinsics
     from depthskel.progress import bar
     from forest import sampling
+    from runtime.cloud import camera_stride
+    from runtime.config import CloudConfig, DetectConfig
 
+    cloud = cloud if cloud is not None else CloudConfig()
+    floor_cut_m = DetectConfig().floor_clearance if floor_cut_m is None else floor_cut_m
     rng = np.random.default_rng(seed)
     datasets = sampling.open_datasets([Path(f) for f in folders])
     X, y, yaw = [], [], []
@@ -149,19 +155,19 @@ def training_set(folders, pixel_stride: int, stride_focal_px: float, floor_cut_m
              disable=not progress) as pbar:
         for ds in datasets:
             for _p, a in ds.iter_shards():
+                h, w = a["depth"].shape[1:]
                 for i in range(len(a["depth"])):
                     pbar.update(1)
                     ay = abs(float(a["yaw_deg"][i]))
                     if ay < 90.0 and rng.random() >= front_keep:
                         continue
-                    fx = float(a["intrinsics"][i][0])
-                    stride = pixel_stride if stride_focal_px <= 0 else max(
-                        1, int(np.floor(pixel_stride * fx / stride_focal_px + 0.5)))
-                    f = image_features(a["depth"][i], a["labels"][i], ds.depth_scale, stride,
-                                       a["world_from_camera"][i], a["intrinsics"][i], floor_cut_m)
+                    fx, fy, cx, cy = (float(v) for v in a["intrinsics"][i])
+                    intr = Intrinsics(w, h, fx, fy, cx, cy, ds.depth_scale)
+                    f = image_features(a["depth"][i], a["labels"][i], intr, camera_stride(cloud, intr),
+                                       a["world_from_camera"][i], floor_cut_m)
                     if f is None:
                         continue
-                    for g in (f, mirrored(f)):
+                    for g in (f, mirrored(f)) if mirror else (f,):
                         X.append(g)
                         y.append(ay < 90.0)
                         yaw.append(ay)
@@ -229,7 +235,7 @@ def export_onnx(clf, path: str | os.PathLike, metadata: dict | None = None) -> P
             **(metadata or {})}
     for k, v in meta.items():
         entry = model.metadata_props.add()
-        entry.key, entry.value = k, v if isinstance(v, str) else json.dumps(v)
+        entry.key, entry.value = k, v if k == "format" else json.dumps(v)
     onnx.checker.check_model(model)
     path = Path(path)
     atomic_write_bytes(path, model.SerializeToString())
@@ -246,25 +252,21 @@ class FrontBackClassifier:
     """
 
     def __init__(self, path: str | os.PathLike, threads: int = 1):
-        import onnxruntime as ort
-
         from depthskel.errors import ConfigError
+        from forest.classifier import cpu_session
 
         self.path = Path(path)
         if not self.path.is_file():
             raise ConfigError(f"{self.path}: front/back model not found")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
         try:
-            self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+            self._session = cpu_session(self.path, threads)
         except Exception as exc:  # onnxruntime raises its own types for unreadable files
             raise ConfigError(f"{self.path}: not a readable ONNX model ({exc})") from None
         props = self._session.get_modelmeta().custom_metadata_map
         if props.get("format") != FORMAT:
             raise ConfigError(f"{self.path}: metadata format {props.get('format')!r}; expected {FORMAT!r} "
                               "(a file of forest train-frontback)")
-        self.metadata = {k: json.loads(v) if v[:1] in "[{0123456789-" else v for k, v in props.items()}
+        self.metadata = {k: v if k == "format" else json.loads(v) for k, v in props.items()}
 
     def p_front(self, features: np.ndarray) -> np.ndarray:
         """(n,) float64: probability that each crop's person faces the camera.
@@ -307,11 +309,10 @@ def main(data, out: str | os.PathLike, config=None, progress: bool = True, front
     config = config if config is not None else FrontBackConfig()
     cloud, detect = CloudConfig(), DetectConfig()
     start = time.perf_counter()
-    X, y, yaw = training_set(data, cloud.pixel_stride, cloud.stride_focal_px, detect.floor_clearance,
-                             progress=progress)
+    X, y, _ = training_set(data, progress=progress, cloud=cloud, floor_cut_m=detect.floor_clearance)
     if frontal_data:
-        X2, y2, _ = training_set(frontal_data, cloud.pixel_stride, cloud.stride_focal_px, detect.floor_clearance,
-                                 front_keep=config.train_front_keep, seed=config.random_state, progress=progress)
+        X2, y2, _ = training_set(frontal_data, front_keep=config.train_front_keep, seed=config.random_state,
+                                 progress=progress, cloud=cloud, floor_cut_m=detect.floor_clearance)
         X, y = np.vstack([X, X2]), np.concatenate([y, y2])
     clf = fit(X, y, max_iter=config.max_iter, learning_rate=config.learning_rate,
               random_state=config.random_state)
@@ -333,12 +334,7 @@ def main(data, out: str | os.PathLike, config=None, progress: bool = True, front
 
 def evaluate(model: str | os.PathLike, data) -> dict:
     """Accuracy of a front/back model on datasets (every image, not mirrored), overall and by |yaw| bin."""
-    from runtime.config import CloudConfig, DetectConfig
-
-    cloud, detect = CloudConfig(), DetectConfig()
-    X, y, yaw = training_set(data, cloud.pixel_stride, cloud.stride_focal_px, detect.floor_clearance,
-                             front_keep=1.0, progress=False)
-    X, y, yaw = X[::2], y[::2], yaw[::2]  # the crops as seen, not their mirror images
+    X, y, yaw = training_set(data, progress=False, mirror=False)  # the crops as seen
     right = (FrontBackClassifier(model).p_front(X) >= 0.5) == y
     by_yaw = []
     for lo, hi in ((0, 30), (30, 60), (60, 90), (90, 120), (120, 150), (150, 181)):

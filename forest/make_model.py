@@ -153,14 +153,11 @@ def _built_views(config: ForestConfig, train_dir: Path, work: Path, times: dict,
 def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_dir: Path | None, synth_path: Path,
            times: dict, progress: bool) -> dict:
     """Store the leaves' joint votes in ``out``, learnt from the training images; the votes' report."""
-    import synth.generate
-
     dc = config.data
     mirror_data = None
     if config.votes.mirror_images:
         back_dir = work / "votes_back"
-        back_cfg = dsconfig.load(synth.generate.SynthConfig, synth_path, {"views.frontal_fraction": 0.0})
-        times["generate_votes_back"] = round(_generate(back_cfg, back_dir, config.votes.mirror_images,
+        times["generate_votes_back"] = round(_generate(_every_yaw(synth_path), back_dir, config.votes.mirror_images,
                                                        config.votes.mirror_seed, dc.workers), 1)
         mirror_data = [back_dir]
     # the joints of votes.built_joints from the rebuilt views, the others from the rendered images
@@ -169,6 +166,14 @@ def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_d
                       pixels_per_image=config.votes.pixels_per_image, seed=config.votes.seed, progress=progress,
                       max_images=config.votes.images, mirror_data=mirror_data,
                       joint_data=[train_dir] if built else None, data_joints=built)
+
+
+def _every_yaw(synth_path: Path):
+    """The synth config of images of every yaw (``views.frontal_fraction`` 0): the votes' back views, the front/back
+    classifier's images."""
+    import synth.generate
+
+    return dsconfig.load(synth.generate.SynthConfig, synth_path, {"views.frontal_fraction": 0.0})
 
 
 def _extra_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict) -> list[Path]:
@@ -187,11 +192,10 @@ def _extra_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict)
     return [folder]
 
 
-def _frontback(config: ForestConfig, out: Path, work: Path, times: dict, progress: bool) -> None:
+def _frontback(config: ForestConfig, out: Path, work: Path, synth_path: Path, times: dict, progress: bool) -> None:
     """Generate ``WORK/frontback`` and train ``frontback.onnx`` beside ``out`` on it, ``WORK/votes_back`` (when
     the votes made it) and the back views of ``WORK/train``; skipped when the file's report names the same
     datasets and config. Nothing without ``frontback.images``; the seconds taken in ``times["frontback"]``."""
-    import synth.generate
     from depthskel.dataset import Dataset
     from forest import frontback
 
@@ -199,9 +203,8 @@ def _frontback(config: ForestConfig, out: Path, work: Path, times: dict, progres
         return
     start = time.perf_counter()
     dc = config.data
-    cfg = dsconfig.load(synth.generate.SynthConfig, Path(dc.synth_config), {"views.frontal_fraction": 0.0})
     data = [work / "frontback"]
-    _generate(cfg, data[0], config.frontback.images, config.frontback.seed, dc.workers)
+    _generate(_every_yaw(synth_path), data[0], config.frontback.images, config.frontback.seed, dc.workers)
     if (work / "votes_back").is_dir():
         data.append(work / "votes_back")
     target = out.parent / "frontback.onnx"
@@ -274,7 +277,7 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     stale = (report.get("config") or {}).get("votes") != resolved["votes"] or "votes" not in read_metadata(out)
     if config.votes.images and stale:
         report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress)
-    _frontback(config, out, work, times, progress)
+    _frontback(config, out, work, synth_path, times, progress)
     # the report names the config its votes and figures were made with
     report["config"] = dict(report.get("config") or {}, votes=resolved["votes"], eval=resolved["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)

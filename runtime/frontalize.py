@@ -352,14 +352,6 @@ class FacingDecision:
     forest_choice: int | None = None
 
 
-def front_probabilities(front_probability, candidates: np.ndarray) -> np.ndarray | None:
-    """(2,) float64 probabilities that each candidate is the true front, or None (no classifier or no crop)."""
-    if front_probability is None:
-        return None
-    p = front_probability(candidates)
-    return None if p is None else np.asarray(p, dtype=np.float64)
-
-
 def frontback_vote(p_carried: float, margin: float) -> int:
     """One frame's vote of the front/back classifier on a carried heading whose probability of being the
     true front is ``p_carried``: +1 for it, -1 against, 0 when within ``margin`` of a coin flip.
@@ -372,10 +364,16 @@ def frontback_vote(p_carried: float, margin: float) -> int:
     return -1 if p_carried <= 0.5 - margin else 0
 
 
-def _mirror_and_front(cands, cloud, seen_by, front_probability) -> tuple[bool, np.ndarray | None]:
-    """Whether the candidate views are mirror images, and then the front/back classifier's probabilities."""
-    mirror = candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by)
-    return mirror, front_probabilities(front_probability, cands) if mirror else None
+def _mirror_and_front(cands, cloud, seen_by, front_probability, recheck: bool) -> tuple[bool | None, np.ndarray | None]:
+    """Whether the candidate views are mirror images (None when nothing would ask: no classifier, no recheck),
+    and then the front/back classifier's (2,) probabilities that each candidate is the true front (None: no
+    classifier, no crop, or not mirror images)."""
+    if front_probability is None and not recheck:
+        return None, None
+    if not candidates_mirror_each_other(cands, cloud[:, :2].mean(axis=0), seen_by):
+        return False, None
+    p = None if front_probability is None else front_probability(cands)
+    return True, None if p is None else np.asarray(p, dtype=np.float64)
 
 
 def _flip_refused(config, cands, k: int, walking: int, forest_scores, scores, p_front) -> bool:
@@ -472,7 +470,8 @@ def decide_facing(cloud: np.ndarray, n_cameras: int, centre: np.ndarray, referen
             feet = None if side is None else (1 if side == k else -1)
         vote = front_evidence(walking, feet)
         forest_choice, scores = None, None
-        mirror, p_front = (None, None) if vote else _mirror_and_front(cands, cloud, seen_by, front_probability)
+        mirror, p_front = (None, None) if vote else _mirror_and_front(cands, cloud, seen_by, front_probability,
+                                                                       recheck)
         if p_front is not None:
             vote = frontback_vote(p_front[k], config.frontback_margin)
         if (not vote and p_front is None and recheck and forest_scores is not None and not mirror):

@@ -557,7 +557,7 @@ class Tracker:
                     f = crop_features(d.pixels, d.points_cam[:, 2], self.cloud_stride(d.camera))
                     if f is not None:
                         feats.append(f)
-                        cams.append(self.rig.camera(d.camera).world_from_camera[:2, 3])
+                        cams.append(self._camera_xy(d.camera))
                 p = self.frontback.p_front(np.stack(feats)) if feats else None  # timed in "frontalize"
                 cache.append((p, np.array(cams)))
             p, cams = cache[0]
@@ -580,7 +580,11 @@ class Tracker:
         ``frontalize.mirror_back`` is off)."""
         if not self.config.frontalize.mirror_back:
             return None
-        return np.array([self.rig.camera(d.camera).world_from_camera[:2, 3] for d in person.detections])
+        return np.array([self._camera_xy(d.camera) for d in person.detections])
+
+    def _camera_xy(self, name: str) -> np.ndarray:
+        """(2,) float64, metres: the floor position of camera ``name``."""
+        return self.rig.camera(name).world_from_camera[:2, 3]
 
     def view_labels(self, depth, pixels, labels, probs, fx: float, stride: int) -> np.ndarray:
         """A view's labels after ``classify.smooth_radius_m``'s averaging (the forest's own at 0).

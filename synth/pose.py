@@ -586,11 +586,19 @@ def _touch_target(P: np.ndarray, G: np.ndarray, side: int, contact: str, H: floa
     return o + off * (np.cos(a) * side * left + np.sin(a) * fwd) + _u(rng, -0.04, 0.02) * H * up
 
 
+ARM_ANGLES = ("arm_elevation", "arm_azimuth", "arm_twist", "elbow_flexion", "wrist_flexion", "forearm_pronation")
+"""The arm angles of :func:`set_arm`, in the column order of :func:`arm_rotations`' draws."""
+
+
+def _arm_limits() -> tuple[np.ndarray, np.ndarray]:
+    """(6,), (6,) float64 degrees: the lower and upper limits of :data:`ARM_ANGLES`."""
+    return (np.array([JOINT_LIMITS_DEG[k][0] for k in ARM_ANGLES]),
+            np.array([JOINT_LIMITS_DEG[k][1] for k in ARM_ANGLES]))
+
+
 def _arm_draws(rng, n: int, centre: np.ndarray | None = None, spread: float = 0.0) -> np.ndarray:
-    """(n, 6) arm angles (elevation, azimuth, twist, elbow, wrist, pronation), degrees, within the limits."""
-    keys = ("arm_elevation", "arm_azimuth", "arm_twist", "elbow_flexion", "wrist_flexion", "forearm_pronation")
-    lo = np.array([JOINT_LIMITS_DEG[k][0] for k in keys])
-    hi = np.array([JOINT_LIMITS_DEG[k][1] for k in keys])
+    """(n, 6) arm angles (:data:`ARM_ANGLES`), degrees, within the limits."""
+    lo, hi = _arm_limits()
     hi[0] = 150.0  # a resting hand: the upper arm below 150 degrees
     lo[4], hi[4] = -30.0, 30.0
     if centre is None:
@@ -627,10 +635,7 @@ def arm_rotations(side: int, draws: np.ndarray) -> dict[str, np.ndarray]:
         raise ValueError(f"draws: expected shape (n, 6), got {draws.shape}")
     s = 1 if side > 0 else -1
     tag = "l" if s > 0 else "r"
-    keys = ("arm_elevation", "arm_azimuth", "arm_twist", "elbow_flexion", "wrist_flexion", "forearm_pronation")
-    lo = np.array([JOINT_LIMITS_DEG[k][0] for k in keys])
-    hi = np.array([JOINT_LIMITS_DEG[k][1] for k in keys])
-    el, az, tw, elbow, wrist, pron = np.radians(np.clip(draws, lo, hi)).T
+    el, az, tw, elbow, wrist, pron = np.radians(np.clip(draws, *_arm_limits())).T
     ce = np.radians(np.clip(0.25 * np.maximum(0.0, np.degrees(el) - 80.0), *JOINT_LIMITS_DEG["clavicle_elevation"]))
     clav = _rodrigues(np.array([1.0, 0.0, 0.0]), s * ce)
     rest = sk.rest_arm_direction(s)
