@@ -396,8 +396,12 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
     }
 
 
-def person_test(desc: dict, config: DetectConfig) -> tuple[bool, str]:
+def person_test(desc: dict, config: DetectConfig, objects: bool = True) -> tuple[bool, str]:
     """Whether shape descriptors are those of a person.
+
+    ``objects`` False leaves the object tests out (``config.reject_objects``
+    off for this call): only the height and width are tested, the height from
+    ``config.keep_tracked_min_height`` (a tracked person, :func:`detect_people`).
 
     Returns
     -------
@@ -405,11 +409,12 @@ def person_test(desc: dict, config: DetectConfig) -> tuple[bool, str]:
     reason : str
         Empty when ok, else the first failed test (for logs and tests).
     """
-    if not config.min_height <= desc["top"] <= config.max_height:
+    lowest = config.min_height if objects else min(config.min_height, config.keep_tracked_min_height)
+    if not lowest <= desc["top"] <= config.max_height:
         return False, f"height {desc['top']:.2f} m"
     if not config.min_width <= desc["width"] <= config.max_width:
         return False, f"width {desc['width']:.2f} m"
-    if not config.reject_objects:
+    if not (config.reject_objects and objects):
         return True, ""
     head, shoulder = desc["head_width"], desc["shoulder_width"]
     if not np.isfinite(head) or not config.head_width_range[0] <= head <= config.head_width_range[1]:
@@ -430,6 +435,44 @@ def person_test(desc: dict, config: DetectConfig) -> tuple[bool, str]:
     return True, ""
 
 
+def _near_kept(voxels: np.ndarray, kept_xy: np.ndarray | None, radius: float) -> bool:
+    """Whether a cluster's floor centre lies within ``radius`` of one of ``kept_xy`` (:func:`detect_people`)."""
+    if kept_xy is None or radius <= 0 or not len(kept_xy):
+        return False
+    centre = voxels[:, :2].mean(axis=0)
+    return bool((np.linalg.norm(np.asarray(kept_xy, dtype=np.float64).reshape(-1, 2) - centre, axis=1)
+                 <= radius).any())
+
+
+def _keep_tracked(voxels, people, failed, kept_xy, config) -> list[tuple[np.ndarray, dict]]:
+    """The people :func:`detect_people` keeps for sure tracks that no cluster passing every test stands near.
+
+    For each such track, the largest of the ``failed`` clusters within ``keep_tracked_radius`` of it, measured
+    whole from its highest head and tested without the object tests. Only where nothing near the track passed:
+    an occluder cuts a person into pieces, and a piece that fails (legs below a table) must not become a person
+    of its own beside the part that passed. Not split: a raised hand's part cannot be added beside the person.
+    """
+    if not failed:
+        return []
+    radius = config.keep_tracked_radius
+    passed = np.array([voxels[sel, :2].mean(axis=0) for sel, _ in people]).reshape(-1, 2)
+    centres = np.array([voxels[members, :2].mean(axis=0) for members, _ in failed])
+    out, used = [], set()
+    for xy in np.asarray(kept_xy, dtype=np.float64).reshape(-1, 2):
+        if (np.linalg.norm(passed - xy, axis=1) <= radius).any():
+            continue
+        near = [k for k in np.nonzero(np.linalg.norm(centres - xy, axis=1) <= radius)[0] if k not in used]
+        if not near:
+            continue
+        k = max(near, key=lambda k: len(failed[k][0]))
+        used.add(k)
+        members, head = failed[k]
+        desc = shape_descriptors(voxels[members], config, head)
+        if person_test(desc, config, objects=False)[0]:
+            out.append((members, desc))
+    return out
+
+
 def split_by_heads(voxels: np.ndarray, heads: np.ndarray) -> np.ndarray:
     """(m,) int64: index of the nearest head (on the floor plane) of each voxel."""
     check_shape("voxels", voxels, (None, 3))
@@ -437,7 +480,7 @@ def split_by_heads(voxels: np.ndarray, heads: np.ndarray) -> np.ndarray:
     return np.argmin(d, axis=1)
 
 
-def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
+def detect_people(cloud: CameraCloud, config: DetectConfig, kept_xy: np.ndarray | None = None) -> list[Detection]:
     """Every person in one camera's floor-corrected cloud.
 
     Parameters
@@ -445,6 +488,12 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     cloud : CameraCloud
         World points with the floor at z = 0.
     config : DetectConfig
+    kept_xy : (k, 2) float, metres, optional
+        Floor positions of tracked people sure to be people (the tracker's,
+        predicted to this frame). A cluster within ``config.keep_tracked_radius``
+        of one that no part of passes :func:`person_test` is tested again whole
+        without the object tests: a person who crouches or raises the arms
+        stays detected, while a new track needs every test to be born.
 
     Returns
     -------
@@ -459,10 +508,12 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
     labels = cluster_voxels(voxels, config.cluster_cell)
     counts = np.bincount(labels)
     people: list[tuple[np.ndarray, dict]] = []  # voxel indices and descriptors of each person
+    failed: list[tuple[np.ndarray, np.ndarray]] = []  # clusters near a sure track that no part of passed, their head
     for lab in np.nonzero(counts >= config.min_cluster_points)[0]:
         members = np.nonzero(labels == lab)[0]
         vox = voxels[members]
-        if vox[:, 2].max() < config.min_height:
+        kept = _near_kept(vox, kept_xy, config.keep_tracked_radius)
+        if vox[:, 2].max() < (min(config.min_height, config.keep_tracked_min_height) if kept else config.min_height):
             continue
         heads = find_heads(vox, config)
         # A head above the tallest person (a wall's or a shelf's top edge) can
@@ -472,7 +523,10 @@ def detect_people(cloud: CameraCloud, config: DetectConfig) -> list[Detection]:
         if not len(heads):
             continue
         groups, descs = _split_until_people(vox, heads, config)
+        if not groups and kept:
+            failed.append((members, heads[0]))
         people.extend((members[g], d) for g, d in zip(groups, descs, strict=True))
+    people.extend(_keep_tracked(voxels, people, failed, kept_xy, config))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)
     origin = cloud.origin if np.all(np.isfinite(cloud.origin)) else np.zeros(3)
     sight = LinesOfSight(above, origin)  # the object tests' occlusion, one direction tree for the frame

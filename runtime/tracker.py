@@ -126,6 +126,10 @@ class Track:
     """Sum over the track's classified views of the forest's mean max-probability."""
     views: int = 0
     """Views of the track classified so far."""
+    sure: bool = False
+    """Confirmed while the forest's mean confidence over its views was at least ``detect.keep_tracked_confidence``:
+    kept so (a person bending over makes the forest less sure for a while, 0.60 -> 0.48 on standing_front), and
+    its detections are kept through poses the object tests reject (:class:`PeopleSnapshot`)."""
     skeleton: TrackSkeleton | None = None
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
@@ -163,12 +167,15 @@ class PeopleSnapshot:
     velocity : (k, 2) float64, metres/second (0 where not live)
     seen : (k,) bool, matched in the frame at ``time``
     time : float or None, seconds, the frame the tracks last took (None: no frame yet)
+    sure : (k,) bool, tracks the forest was sure are people (:attr:`Track.sure`): their detections are kept
+        through poses the object tests reject (:func:`runtime.detect.detect_people`)
     """
 
     xy: np.ndarray
     velocity: np.ndarray
     seen: np.ndarray
     time: float | None
+    sure: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
 
     @classmethod
     def empty(cls) -> PeopleSnapshot:
@@ -182,12 +189,13 @@ class PeopleSnapshot:
                       np.float64).reshape(-1, 2)
         velocity = np.array([t.position.v[0] if ok else np.zeros(2) for t, ok in zip(tracks, live, strict=True)],
                             np.float64).reshape(-1, 2)
-        return cls(xy, velocity, np.array([t.misses == 0 for t in tracks], bool), time)
+        return cls(xy, velocity, np.array([t.misses == 0 for t in tracks], bool), time,
+                   np.array([t.sure for t in tracks], bool))
 
-    def at(self, time: float) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (k, 2) predicted to ``time``, seen (k,))."""
+    def at(self, time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(positions (k, 2) predicted to ``time``, seen (k,), sure (k,))."""
         dt = 0.0 if self.time is None else max(float(time) - self.time, MIN_DT)
-        return self.xy + self.velocity * dt, self.seen.copy()
+        return self.xy + self.velocity * dt, self.seen.copy(), self.sure.copy()
 
 
 class TrackSet:
@@ -405,8 +413,8 @@ class Tracker:
         self._floor_age[name] = self._floor_age.get(name, 0) - 1
         return cloud
 
-    def tracked_people(self, time: float, snapshot: PeopleSnapshot | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """What the background models of the frame at ``time`` are told of the people.
+    def tracked_people(self, time: float, snapshot: PeopleSnapshot | None = None) -> tuple:
+        """What the background models and the detection of the frame at ``time`` are told of the people.
 
         The tracks as they were before the previous frame's person stages
         (:class:`PeopleSnapshot`), predicted to ``time``: so a frame's camera
@@ -420,6 +428,7 @@ class Tracker:
         -------
         positions : (k, 2) float64, metres, floor positions
         seen : (k,) bool, seen in the frame the snapshot followed
+        sure : (k,) bool, confirmed and sure to be people (:class:`PeopleSnapshot`)
         """
         return (self._people_before if snapshot is None else snapshot).at(time)
 
@@ -438,7 +447,8 @@ class Tracker:
 
         Self-contained per camera (its state: floor correction and background
         model). ``people`` is :meth:`tracked_people` (None: no tracks known,
-        e.g. on a node that gets none): the background is not learned on them.
+        e.g. on a node that gets none): the background is not learned on them,
+        and the sure ones stay detected through poses the object tests reject.
         The background's foreground mask is counted in the cloud's time, its
         update with this frame's detections in detection's.
         """
@@ -453,7 +463,8 @@ class Tracker:
             mask = model.foreground(depth)
         cloud = self._camera_cloud(name, depth, mask)
         t1, c1 = perf_counter(), thread_time()
-        dets = detect_people(cloud, self.config.detect)
+        kept = None if people is None or self.config.detect.keep_tracked_radius <= 0 else people[0][people[2]]
+        dets = detect_people(cloud, self.config.detect, kept)
         if model is not None:
             model.update(depth, [d.pixels for d in dets])
         self._detect_cpu_ms[name] = (thread_time() - c1) * 1e3
@@ -505,7 +516,8 @@ class Tracker:
         start = perf_counter()
         if time is None:
             time = (self._last_time or 0.0) + 1.0 / self.rig.fps
-        people = self.tracked_people(time, people) if self.background else None
+        people = self.tracked_people(time, people) if self.background or self.config.detect.keep_tracked_radius > 0 \
+            else None
         if self._pool is not None and len(names) > 1:
             results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n], people), names))
         else:
@@ -971,6 +983,7 @@ class Tracker:
             track.heading = facing
             frontal, view, pixels, labels, probs, votes = done or self._render_and_classify(person, facing)
             _count_view(track, probs)
+            track.sure |= track.confirmed and track.looks_like_a_person(self.config.detect.keep_tracked_confidence)
             with self.times("joints"):
                 rows = self._joints_from_view(view, pixels, labels, probs, person.height / REFERENCE_HEIGHT, votes,
                                               both=True)

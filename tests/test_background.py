@@ -307,9 +307,9 @@ def test_process_stream_gives_what_process_gives():
     streamed = spy(Tracker(RIG, SilhouetteClassifier(), load(RuntimeConfig, None)), "stream")
     got = dict(streamed.process_stream(((i, i / RIG.fps, depth) for i, depth in enumerate(frames)),
                                        InlineCameraStages(streamed)))
-    assert len(told["stream"]) == len(frames) and sum(len(seen) for _, seen in told["stream"]) >= len(frames) - 3
-    for (xy_a, seen_a), (xy_b, seen_b) in zip(told["process"], told["stream"], strict=True):
-        assert np.array_equal(xy_a, xy_b) and np.array_equal(seen_a, seen_b)
+    assert len(told["stream"]) == len(frames) and sum(len(seen) for _, seen, _ in told["stream"]) >= len(frames) - 3
+    for a, b in zip(told["process"], told["stream"], strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     _assert_same_run(sequential, tracker, streamed, got, frames)
 
 
