@@ -194,12 +194,14 @@ class DetectConfig:
     flat_tolerance: float = option(0.008, "metres: RMS distance from a line for a slice to count as flat",
                                    lo=0.0, hi=0.1)
     keep_tracked_radius: float = option(
-        0.5, "metres: a cluster that every object test would drop, centred this close on the floor to a confirmed "
+        0.5, "metres: a cluster that every person test would drop, centred this close on the floor to a confirmed "
         "track the forest is sure of (keep_tracked_confidence), is still a person if it passes the height (from "
-        "keep_tracked_min_height) and width tests, where no cluster that passes them all stands near that track: a "
-        "tracked person crouching, bending or raising the arms. Births still need every test. Sixteenth round: "
-        "standing_front 15 missed person-frames of 90 -> 0 and its identity switch gone; suite single-detect "
-        "missed 93 -> 59, no spurious person added. 0: off", lo=0.0, hi=2.0,
+        "keep_tracked_min_height) and width tests, where no cluster that passes them all stands near that track: "
+        "a tracked person bending, crouching or raising the arms, or seen by one camera with a leg edge-on. The "
+        "fusion leaves such a detection out where another camera's passing detection shows the person. Births "
+        "still need every test. Sixteenth round: standing_front 15 missed person-frames of 90 -> 0 and its "
+        "identity switch gone; suite single-detect missed 93 -> 59, no spurious person added. 0: off",
+        lo=0.0, hi=2.0,
     )
     keep_tracked_confidence: float = option(
         0.5, "the forest's mean max-probability over a track's views (track.min_forest_confidence's measure) from "

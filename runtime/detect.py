@@ -82,6 +82,11 @@ HEAD_LINK_CELL = 0.03
 head's top; raised arms beside the head (a gap of a few cm) are not the head."""
 
 
+KEPT_BY_TRACK = "kept_by_track"
+"""Descriptor key of a detection kept for a sure track although it failed the person test (1.0): the fusion
+leaves it out where another camera's detection of the person passed (:func:`runtime.fuse.fuse`)."""
+
+
 @dataclass
 class Detection:
     """One person found in one camera.
@@ -101,7 +106,9 @@ class Detection:
     height : float, metres
         Top of the cloud above the floor.
     descriptors : dict of str to float
-        Shape measures of the object test (see :func:`shape_descriptors`).
+        Shape measures of the object test (see :func:`shape_descriptors`);
+        :data:`KEPT_BY_TRACK` 1.0 when the detection failed the tests and was
+        kept for a sure track (:func:`detect_people`).
     """
 
     camera: str
@@ -396,12 +403,15 @@ def shape_descriptors(voxels: np.ndarray, config: DetectConfig, head: np.ndarray
     }
 
 
-def person_test(desc: dict, config: DetectConfig, objects: bool = True) -> tuple[bool, str]:
+def person_test(desc: dict, config: DetectConfig, tracked: bool = False) -> tuple[bool, str]:
     """Whether shape descriptors are those of a person.
 
-    ``objects`` False leaves the object tests out (``config.reject_objects``
-    off for this call): only the height and width are tested, the height from
-    ``config.keep_tracked_min_height`` (a tracked person, :func:`detect_people`).
+    ``tracked`` (a cluster where a sure track stands, :func:`detect_people`)
+    leaves the object tests out (``config.reject_objects`` off for this
+    call) and takes the height from ``config.keep_tracked_min_height``: a
+    person bending over or raising the arms fails the head and shoulder
+    tests, a crouch is lower than ``min_height``, and from one camera a leg
+    seen edge-on behind the other is a "stem" (crouch: 4 cm, 13 frames).
 
     Returns
     -------
@@ -409,12 +419,12 @@ def person_test(desc: dict, config: DetectConfig, objects: bool = True) -> tuple
     reason : str
         Empty when ok, else the first failed test (for logs and tests).
     """
-    lowest = config.min_height if objects else min(config.min_height, config.keep_tracked_min_height)
+    lowest = min(config.min_height, config.keep_tracked_min_height) if tracked else config.min_height
     if not lowest <= desc["top"] <= config.max_height:
         return False, f"height {desc['top']:.2f} m"
     if not config.min_width <= desc["width"] <= config.max_width:
         return False, f"width {desc['width']:.2f} m"
-    if not (config.reject_objects and objects):
+    if tracked or not config.reject_objects:
         return True, ""
     head, shoulder = desc["head_width"], desc["shoulder_width"]
     if not np.isfinite(head) or not config.head_width_range[0] <= head <= config.head_width_range[1]:
@@ -448,9 +458,10 @@ def _keep_tracked(voxels, people, failed, kept_xy, config) -> list[tuple[np.ndar
     """The people :func:`detect_people` keeps for sure tracks that no cluster passing every test stands near.
 
     For each such track, the largest of the ``failed`` clusters within ``keep_tracked_radius`` of it, measured
-    whole from its highest head and tested without the object tests. Only where nothing near the track passed:
-    an occluder cuts a person into pieces, and a piece that fails (legs below a table) must not become a person
-    of its own beside the part that passed. Not split: a raised hand's part cannot be added beside the person.
+    whole from its highest head and tested without the object tests (:func:`person_test`, ``tracked``), marked
+    :data:`KEPT_BY_TRACK`. Only where nothing near the track passed: an occluder cuts a person into pieces, and
+    a piece that fails (legs below a table) must not become a person of its own beside the part that passed.
+    Not split: a raised hand's part cannot be added beside the person.
     """
     if not failed:
         return []
@@ -467,9 +478,15 @@ def _keep_tracked(voxels, people, failed, kept_xy, config) -> list[tuple[np.ndar
         k = max(near, key=lambda k: len(failed[k][0]))
         used.add(k)
         members, head = failed[k]
+        if head is None:
+            heads = find_heads(voxels[members], config)
+            heads = heads[heads[:, 2] <= config.max_height]
+            if not len(heads):
+                continue
+            head = heads[0]
         desc = shape_descriptors(voxels[members], config, head)
-        if person_test(desc, config, objects=False)[0]:
-            out.append((members, desc))
+        if person_test(desc, config, tracked=True)[0]:
+            out.append((members, dict(desc, **{KEPT_BY_TRACK: 1.0})))
     return out
 
 
@@ -492,8 +509,9 @@ def detect_people(cloud: CameraCloud, config: DetectConfig, kept_xy: np.ndarray 
         Floor positions of tracked people sure to be people (the tracker's,
         predicted to this frame). A cluster within ``config.keep_tracked_radius``
         of one that no part of passes :func:`person_test` is tested again whole
-        without the object tests: a person who crouches or raises the arms
-        stays detected, while a new track needs every test to be born.
+        without the tests a pose fails (``tracked``): a person who crouches or
+        raises the arms stays detected, while a new track needs every test to
+        be born.
 
     Returns
     -------
@@ -508,12 +526,14 @@ def detect_people(cloud: CameraCloud, config: DetectConfig, kept_xy: np.ndarray 
     labels = cluster_voxels(voxels, config.cluster_cell)
     counts = np.bincount(labels)
     people: list[tuple[np.ndarray, dict]] = []  # voxel indices and descriptors of each person
-    failed: list[tuple[np.ndarray, np.ndarray]] = []  # clusters near a sure track that no part of passed, their head
+    failed: list[tuple] = []  # clusters near a sure track that no part of passed, and their highest head (or None)
     for lab in np.nonzero(counts >= config.min_cluster_points)[0]:
         members = np.nonzero(labels == lab)[0]
         vox = voxels[members]
         kept = _near_kept(vox, kept_xy, config.keep_tracked_radius)
-        if vox[:, 2].max() < (min(config.min_height, config.keep_tracked_min_height) if kept else config.min_height):
+        if vox[:, 2].max() < config.min_height:
+            if kept and vox[:, 2].max() >= config.keep_tracked_min_height:
+                failed.append((members, None))  # no part can pass: straight to the rescue, heads found there
             continue
         heads = find_heads(vox, config)
         # A head above the tallest person (a wall's or a shelf's top edge) can

@@ -23,7 +23,7 @@ from depthskel.errors import check_shape
 from runtime.assignment import gated_assignment
 from runtime.cloud import voxel_downsample
 from runtime.config import FuseConfig
-from runtime.detect import Detection
+from runtime.detect import KEPT_BY_TRACK, Detection
 
 SPILL_HEIGHT = 0.12
 """metres: points lower than this are feet or floor (ankles are 8-13 cm high)."""
@@ -235,5 +235,19 @@ def fuse_group(group: list[Detection], config: FuseConfig, reference: str | None
 
 
 def fuse(detections: dict[str, list[Detection]], order: list[str], config: FuseConfig) -> list[FusedPerson]:
-    """Associate and fuse every person of one frame (stage 3)."""
-    return [fuse_group(g, config, order[0] if order else None) for g in associate(detections, order, config.gate)]
+    """Associate and fuse every person of one frame (stage 3).
+
+    A detection a camera kept only for a sure track (:data:`runtime.detect.KEPT_BY_TRACK`: it failed the person
+    test) is left out of a person another camera's passing detection shows: it is kept so that a person no
+    camera measures well is not lost, and is the poorer view where one does (a sliver behind an occluder turned
+    a two-camera person's facing rule to one camera's view for 90 frames, standing_back_2).
+    """
+    groups = associate(detections, order, config.gate)
+    return [fuse_group(passed_first(g), config, order[0] if order else None) for g in groups]
+
+
+def passed_first(group: list[Detection]) -> list[Detection]:
+    """The group's detections without those kept for a track (:data:`runtime.detect.KEPT_BY_TRACK`), unless
+    those are all it has."""
+    passed = [d for d in group if not d.descriptors.get(KEPT_BY_TRACK)]
+    return passed or group

@@ -8,7 +8,8 @@ import pytest
 from depthskel.config import load
 from runtime.cloud import camera_cloud
 from runtime.config import RuntimeConfig
-from runtime.detect import detect_people, person_test, shape_descriptors
+from runtime.detect import KEPT_BY_TRACK, detect_people, person_test, shape_descriptors
+from runtime.fuse import fuse
 from runtime.tracker import PeopleSnapshot, Tracker
 from support.mannequin import Box, Mannequin, Scene, SilhouetteClassifier, render, ring_rig
 
@@ -46,18 +47,41 @@ def test_a_cluster_failing_the_object_tests_is_kept_only_near_a_sure_track(cfg):
     assert detect_people(cloud, dataclasses.replace(strict, keep_tracked_radius=0.0), np.array([[0.2, -0.1]])) == []
 
 
-def test_the_kept_cluster_still_needs_the_height_and_width_tests(cfg):
+def test_the_kept_cluster_still_needs_the_tests_a_pose_does_not_fail(cfg):
     strict = _heads_too_narrow(cfg)
     low = _cloud(Scene(boxes=[Box(0.0, 0.0, (0.4, 0.4, 0.5))]), cfg)  # 0.5 m: lower than a kneeling person
     assert detect_people(low, strict, np.zeros((1, 2))) == []
     (det,) = detect_people(_cloud(Scene(people=[Mannequin(0.0, 0.0, 0.0)]), cfg), cfg.detect)
     desc = shape_descriptors(det.cloud, strict)
     assert not person_test(desc, strict)[0]
-    assert person_test(desc, strict, objects=False) == (True, "")
+    assert person_test(desc, strict, tracked=True) == (True, "")
     wide = dataclasses.replace(strict, max_width=desc["width"] - 0.05)
-    assert person_test(desc, wide, objects=False)[1].startswith("width")
+    assert person_test(desc, wide, tracked=True)[1].startswith("width")
     crouching = dict(desc, top=0.8)
-    assert person_test(crouching, strict, objects=False)[0] and not person_test(crouching, strict)[0]
+    assert person_test(crouching, strict, tracked=True)[0] and not person_test(crouching, strict)[0]
+    # ... all the object tests are left out for a tracked cluster, as reject_objects off does
+    thin = dataclasses.replace(strict, min_torso_width=desc["torso_min_width"] + 0.1)
+    assert not person_test(desc, thin)[0] and person_test(desc, thin, tracked=True)[0]
+    (kept,) = detect_people(_cloud(Scene(people=[Mannequin(0.0, 0.0, 0.0)]), cfg), thin, np.zeros((1, 2)))
+    assert kept.descriptors[KEPT_BY_TRACK] == 1.0 and KEPT_BY_TRACK not in det.descriptors
+
+
+def test_the_fusion_leaves_a_kept_detection_out_where_another_camera_passed(cfg):
+    """Two cameras see a person; one of them kept its detection only for the track: the person is the other
+    camera's view alone. A kept detection with no passing one beside it is fused as it is."""
+    rig = ring_rig(2, radius=3.0)
+    scene = Scene(people=[Mannequin(0.1, 0.0, 0.0)])
+    dets = {}
+    for cam in rig.cameras:
+        depth, _ = render(scene, cam)
+        cloud = camera_cloud(depth, cam.name, cam.intrinsics, cam.world_from_camera, cfg.cloud)
+        dets[cam.name] = detect_people(cloud, cfg.detect)
+    a, b = (c.name for c in rig.cameras)
+    dets[b][0].descriptors[KEPT_BY_TRACK] = 1.0
+    (person,) = fuse(dets, [a, b], cfg.fuse)
+    assert [d.camera for d in person.detections] == [a]
+    (alone,) = fuse({b: dets[b]}, [b], cfg.fuse)
+    assert [d.camera for d in alone.detections] == [b]
 
 
 def test_a_sure_track_is_kept_while_its_pose_fails_and_no_new_track_is_born(cfg):
