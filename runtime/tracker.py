@@ -470,7 +470,8 @@ class Tracker:
         self._detect_cpu_ms[name] = (thread_time() - c1) * 1e3
         return cloud, dets, (t1 - t0) * 1e3, (perf_counter() - t1) * 1e3
 
-    def camera_stage(self, name: str, depth: np.ndarray) -> list[Detection]:
+    def camera_stage(self, name: str, depth: np.ndarray, people: PeopleSnapshot | None = None,
+                     time: float | None = None) -> list[Detection]:
         """Stages 1-2 of one camera alone: its depth frame in, its people out.
 
         What a camera node runs (:mod:`runtime.net.node`); :meth:`process` runs
@@ -481,12 +482,22 @@ class Tracker:
         ----------
         name : str, a camera of the rig
         depth : (h, w) float32, metres, 0 = no measurement
+        people : PeopleSnapshot, optional
+            The tracks before the previous frame's person stages (the master's
+            :meth:`people_snapshot`), predicted to ``time``: the background is
+            not learned on them and sure ones stay detected, as in :meth:`process`.
+            None: no tracks known.
+        time : float, seconds, the frame's time (needed with ``people``)
 
         Returns
         -------
         list of Detection
         """
-        return self._camera_stages(name, depth)[1]
+        if people is None:
+            return self._camera_stages(name, depth)[1]
+        if time is None:
+            raise ConfigError("camera_stage: a people snapshot needs the frame's time")
+        return self._camera_stages(name, depth, self.tracked_people(time, people))[1]
 
     def _detections(self, depth_by_camera: dict[str, np.ndarray], time: float | None = None) -> dict:
         """Detections of every camera that delivered a frame (dropped frames sit out), the stage times recorded.
@@ -919,9 +930,14 @@ class Tracker:
             if own:
                 camera_stages.close()
 
+    def people_snapshot(self) -> PeopleSnapshot:
+        """The tracks as they are now, for a later frame's camera stages (:meth:`tracked_people`): what the
+        master of a camera network sends its nodes before a frame's person stages (:mod:`runtime.net.master`)."""
+        return PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+
     def _snapshot_people(self) -> None:
         """Keep the tracks as they are now, before a frame's person stages, for the next frame's camera stages."""
-        self._people_before = PeopleSnapshot.of(self.tracks.tracks, self._last_time)
+        self._people_before = self.people_snapshot()
 
     def _person_stages_of(self, camera_stages, index: int, time: float, next_frame=None) -> tuple[int, list]:
         """The pending frame's detections from ``camera_stages``, the next frame handed to them, then this frame's

@@ -12,6 +12,7 @@ from depthskel.camera import Intrinsics
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError
 from depthskel.rig import Rig
+from runtime.config import RuntimeConfig
 from runtime.detect import Detection
 from runtime.net import wire
 from runtime.net.config import MasterConfig, NodeConfig
@@ -58,6 +59,57 @@ def test_process_is_camera_stage_then_process_detections():
             np.testing.assert_array_equal(p.joints, q.joints)
             seen += 1
     assert seen == 5  # the stand-in classifier is sure of the body: reported from the first frame
+
+
+def test_nodes_told_the_masters_tracks_give_what_process_gives():
+    """A person kept through a pose the object tests reject (the detect config swapped from frame 3 on, as in
+    tests/test_detect_tracked.py): nodes that get the master's tracks of before the previous frame's person
+    stages detect what process() does, frame by frame; nodes told nothing lose the person."""
+    rig = _rig()
+    narrow = dataclasses.replace(load(RuntimeConfig, None).detect, head_width_range=(0.02, 0.05))
+    whole, halves = Tracker(rig, SilhouetteClassifier()), Tracker(rig, SilhouetteClassifier())
+    told = {c: Tracker(rig.subset([c]), None) for c in rig.names}
+    untold = {c: Tracker(rig.subset([c]), None) for c in rig.names}
+    snapshot, lost = None, 0
+    for k in range(8):
+        if k == 3:
+            for t in [whole, *told.values(), *untold.values()]:
+                t.config.detect = narrow
+        depth, t = _frames(rig, k), k / rig.fps
+        a = whole.process(depth, k, t)
+        dets = {c: told[c].camera_stage(c, d, snapshot, t) for c, d in depth.items()}
+        lost += not any(untold[c].camera_stage(c, d) for c, d in depth.items())
+        snapshot = halves.people_snapshot()  # before this frame's person stages: the nodes' next frame's
+        b = halves.process_detections(dets, k, t)
+        assert [p.id for p in a] == [p.id for p in b] and len(a) == 1, k
+        np.testing.assert_array_equal(a[0].joints, b[0].joints)
+    assert lost == 5
+    with pytest.raises(ConfigError, match="frame's time"):
+        told["cam0"].camera_stage("cam0", depth["cam0"], snapshot)
+
+
+def test_people_messages_round_trip_and_bad_ones_are_message_errors():
+    from runtime.tracker import PeopleSnapshot
+
+    snap = PeopleSnapshot(np.array([[0.5, -1.25], [2.0, 0.0]]), np.array([[0.1, 0.0], [0.0, 0.0]]),
+                          np.array([True, False]), 1.5, np.array([True, True]))
+    header, arrays = wire.people_to_wire(snap, 1.6, {"cam0": 1002.5, "cam1": 1002.49})
+    for_time, after, got = wire.people_from_wire(*wire.decode(wire.encode(header, arrays)))
+    assert for_time == 1.6 and got.time == 1.5 and after == {"cam0": 1002.5, "cam1": 1002.49}
+    for a, b in zip((got.xy, got.velocity, got.seen, got.sure), (snap.xy, snap.velocity, snap.seen, snap.sure),
+                    strict=True):
+        np.testing.assert_array_equal(a, b)
+    _, _, none = wire.people_from_wire(*wire.decode(wire.encode(*wire.people_to_wire(PeopleSnapshot.empty(), 0.0,
+                                                                                        {}))))
+    assert none.time is None and none.xy.shape == (0, 2)
+    with pytest.raises(wire.MessageError, match="after"):
+        wire.people_from_wire(dict(header, after={"cam0": "soon"}), arrays)
+    with pytest.raises(wire.MessageError, match="sure"):
+        wire.people_from_wire(*wire.decode(wire.encode(header, arrays[:3] + [np.array([True])])))
+    with pytest.raises(wire.MessageError, match="4"):
+        wire.people_from_wire(*wire.decode(wire.encode(header, arrays[:2])))
+    with pytest.raises(wire.MessageError, match="for_time"):
+        wire.decode(wire.encode({"type": "people", "time": None, "after": {}}, arrays))
 
 
 def test_process_detections_needs_a_classifier_and_known_cameras(detections):

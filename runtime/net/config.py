@@ -44,6 +44,12 @@ class NodeConfig:
                         "and shuffle-zlib for each array)", choices=ENCODINGS)
     clock_offset: float = option(0.0, "seconds added to this node's clock (to try the master's clock check)",
                                  lo=-1e6, hi=1e6)
+    people_wait: float = option(
+        0.1, "seconds: longest wait before a frame's detection for the master's tracks of the frame before it (the "
+        "background model is not learned on tracked people, and sure ones stay detected through poses the object "
+        "tests reject, as offline); later the newest tracks received are used, none before the first", lo=0.0,
+        hi=10.0,
+    )
 
     def validate(self, where: str) -> None:
         check_endpoint(where, "connect", self.connect, bind=False)

@@ -360,6 +360,7 @@ class Master:
 
     def _frame(self, payloads: dict, index: int, t: float, times: dict, now_wall: float) -> None:
         detections = {c: p[0] for c, p in payloads.items()}
+        self._send_people(t, {c: p[1] for c, p in payloads.items()})
         try:
             persons = self.tracker.process_detections(detections, index, t)
         except (ValueError, ArithmeticError, IndexError) as exc:  # degenerate (but well-formed) data
@@ -382,6 +383,16 @@ class Master:
                 self.publisher.send_multipart([TOPIC] + wire.encode(body), zmq.NOBLOCK)
             except zmq.Again:
                 self.counts["unpublished"] += 1
+
+    def _send_people(self, t: float, after: dict[str, float]) -> None:
+        """Tell every live node the tracks before frame ``t``'s person stages (``after``: each camera's frame time
+        in the set, by its node's clock): a node's next frame uses them, as :meth:`runtime.tracker.Tracker.process`
+        gives a frame's camera stages the tracks of before the previous frame's person stages. Sent before those
+        stages, so that it reaches the nodes before their next frame."""
+        header, arrays = wire.people_to_wire(self.tracker.people_snapshot(), t, after)
+        parts = wire.encode(header, arrays, "raw")
+        for camera in sorted(self.live()):
+            self.send([self.nodes[self.owner[camera]].identity] + parts)
 
     def report(self, reason: str) -> dict:
         """The session's summary (also written to ``summary.json``)."""

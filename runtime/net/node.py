@@ -21,6 +21,8 @@ import time as _time
 import uuid
 from contextlib import contextmanager
 
+import numpy as np
+
 from depthskel.camera import Intrinsics
 from depthskel.config import from_dict
 from depthskel.errors import DataError
@@ -181,6 +183,28 @@ def main(config: NodeConfig, stop: threading.Event | None = None, open_source=No
     return stats
 
 
+def _latest_people(sock, people, camera: str, wait_s: float, sent: float = -np.inf):
+    """The newest ``people`` message of the master's (``(for_time, after, PeopleSnapshot)``), waiting up to
+    ``wait_s`` seconds for one of a frame set in which ``camera`` gave a frame at or after ``sent`` (its node's
+    clock); other messages and malformed ones are dropped (the master says nothing else mid-stream)."""
+    import zmq
+
+    deadline = _time.monotonic() + wait_s
+    while True:
+        fresh = people is not None and people[1].get(camera, -np.inf) >= sent
+        timeout_ms = 0 if fresh else max(0, int((deadline - _time.monotonic()) * 1000))
+        if not sock.poll(timeout_ms, zmq.POLLIN):
+            return people  # nothing more queued, or the wait ran out
+        try:
+            header, arrays = wire.decode(sock.recv_multipart())
+            if header["type"] == "people":
+                got = wire.people_from_wire(header, arrays)
+                if people is None or got[0] >= people[0]:
+                    people = got
+        except wire.MessageError as exc:
+            log.warning("node: a malformed message from the master dropped (%s)", exc)
+
+
 def _stream(sock, source, tracker: Tracker, node_id: str, config: NodeConfig, start: float, clock, stop,
             stats: dict) -> str:
     """Send every frame of the source; returns why it ended."""
@@ -189,13 +213,24 @@ def _stream(sock, source, tracker: Tracker, node_id: str, config: NodeConfig, st
     name = config.camera
     live = source.clock_kind == "wall"
     total = getattr(source, "n_frames", None)
+    people = None  # (for_time, after, PeopleSnapshot): the master's latest tracks
+    last_sent = None  # the time of the last frame sent, by this node's clock
+    period = 1.0 / tracker.rig.fps
     with bar(total, f"node {name}", unit="frame") as progress:
         for frame in source.frames(start, clock, stop):
-            while sock.poll(0, zmq.POLLIN):  # the master has nothing to say mid-stream; keep the queue empty
-                sock.recv_multipart()
+            people = _latest_people(sock, people, name, 0.0)
             if frame.depth is None:  # the camera dropped it: the master sees the next frame and moves on
                 continue
-            entries, arrays = wire.detections_to_wire(tracker.camera_stage(name, frame.depth))
+            if last_sent is not None:  # the tracks of before the person stages of the set of the frame sent last
+                people = _latest_people(sock, people, name, config.people_wait, last_sent)
+            snapshot, t = None, None
+            if people is not None:
+                for_time, after, snapshot = people
+                # the frame's time on the master's base, through this camera's frame of that set (clock offsets
+                # between the node and the master cancel)
+                t = for_time + (frame.time - after[name] if name in after else period)
+            dets = tracker.camera_stage(name, frame.depth, snapshot, t)
+            entries, arrays = wire.detections_to_wire(dets)
             parts = wire.encode({"type": "frame", "node": node_id, "camera": name, "frame": frame.index,
                                  "time": frame.time, "sent": clock(), "clock": source.clock_kind,
                                  "detections": entries}, arrays, config.codec)
@@ -211,6 +246,7 @@ def _stream(sock, source, tracker: Tracker, node_id: str, config: NodeConfig, st
                         return "stopped"
                 sock.send_multipart(parts)
             stats["frames"] += 1
+            last_sent = frame.time
             stats["bytes"] += sum(len(p) for p in parts)
             progress.update(1)
             if config.max_frames and stats["frames"] >= config.max_frames:

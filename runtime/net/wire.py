@@ -66,6 +66,7 @@ MESSAGE_KEYS: dict[str, dict[str, tuple]] = {
               "clock": (str,), "detections": (list,)},
     "end": {"node": (str,), "camera": (str,), "frames": (int,), "reason": (str,)},
     "skeletons": {"frame": (int,), "time": (float,), "persons": (list,), "cameras": (list,)},
+    "people": {"for_time": (float,), "time": (float, type(None)), "after": (dict,)},
 }
 """Required keys of each message type and their JSON types (an int is accepted for a float)."""
 CLOCKS = ("wall", "free")
@@ -368,3 +369,61 @@ def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: 
             raise MessageError(f"{w}: camera {values.get('camera')!r:.40} in a message of camera {camera!r}")
         out.append(Detection(**values))
     return out
+
+
+# -- the tracks, master to node ---------------------------------------------------------------------
+
+MAX_PEOPLE = 256
+"""Most tracks a ``people`` message may carry."""
+
+
+def people_to_wire(snapshot, for_time: float, after: dict[str, float]) -> tuple[dict, list[np.ndarray]]:
+    """A ``people`` message: the tracks before the person stages of the frame set at ``for_time`` (seconds since
+    the session's start), for the nodes' next frame (:meth:`runtime.tracker.Tracker.camera_stage`).
+
+    Parameters
+    ----------
+    snapshot : runtime.tracker.PeopleSnapshot
+    for_time : float, seconds
+    after : dict of camera name to float, seconds: the time each camera's node gave its frame of that set, on
+        the node's own clock (a node waits for the set of its last frame by it, whatever its clock's offset)
+
+    Returns
+    -------
+    header : dict; arrays : [xy (k, 2) float64, velocity (k, 2) float64, seen (k,) bool, sure (k,) bool]
+    """
+    header = {"type": "people", "for_time": float(for_time), "after": {str(c): float(v) for c, v in after.items()},
+              "time": None if snapshot.time is None else float(snapshot.time)}
+    arrays = [np.asarray(snapshot.xy, np.float64).reshape(-1, 2),
+              np.asarray(snapshot.velocity, np.float64).reshape(-1, 2),
+              np.asarray(snapshot.seen, bool).reshape(-1), np.asarray(snapshot.sure, bool).reshape(-1)]
+    return header, arrays
+
+
+def people_from_wire(header: dict, arrays: list[np.ndarray]):
+    """(for_time, after, :class:`runtime.tracker.PeopleSnapshot`) of a decoded ``people`` message.
+
+    Raises
+    ------
+    MessageError
+        ``after`` not an object of finite numbers; not four arrays of (k, 2) float64, (k, 2) float64, (k,) bool,
+        (k,) bool with one k <= MAX_PEOPLE.
+    """
+    from runtime.tracker import PeopleSnapshot
+
+    where = "people message"
+    after = header["after"]
+    for camera, value in after.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise MessageError(f"{where}: after[{camera!r:.40}] is {value!r:.40}; expected a finite number")
+    if len(arrays) != 4:
+        raise MessageError(f"{where}: {len(arrays)} arrays; expected 4 (xy, velocity, seen, sure)")
+    xy, velocity, seen, sure = arrays
+    k = xy.shape[0] if xy.ndim == 2 else -1
+    expected = [((k, 2), "<f8"), ((k, 2), "<f8"), ((k,), "|b1"), ((k,), "|b1")]
+    for name, a, (shape, dtype) in zip(("xy", "velocity", "seen", "sure"), arrays, expected, strict=True):
+        if k < 0 or k > MAX_PEOPLE or a.shape != shape or a.dtype.str != dtype:
+            raise MessageError(f"{where}: {name} is {a.dtype.str} {a.shape}; expected {dtype} (k, 2) or (k,) "
+                               f"with one k <= {MAX_PEOPLE}")
+    snapshot = PeopleSnapshot(xy, velocity, seen, header["time"], sure)
+    return header["for_time"], {str(c): float(v) for c, v in after.items()}, snapshot
