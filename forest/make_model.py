@@ -113,18 +113,25 @@ NOT_TRAINING = ("eval", "votes")
 ``[votes]`` values relearn the votes only)."""
 
 
+def _report_of(model: Path, rep: Path) -> dict | None:
+    """The JSON report ``rep`` of a model file, None when either is missing or the report is unreadable (the
+    step then runs again)."""
+    if not (model.is_file() and rep.is_file()):
+        return None
+    try:
+        return json.loads(rep.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
 def _trained(out: Path, config: ForestConfig, folders: list[Path]) -> dict | None:
     """The training report of ``out`` when it was trained from these datasets with this config, else None.
 
     The ``[eval]`` and ``[votes]`` tables do not make the trees, so a changed one re-evaluates the model (and
     relearns its votes) without retraining it.
     """
-    rep = train.report_path(out)
-    if not (out.is_file() and rep.is_file()):
-        return None
-    try:
-        report = json.loads(rep.read_text())
-    except json.JSONDecodeError:
+    report = _report_of(out, train.report_path(out))
+    if report is None:
         return None
     from depthskel.dataset import Dataset
 
@@ -208,10 +215,9 @@ def _frontback(config: ForestConfig, out: Path, work: Path, synth_path: Path, ti
     if (work / "votes_back").is_dir():
         data.append(work / "votes_back")
     target = out.parent / "frontback.onnx"
-    rep = target.with_suffix(".report.json")
     frontal = [work / "train"] if config.frontback.train_front_keep > 0 else []
-    if target.is_file() and rep.is_file():
-        old = json.loads(rep.read_text())
+    old = _report_of(target, target.with_suffix(".report.json"))
+    if old is not None:
         if (old.get("datasets") == [Dataset(d).fingerprint() for d in data + frontal]
                 and old.get("config") == dsconfig.to_dict(config.frontback)):
             summary(f"forest make-model: {target} is up to date with its datasets; front/back classifier kept")
@@ -277,10 +283,10 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     stale = (report.get("config") or {}).get("votes") != resolved["votes"] or "votes" not in read_metadata(out)
     if config.votes.images and stale:
         report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress)
-    _frontback(config, out, work, synth_path, times, progress)
     # the report names the config its votes and figures were made with
     report["config"] = dict(report.get("config") or {}, votes=resolved["votes"], eval=resolved["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)
+    _frontback(config, out, work, synth_path, times, progress)  # after the votes' back views; timed on its own
     start = time.perf_counter()
     prefix = out.stem + "."
     result = evaluate.main(config, out, [held_dir], out.parent, prefix=prefix, progress=progress)

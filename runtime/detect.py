@@ -445,13 +445,20 @@ def person_test(desc: dict, config: DetectConfig, tracked: bool = False) -> tupl
     return True, ""
 
 
-def _near_kept(voxels: np.ndarray, kept_xy: np.ndarray | None, radius: float) -> bool:
-    """Whether a cluster's floor centre lies within ``radius`` of one of ``kept_xy`` (:func:`detect_people`)."""
-    if kept_xy is None or radius <= 0 or not len(kept_xy):
-        return False
-    centre = voxels[:, :2].mean(axis=0)
-    return bool((np.linalg.norm(np.asarray(kept_xy, dtype=np.float64).reshape(-1, 2) - centre, axis=1)
-                 <= radius).any())
+def _within(points: np.ndarray, xy: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) bool: which of ``points`` (n, 2) lie within ``radius`` of the floor position ``xy`` (2,)."""
+    return np.linalg.norm(points - xy, axis=1) <= radius
+
+
+def _candidate_heads(voxels: np.ndarray, config: DetectConfig) -> np.ndarray:
+    """:func:`find_heads` without the heads above the tallest person.
+
+    Such a head (a wall's or a shelf's top edge) can never pass the height
+    test, and its voxels would only make the part they join too tall: it is
+    dropped before the costly shape tests.
+    """
+    heads = find_heads(voxels, config)
+    return heads[heads[:, 2] <= config.max_height]
 
 
 def _keep_tracked(voxels, people, failed, kept_xy, config) -> list[tuple[np.ndarray, dict]]:
@@ -467,20 +474,19 @@ def _keep_tracked(voxels, people, failed, kept_xy, config) -> list[tuple[np.ndar
         return []
     radius = config.keep_tracked_radius
     passed = np.array([voxels[sel, :2].mean(axis=0) for sel, _ in people]).reshape(-1, 2)
-    centres = np.array([voxels[members, :2].mean(axis=0) for members, _ in failed])
+    centres = np.array([centre for _, _, centre in failed])
     out, used = [], set()
-    for xy in np.asarray(kept_xy, dtype=np.float64).reshape(-1, 2):
-        if (np.linalg.norm(passed - xy, axis=1) <= radius).any():
+    for xy in kept_xy:
+        if _within(passed, xy, radius).any():
             continue
-        near = [k for k in np.nonzero(np.linalg.norm(centres - xy, axis=1) <= radius)[0] if k not in used]
+        near = [k for k in np.nonzero(_within(centres, xy, radius))[0] if k not in used]
         if not near:
             continue
         k = max(near, key=lambda k: len(failed[k][0]))
         used.add(k)
-        members, head = failed[k]
+        members, head, _ = failed[k]
         if head is None:
-            heads = find_heads(voxels[members], config)
-            heads = heads[heads[:, 2] <= config.max_height]
+            heads = _candidate_heads(voxels[members], config)
             if not len(heads):
                 continue
             head = heads[0]
@@ -526,25 +532,25 @@ def detect_people(cloud: CameraCloud, config: DetectConfig, kept_xy: np.ndarray 
     labels = cluster_voxels(voxels, config.cluster_cell)
     counts = np.bincount(labels)
     people: list[tuple[np.ndarray, dict]] = []  # voxel indices and descriptors of each person
-    failed: list[tuple] = []  # clusters near a sure track that no part of passed, and their highest head (or None)
+    # clusters near a sure track that no part of passed: voxel indices, highest head (None: not searched), centre
+    failed: list[tuple] = []
+    kept_xy = np.zeros((0, 2)) if kept_xy is None or config.keep_tracked_radius <= 0 \
+        else np.asarray(kept_xy, dtype=np.float64).reshape(-1, 2)
     for lab in np.nonzero(counts >= config.min_cluster_points)[0]:
         members = np.nonzero(labels == lab)[0]
         vox = voxels[members]
-        kept = _near_kept(vox, kept_xy, config.keep_tracked_radius)
+        centre = vox[:, :2].mean(axis=0) if len(kept_xy) else None  # only where a track could keep it
+        kept = centre is not None and bool(_within(kept_xy, centre, config.keep_tracked_radius).any())
         if vox[:, 2].max() < config.min_height:
             if kept and vox[:, 2].max() >= config.keep_tracked_min_height:
-                failed.append((members, None))  # no part can pass: straight to the rescue, heads found there
+                failed.append((members, None, centre))  # no part can pass: straight to the rescue
             continue
-        heads = find_heads(vox, config)
-        # A head above the tallest person (a wall's or a shelf's top edge) can
-        # never pass the height test, and its voxels would only make the part
-        # they join too tall: drop it before the costly shape tests.
-        heads = heads[heads[:, 2] <= config.max_height]
+        heads = _candidate_heads(vox, config)
         if not len(heads):
             continue
         groups, descs = _split_until_people(vox, heads, config)
         if not groups and kept:
-            failed.append((members, heads[0]))
+            failed.append((members, heads[0], centre))
         people.extend((members[g], d) for g, d in zip(groups, descs, strict=True))
     people.extend(_keep_tracked(voxels, people, failed, kept_xy, config))
     people = _attach_fragments(voxels, labels, people, config.attach_distance)

@@ -463,8 +463,7 @@ class Tracker:
             mask = model.foreground(depth)
         cloud = self._camera_cloud(name, depth, mask)
         t1, c1 = perf_counter(), thread_time()
-        kept = None if people is None or self.config.detect.keep_tracked_radius <= 0 else people[0][people[2]]
-        dets = detect_people(cloud, self.config.detect, kept)
+        dets = detect_people(cloud, self.config.detect, None if people is None else people[0][people[2]])
         if model is not None:
             model.update(depth, [d.pixels for d in dets])
         self._detect_cpu_ms[name] = (thread_time() - c1) * 1e3
@@ -527,8 +526,7 @@ class Tracker:
         start = perf_counter()
         if time is None:
             time = (self._last_time or 0.0) + 1.0 / self.rig.fps
-        people = self.tracked_people(time, people) if self.background or self.config.detect.keep_tracked_radius > 0 \
-            else None
+        people = self.tracked_people(time, people)
         if self._pool is not None and len(names) > 1:
             results = list(self._pool.map(lambda n: self._camera_stages(n, depth_by_camera[n], people), names))
         else:

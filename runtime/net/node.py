@@ -184,14 +184,14 @@ def main(config: NodeConfig, stop: threading.Event | None = None, open_source=No
 
 
 def _latest_people(sock, people, camera: str, wait_s: float, sent: float = -np.inf):
-    """The newest ``people`` message of the master's (``(for_time, after, PeopleSnapshot)``), waiting up to
+    """The newest ``people`` message of the master's (:class:`runtime.net.wire.PeopleMessage`), waiting up to
     ``wait_s`` seconds for one of a frame set in which ``camera`` gave a frame at or after ``sent`` (its node's
     clock); other messages and malformed ones are dropped (the master says nothing else mid-stream)."""
     import zmq
 
     deadline = _time.monotonic() + wait_s
     while True:
-        fresh = people is not None and people[1].get(camera, -np.inf) >= sent
+        fresh = people is not None and people.after.get(camera, -np.inf) >= sent
         timeout_ms = 0 if fresh else max(0, int((deadline - _time.monotonic()) * 1000))
         if not sock.poll(timeout_ms, zmq.POLLIN):
             return people  # nothing more queued, or the wait ran out
@@ -199,7 +199,7 @@ def _latest_people(sock, people, camera: str, wait_s: float, sent: float = -np.i
             header, arrays = wire.decode(sock.recv_multipart())
             if header["type"] == "people":
                 got = wire.people_from_wire(header, arrays)
-                if people is None or got[0] >= people[0]:
+                if people is None or got.for_time >= people.for_time:
                     people = got
         except wire.MessageError as exc:
             log.warning("node: a malformed message from the master dropped (%s)", exc)
@@ -213,22 +213,22 @@ def _stream(sock, source, tracker: Tracker, node_id: str, config: NodeConfig, st
     name = config.camera
     live = source.clock_kind == "wall"
     total = getattr(source, "n_frames", None)
-    people = None  # (for_time, after, PeopleSnapshot): the master's latest tracks
+    people = None  # wire.PeopleMessage: the master's latest tracks
     last_sent = None  # the time of the last frame sent, by this node's clock
     period = 1.0 / tracker.rig.fps
     with bar(total, f"node {name}", unit="frame") as progress:
         for frame in source.frames(start, clock, stop):
-            people = _latest_people(sock, people, name, 0.0)
             if frame.depth is None:  # the camera dropped it: the master sees the next frame and moves on
                 continue
-            if last_sent is not None:  # the tracks of before the person stages of the set of the frame sent last
-                people = _latest_people(sock, people, name, config.people_wait, last_sent)
+            # the tracks of before the person stages of the set of the frame sent last (none before the first)
+            people = _latest_people(sock, people, name, 0.0 if last_sent is None else config.people_wait,
+                                    -np.inf if last_sent is None else last_sent)
             snapshot, t = None, None
             if people is not None:
-                for_time, after, snapshot = people
+                snapshot, after = people.snapshot, people.after
                 # the frame's time on the master's base, through this camera's frame of that set (clock offsets
                 # between the node and the master cancel)
-                t = for_time + (frame.time - after[name] if name in after else period)
+                t = people.for_time + (frame.time - after[name] if name in after else period)
             dets = tracker.camera_stage(name, frame.depth, snapshot, t)
             entries, arrays = wire.detections_to_wire(dets)
             parts = wire.encode({"type": "frame", "node": node_id, "camera": name, "frame": frame.index,

@@ -26,6 +26,7 @@ import re
 import typing
 import zlib
 from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -377,6 +378,17 @@ MAX_PEOPLE = 256
 """Most tracks a ``people`` message may carry."""
 
 
+class PeopleMessage(NamedTuple):
+    """A decoded ``people`` message (:func:`people_from_wire`)."""
+
+    for_time: float
+    """seconds since the session's start: the frame set whose person stages followed"""
+    after: dict
+    """camera name to the time of its frame in that set, by its node's clock"""
+    snapshot: object
+    """runtime.tracker.PeopleSnapshot: the tracks"""
+
+
 def people_to_wire(snapshot, for_time: float, after: dict[str, float]) -> tuple[dict, list[np.ndarray]]:
     """A ``people`` message: the tracks before the person stages of the frame set at ``for_time`` (seconds since
     the session's start), for the nodes' next frame (:meth:`runtime.tracker.Tracker.camera_stage`).
@@ -401,7 +413,8 @@ def people_to_wire(snapshot, for_time: float, after: dict[str, float]) -> tuple[
 
 
 def people_from_wire(header: dict, arrays: list[np.ndarray]):
-    """(for_time, after, :class:`runtime.tracker.PeopleSnapshot`) of a decoded ``people`` message.
+    """The :class:`PeopleMessage` (for_time, after, :class:`runtime.tracker.PeopleSnapshot`) of a decoded
+    ``people`` message.
 
     Raises
     ------
@@ -412,10 +425,7 @@ def people_from_wire(header: dict, arrays: list[np.ndarray]):
     from runtime.tracker import PeopleSnapshot
 
     where = "people message"
-    after = header["after"]
-    for camera, value in after.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise MessageError(f"{where}: after[{camera!r:.40}] is {value!r:.40}; expected a finite number")
+    after = {str(c): _check_scalar(v, float, f"{where}: after[{c!r:.40}]") for c, v in header["after"].items()}
     if len(arrays) != 4:
         raise MessageError(f"{where}: {len(arrays)} arrays; expected 4 (xy, velocity, seen, sure)")
     xy, velocity, seen, sure = arrays
@@ -425,5 +435,4 @@ def people_from_wire(header: dict, arrays: list[np.ndarray]):
         if k < 0 or k > MAX_PEOPLE or a.shape != shape or a.dtype.str != dtype:
             raise MessageError(f"{where}: {name} is {a.dtype.str} {a.shape}; expected {dtype} (k, 2) or (k,) "
                                f"with one k <= {MAX_PEOPLE}")
-    snapshot = PeopleSnapshot(xy, velocity, seen, header["time"], sure)
-    return header["for_time"], {str(c): float(v) for c, v in after.items()}, snapshot
+    return PeopleMessage(header["for_time"], after, PeopleSnapshot(xy, velocity, seen, header["time"], sure))
