@@ -119,11 +119,16 @@ class DataConfig:
         FACING_ERROR_DEG, "degrees: standard deviation of the error added to the true facing of those rebuilt "
         "views (the runtime's facing is an estimate)", lo=0.0, hi=45.0)
     extra_images: int = option(
-        0, "training images of sampler poses of data.extra_kinds only (no motion-capture poses), rendered like "
-        "the training images into WORK/train_extra and trained on beside them: the pose families the training "
-        "mix lacks; 0 = none", lo=0)
+        0, "training images posed only from data.extra_pose_set or, without one, only by the sampler's "
+        "data.extra_kinds, rendered like the training images into WORK/train_extra and trained on beside them: "
+        "the poses the training mix lacks; 0 = none", lo=0)
     extra_kinds: list[str] = option(
-        [], "synth pose kinds of those images (synth.pose.POSE_KINDS, e.g. touch: hands resting on the body)")
+        [], "synth pose kinds of those images when data.extra_pose_set is empty (synth.pose.POSE_KINDS, e.g. "
+        "touch: hands resting on the body)")
+    extra_pose_set: str = option(
+        "", "pose set (synth derive-poses) every one of those images is posed from, e.g. motion capture of "
+        "subjects the main pose set lacks (relative to the working directory); empty = the sampler's "
+        "data.extra_kinds")
     extra_seed: int = option(900_000, "root seed of those images (disjoint from the other sets)", lo=0)
 
 
@@ -182,9 +187,10 @@ class ForestConfig:
                     f"at most features.pool_size ({self.features.pool_size})",
                 )
             )
-        if self.data.extra_images and not self.data.extra_kinds:
+        if self.data.extra_images and not (self.data.extra_kinds or self.data.extra_pose_set):
             raise ConfigError(bad_value(where, "data.extra_kinds", self.data.extra_kinds,
-                                        "the synth pose kinds of the data.extra_images images (synth.pose.POSE_KINDS)"))
+                                        "the synth pose kinds of the data.extra_images images (synth.pose.POSE_KINDS) "
+                                        "or a data.extra_pose_set"))
         if self.data.leftout_images and self.data.leftout_seed in (self.data.train_seed, self.data.heldout_seed):
             raise ConfigError(bad_value(where, "data.leftout_seed", self.data.leftout_seed,
                                         "a seed different from data.train_seed and data.heldout_seed"))

@@ -12,7 +12,8 @@ Steps, each resumable (a rerun skips finished work):
    partly written dataset shard by shard. Different root seeds give
    disjoint per-image SeedSequences, so held-out bodies and poses are new.
    With ``data.extra_images`` > 0, ``WORK/train_extra`` (seed
-   ``data.extra_seed``) holds training images posed only by the sampler's
+   ``data.extra_seed``) holds training images posed only from
+   ``data.extra_pose_set`` or, without one, only by the sampler's
    ``data.extra_kinds`` (e.g. ``touch``), trained on beside ``WORK/train``
    and ``WORK/train_built``.
 2. ``forest train`` writes the model ``OUT`` and ``OUT.report.json``; it is
@@ -184,16 +185,19 @@ def _every_yaw(synth_path: Path):
 
 
 def _extra_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict) -> list[Path]:
-    """``[WORK/train_extra]``: ``data.extra_images`` training images posed only by the sampler's
-    ``data.extra_kinds`` (``[]`` without)."""
+    """``[WORK/train_extra]``: ``data.extra_images`` training images posed only from ``data.extra_pose_set`` or
+    by the sampler's ``data.extra_kinds`` (``[]`` without)."""
     import synth.generate
 
     dc = config.data
     if not dc.extra_images:
         return []
+    if dc.extra_pose_set:
+        poses = {"poses.pose_set": dc.extra_pose_set, "poses.pose_set_fraction": 1.0}
+    else:
+        poses = {"poses.kinds": dc.extra_kinds, "poses.kind_weights": [], "poses.pose_set_fraction": 0.0}
     cfg = dsconfig.load(synth.generate.SynthConfig, synth_path,
-                        {"views.frontal_fraction": dc.train_frontal_fraction, "poses.kinds": dc.extra_kinds,
-                         "poses.kind_weights": [], "poses.pose_set_fraction": 0.0})
+                        {"views.frontal_fraction": dc.train_frontal_fraction, **poses})
     folder = work / "train_extra"
     times["generate_extra"] = round(_generate(cfg, folder, dc.extra_images, dc.extra_seed, dc.workers), 1)
     return [folder]
@@ -227,6 +231,14 @@ def _frontback(config: ForestConfig, out: Path, work: Path, synth_path: Path, ti
     times["frontback"] = round(time.perf_counter() - start, 1)
 
 
+def _check_pose_sets(dc) -> None:
+    """Raise ConfigError naming the key when a pose set the data config uses is not a file."""
+    for key, pose_set in (("data.extra_pose_set", dc.extra_pose_set if dc.extra_images else ""),
+                          ("data.leftout_pose_set", dc.leftout_pose_set if dc.leftout_images else "")):
+        if pose_set and not Path(pose_set).is_file():
+            raise ConfigError(f"{key}: {pose_set} not found (paths are relative to the working directory)")
+
+
 def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str = "loky",
          scheduler: str | None = None, progress: bool = True) -> dict:
     """Build the shipped model from scratch (or resume); return the final report."""
@@ -246,10 +258,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     if config.votes.built_joints and not dc.built_views_images:
         raise ConfigError("votes.built_joints: needs data.built_views_images > 0 (the rebuilt views they are learnt "
                           "from)")
+    _check_pose_sets(dc)
     if dc.leftout_images:
-        if dc.leftout_pose_set and not Path(dc.leftout_pose_set).is_file():
-            raise ConfigError(f"data.leftout_pose_set: {dc.leftout_pose_set} not found (paths are relative to the "
-                              "working directory)")
         if synth_cfg.shapes.family != "train":
             raise ConfigError(f"data.leftout_images: {synth_path} has shapes.family = {synth_cfg.shapes.family!r}; "
                               "expected 'train' so the left-out family stays out of training")

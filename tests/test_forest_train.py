@@ -191,3 +191,32 @@ def test_make_model_end_to_end_and_resume(tmp_path, capsys, monkeypatch):
     make_model.main(tiny(**{"data.train_images": 8, "data.heldout_images": 4, "sampling.holdout_fraction": 0.0,
                             "learner.max_depth": 6}), tmp_path / "work", out, progress=False)
     assert "training skipped" not in capsys.readouterr().out
+
+
+def test_extra_images_posed_from_a_pose_set(tmp_path, monkeypatch):
+    """data.extra_pose_set poses every extra training image from that set; a missing set or neither source is
+    named in the error."""
+    import os
+
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    pytest.importorskip("synth.generate")
+    import numpy as np
+
+    from depthskel.errors import ConfigError
+    from forest import make_model
+
+    monkeypatch.chdir(TINY.parents[2])
+    with pytest.raises(ConfigError, match="data.extra_kinds"):
+        tiny(**{"data.extra_images": 2})
+    with pytest.raises(ConfigError, match="data.extra_pose_set: no/such.npz not found"):
+        make_model.main(tiny(**{"data.extra_images": 2, "data.extra_pose_set": "no/such.npz"}), tmp_path / "w",
+                        tmp_path / "m" / "forest.onnx", progress=False)
+    cfg = tiny(**{"data.extra_images": 3, "data.extra_pose_set": "synth/data/cmu131_poses.npz"})
+    times = {}
+    [folder] = make_model._extra_sets(cfg, Path(cfg.data.synth_config), tmp_path / "w", times)
+    sources = []
+    for shard in sorted(folder.glob("shard-*.npz")):
+        with np.load(shard) as z:
+            sources += [json.loads(str(m))["pose_source"] for m in z["meta_json"]]
+    assert len(sources) == 3 and all(s.startswith("mocap:131_") for s in sources), sources
+    assert times["generate_extra"] > 0

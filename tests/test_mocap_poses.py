@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 TRAIN_SET = ROOT / "synth" / "data" / "cmu_poses.npz"
 HELD_SET = ROOT / "synth" / "data" / "cmu131_poses.npz"
+EXTRA_SET = ROOT / "synth" / "data" / "cmu_extra_poses.npz"
 
 
 @pytest.fixture(scope="module")
@@ -147,11 +148,19 @@ def test_mirror_swaps_sides(rest):
 
 def test_committed_pose_sets_are_valid_and_disjoint(rest):
     train, held = poseset.load_pose_set(str(TRAIN_SET)), poseset.load_pose_set(str(HELD_SET))
-    assert len(train) >= 10000 and len(held) >= 20
-    assert all(poseset.subject_of(c) != 131 for c in train.clips)
+    extra = poseset.load_pose_set(str(EXTRA_SET))
+    assert len(train) >= 10000 and len(held) >= 20 and len(extra) >= 1000
+    assert all(poseset.subject_of(c) != 131 for c in train.clips + extra.clips)
     assert all(poseset.subject_of(c) == 131 for c in held.clips)
-    assert "CMU Graphics Lab Motion Capture Database" in train.source
-    for ps in (train, held):
+    # the extra set holds subjects the main set lacks, every one named in its sources list
+    train_subjects = {poseset.subject_of(c) for c in train.clips}
+    extra_subjects = {poseset.subject_of(c) for c in extra.clips}
+    assert len(extra_subjects) >= 75 and not train_subjects & extra_subjects
+    sources = (ROOT / "synth" / "data" / "cmu_extra_sources.txt").read_text()
+    assert all(f"\n{s:03d}: " in sources for s in extra_subjects)
+    for ps in (train, extra):
+        assert "CMU Graphics Lab Motion Capture Database" in ps.source
+    for ps in (train, held, extra):
         R = np.broadcast_to(np.eye(3), (len(ps), sk.N_INTERNAL, 3, 3)).copy()
         for k, n in enumerate(ps.joints):
             R[:, sk.INDEX[n]] = ps.rotations[:, k]
