@@ -316,7 +316,23 @@ def _check_scalar(value, hint, where: str):  # noqa: C901 (a flat list of messag
     raise MessageError(f"{where}: field of type {hint} cannot travel")
 
 
-def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: str) -> list[Detection]:  # noqa: C901 (a flat list of message checks; split in a later round)
+def _check_array(a: np.ndarray, name: str, spec: tuple[tuple, str], sizes: dict, where: str) -> None:
+    """Raise MessageError unless array ``a`` of field ``name`` has the dtype and shape of ``spec`` (an entry of
+    :func:`array_specs`), its lettered sizes agreeing with those in ``sizes`` (filled in as fields are checked)."""
+    dims, dtype = spec
+    if a.dtype.newbyteorder("<").str != dtype or a.ndim != len(dims):
+        raise MessageError(f"{where}: field '{name}' is {a.dtype} of shape {a.shape}; "
+                           f"expected {np.dtype(dtype)} of shape ({', '.join(map(str, dims))})")
+    for d, s in zip(dims, a.shape, strict=True):
+        if isinstance(d, int) and d != s:
+            raise MessageError(f"{where}: field '{name}' has shape {a.shape}; expected "
+                               f"({', '.join(map(str, dims))})")
+        if sizes.setdefault(d, s) != s:
+            raise MessageError(f"{where}: field '{name}' has shape {a.shape}; size '{d}' should be "
+                               f"{sizes[d]} as in the other fields")
+
+
+def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: str) -> list[Detection]:
     """The detections a frame message carries, each field checked.
 
     Field names must be exactly those of :class:`Detection` (those with a
@@ -352,17 +368,7 @@ def detections_from_wire(entries, arrays: list[np.ndarray], camera: str, where: 
             used.add(index)
             a = arrays[index]
             if name in specs:
-                dims, dtype = specs[name]
-                if a.dtype.newbyteorder("<").str != dtype or a.ndim != len(dims):
-                    raise MessageError(f"{w}: field '{name}' is {a.dtype} of shape {a.shape}; "
-                                       f"expected {np.dtype(dtype)} of shape ({', '.join(map(str, dims))})")
-                for d, s in zip(dims, a.shape, strict=True):
-                    if isinstance(d, int) and d != s:
-                        raise MessageError(f"{w}: field '{name}' has shape {a.shape}; expected "
-                                           f"({', '.join(map(str, dims))})")
-                    if sizes.setdefault(d, s) != s:
-                        raise MessageError(f"{w}: field '{name}' has shape {a.shape}; size '{d}' should be "
-                                           f"{sizes[d]} as in the other fields")
+                _check_array(a, name, specs[name], sizes, w)
             values[name] = a
         for name, value in entry["fields"].items():
             values[name] = _check_scalar(value, hints.get(name, typing.Any), f"{w}.{name}")
@@ -419,20 +425,20 @@ def people_from_wire(header: dict, arrays: list[np.ndarray]):
     Raises
     ------
     MessageError
-        ``after`` not an object of finite numbers; not four arrays of (k, 2) float64, (k, 2) float64, (k,) bool,
-        (k,) bool with one k <= MAX_PEOPLE.
+        ``after`` not an object of finite numbers; not four arrays shaped and typed as
+        :class:`runtime.tracker.PeopleSnapshot` declares them (:func:`array_specs`), with one k <= MAX_PEOPLE.
     """
     from runtime.tracker import PeopleSnapshot
 
     where = "people message"
     after = {str(c): _check_scalar(v, float, f"{where}: after[{c!r:.40}]") for c, v in header["after"].items()}
-    if len(arrays) != 4:
-        raise MessageError(f"{where}: {len(arrays)} arrays; expected 4 (xy, velocity, seen, sure)")
+    names = ("xy", "velocity", "seen", "sure")
+    if len(arrays) != len(names):
+        raise MessageError(f"{where}: {len(arrays)} arrays; expected {len(names)} ({', '.join(names)})")
+    specs, sizes = array_specs(PeopleSnapshot), {}
+    for name, a in zip(names, arrays, strict=True):
+        _check_array(a, name, specs[name], sizes, where)
+    if sizes["k"] > MAX_PEOPLE:
+        raise MessageError(f"{where}: {sizes['k']} tracks; at most {MAX_PEOPLE}")
     xy, velocity, seen, sure = arrays
-    k = xy.shape[0] if xy.ndim == 2 else -1
-    expected = [((k, 2), "<f8"), ((k, 2), "<f8"), ((k,), "|b1"), ((k,), "|b1")]
-    for name, a, (shape, dtype) in zip(("xy", "velocity", "seen", "sure"), arrays, expected, strict=True):
-        if k < 0 or k > MAX_PEOPLE or a.shape != shape or a.dtype.str != dtype:
-            raise MessageError(f"{where}: {name} is {a.dtype.str} {a.shape}; expected {dtype} (k, 2) or (k,) "
-                               f"with one k <= {MAX_PEOPLE}")
     return PeopleMessage(header["for_time"], after, PeopleSnapshot(xy, velocity, seen, header["time"], sure))
