@@ -266,6 +266,12 @@ class FuseConfig:
     separate_feet: bool = option(True, "with camera_views, two ankles combined onto one foot take the other "
                                  "foot where a view saw it (runtime.skeleton.separate_feet; 11 suite recordings "
                                  "63.7 -> 61.3 mm, ankles 129 -> 113)")
+    fused_view_weight: float = option(0.0, "with camera_views, the fused view's estimates stand for 1 + this x "
+                                      "(cameras fused - 1) cameras' views in the combination (0: one view like "
+                                      "each camera's). 11 suite recordings, multi-fused: 0 / 0.5 / 1 / 2 gave "
+                                      "42.01 / 42.00 / 42.45 / 43.04 mm; at 0.5 cameras_2 / 3 / 4 31.6 / 29.4 / "
+                                      "25.4 -> 31.0 / 28.7 / 24.2 but two_person 38.0 -> 39.4, frontal 52.8 -> "
+                                      "54.2 (RUNTIME.md, eighteenth round)", lo=0.0, hi=10.0)
     camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
                                            "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 

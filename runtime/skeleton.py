@@ -773,7 +773,7 @@ def weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
 
 def fuse_joint_estimates(
     joints: np.ndarray, confidence: np.ndarray, outlier_m: float = OUTLIER_M,
-    min_confidence: float = MIN_ESTIMATE_CONFIDENCE,
+    min_confidence: float = MIN_ESTIMATE_CONFIDENCE, weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Combine several cameras' skeletons of one person, joint by joint.
 
@@ -793,6 +793,10 @@ def fuse_joint_estimates(
     confidence : (k, 15) float64 in [0, 1]
     outlier_m : float, metres
     min_confidence : float
+    weights : (k,) float64, optional
+        Each skeleton's standing in the median and the mean, times its
+        confidences (default 1 each); the fused confidence is still the
+        largest unweighted confidence kept.
 
     Returns
     -------
@@ -803,6 +807,8 @@ def fuse_joint_estimates(
     confidence = np.asarray(confidence, dtype=np.float64)
     check_shape("joints", joints, (None, N_JOINTS, 3))
     check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
+    standing = np.ones(joints.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64)
+    check_shape("weights", standing, (joints.shape[0],))
     fused = np.full((N_JOINTS, 3), np.nan)
     fused_conf = np.zeros(N_JOINTS)
     usable = np.isfinite(joints).all(axis=2) & np.isfinite(confidence) & (confidence > min_confidence)
@@ -810,15 +816,16 @@ def fuse_joint_estimates(
         idx = np.flatnonzero(usable[:, j])
         if len(idx) == 0:
             continue
-        p, w = joints[idx, j], confidence[idx, j]
+        p, c = joints[idx, j], confidence[idx, j]
+        w = c * standing[idx]
         centre = weighted_median(p, w)
         keep = np.linalg.norm(p - centre, axis=1) <= outlier_m
         if not keep.any():
             best = int(np.argmax(w))
-            fused[j], fused_conf[j] = p[best], w[best] * DISPUTED_CONFIDENCE
+            fused[j], fused_conf[j] = p[best], c[best] * DISPUTED_CONFIDENCE
             continue
         fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
-        fused_conf[j] = float(np.clip(w[keep].max(), 0.0, 1.0))
+        fused_conf[j] = float(np.clip(c[keep].max(), 0.0, 1.0))
     return fused, fused_conf
 
 

@@ -741,6 +741,7 @@ class Tracker:
         """
         scale = person.height / REFERENCE_HEIGHT
         all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
+        fused_standing = 1.0 + self.config.fuse.fused_view_weight * (len(person.detections) - 1)
         for det in person.detections:
             j, c = self.camera_view_estimates(det, person.corrections.get(det.camera, np.eye(4)), facing, scale,
                                               person.floor_xy)
@@ -748,15 +749,19 @@ class Tracker:
             all_conf.extend(c)
         with self.times("joints"):
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
+            standing = np.ones(len(estimates))
+            standing[:len(fused_rows[0])] = fused_standing
             if self.config.fuse.legs_below_stature:
                 estimates_conf = views_legs_below_stature(estimates, estimates_conf, stature)
-            joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m)
+            joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m,
+                                                weights=standing)
             limit = self.config.track.knee_limit_deg
             if limit > 0:
                 kept = views_within_knee_limit(estimates, estimates_conf, joints, facing, limit)
                 if (kept != estimates_conf).any():  # the ankles again without the views' that bend a knee forward
                     estimates_conf = kept
-                    again, again_conf = fuse_joint_estimates(estimates, kept, self.config.fuse.camera_views_outlier_m)
+                    again, again_conf = fuse_joint_estimates(estimates, kept, self.config.fuse.camera_views_outlier_m,
+                                                             weights=standing)
                     # views_within_knee_limit changes the ankles' confidences only
                     ankles = list(ANKLES)
                     joints[ankles], conf[ankles] = again[ankles], again_conf[ankles]

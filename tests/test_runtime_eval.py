@@ -118,6 +118,25 @@ def test_outlier_of_the_most_confident_camera_is_outvoted():
     np.testing.assert_allclose(fused, good, atol=1e-12)
 
 
+def test_weights_let_one_skeleton_outvote_two_and_leave_the_confidence():
+    fused_view = _skeleton([0.0, 0.0, 0.0])
+    camera = fused_view.copy()
+    camera[JOINT_IDS["hip_left"]] += [0.0, 0.0, 0.3]  # both cameras' own views put the hip 30 cm high
+    joints = np.stack([fused_view, camera, camera + [0.01, 0.0, 0.0]])
+    conf = np.stack([np.full(N_JOINTS, 0.4), np.full(N_JOINTS, 0.5), np.full(N_JOINTS, 0.5)])
+    hip = JOINT_IDS["hip_left"]
+    plain, _ = fuse_joint_estimates(joints, conf, outlier_m=0.15)
+    assert plain[hip][2] == pytest.approx(fused_view[hip][2] + 0.3)  # 0.4 against 1.0: the cameras win
+    # standing for 3 views: 1.2 against 1.0, the fused view is the median and the cameras are outliers
+    weighted, weighted_conf = fuse_joint_estimates(joints, conf, outlier_m=0.15, weights=np.array([3.0, 1.0, 1.0]))
+    np.testing.assert_allclose(weighted[hip], fused_view[hip], atol=1e-12)
+    assert weighted_conf[hip] == pytest.approx(0.4)  # the confidence kept, not its weight
+    # where all agree: (1.2 x 0 + 0.5 x 0 + 0.5 x 1 cm) / 2.2 along x
+    np.testing.assert_allclose(weighted[JOINT_IDS["head"]][0], fused_view[JOINT_IDS["head"]][0] + 0.005 / 2.2)
+    with pytest.raises(ValueError, match="weights"):
+        fuse_joint_estimates(joints, conf, weights=np.ones(2))
+
+
 def test_equal_confidence_disagreement_keeps_the_first_halved():
     a, b = _skeleton([0.0, 0.0, 0.0]), _skeleton([0.0, 0.0, 0.0])
     b[JOINT_IDS["torso"]] += [0.0, 0.4, 0.0]  # 0.2 m from the midpoint: both are outliers
