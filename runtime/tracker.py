@@ -730,7 +730,9 @@ class Tracker:
         estimates farther than ``fuse.camera_views_outlier_m`` from the
         confidence-weighted median of all of them are dropped and the rest
         averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`):
-        one view's wrong blob is outvoted by the others.
+        one view's wrong blob is outvoted by the others. The fused view's
+        estimates stand for ``1 + fuse.fused_view_weight x (cameras - 1)``
+        views there (one view, like each camera's, by default).
 
         Parameters
         ----------
