@@ -743,7 +743,6 @@ class Tracker:
         """
         scale = person.height / REFERENCE_HEIGHT
         all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
-        fused_standing = 1.0 + self.config.fuse.fused_view_weight * (len(person.detections) - 1)
         for det in person.detections:
             j, c = self.camera_view_estimates(det, person.corrections.get(det.camera, np.eye(4)), facing, scale,
                                               person.floor_xy)
@@ -751,8 +750,8 @@ class Tracker:
             all_conf.extend(c)
         with self.times("joints"):
             estimates, estimates_conf = np.array(all_joints), np.array(all_conf)
-            standing = np.ones(len(estimates))
-            standing[:len(fused_rows[0])] = fused_standing
+            standing = np.ones(len(estimates))  # the fused view's rows come first
+            standing[:len(fused_rows[0])] += self.config.fuse.fused_view_weight * (len(person.detections) - 1)
             if self.config.fuse.legs_below_stature:
                 estimates_conf = views_legs_below_stature(estimates, estimates_conf, stature)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m,

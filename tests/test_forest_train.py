@@ -200,8 +200,6 @@ def test_extra_images_posed_from_a_pose_set(tmp_path, monkeypatch):
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     pytest.importorskip("synth.generate")
-    import numpy as np
-
     from depthskel.errors import ConfigError
     from forest import make_model
 

@@ -432,11 +432,10 @@ def people_from_wire(header: dict, arrays: list[np.ndarray]):
 
     where = "people message"
     after = {str(c): _check_scalar(v, float, f"{where}: after[{c!r:.40}]") for c, v in header["after"].items()}
-    names = ("xy", "velocity", "seen", "sure")
-    if len(arrays) != len(names):
-        raise MessageError(f"{where}: {len(arrays)} arrays; expected {len(names)} ({', '.join(names)})")
-    specs, sizes = array_specs(PeopleSnapshot), {}
-    for name, a in zip(names, arrays, strict=True):
+    specs, sizes = array_specs(PeopleSnapshot), {}  # xy, velocity, seen, sure: the order people_to_wire sends
+    if len(arrays) != len(specs):
+        raise MessageError(f"{where}: {len(arrays)} arrays; expected {len(specs)} ({', '.join(specs)})")
+    for name, a in zip(specs, arrays, strict=True):
         _check_array(a, name, specs[name], sizes, where)
     if sizes["k"] > MAX_PEOPLE:
         raise MessageError(f"{where}: {sizes['k']} tracks; at most {MAX_PEOPLE}")
