@@ -48,6 +48,10 @@ MAX_SOURCE_YAW_DEG = 90.0
 """degrees: default limit of the source image's yaw; images of a person turned farther from the camera see the
 back and are left out."""
 
+SUBSET_ATTEMPTS = 8
+"""Random subsets of a pose's views drawn before giving up on one that has a camera in front
+(:func:`build_fused_shard`)."""
+
 FORMAT_NOTE = "built-views/1"
 """``manifest["built_views"]["format"]``: the derivation recorded in a built dataset's manifest."""
 
@@ -113,40 +117,85 @@ def built_view(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, world_fr
     check_shape("labels", labels, (intr.height, intr.width))
     check_shape("world_from_camera", world_from_camera, (4, 4))
     check_shape("torso_world", torso_world, (3,))
+    heading = heading_from_yaw(torso_world[:2], np.asarray(world_from_camera)[:2, 3], yaw_deg)
+    return fused_built_view([depth], [labels], [intr], [world_from_camera], heading + np.radians(facing_error_deg),
+                            view, cloud_config, voxel, virtual_config, floor_clearance)
+
+
+def fused_built_view(depths: list, labels: list, intrs: list, world_from_cameras: list, heading_rad: float,
+                     view: dict, cloud_config=None, voxel: float | None = None, virtual_config=None,
+                     floor_clearance: float | None = None):
+    """Several cameras' images of one posed person as the runtime's fused frontal virtual view.
+
+    What the runtime does to a person several cameras see (:func:`runtime.fuse.union_cloud`, then the ``points``
+    renderer): every camera's strided cloud to the world, united and voxelized, turned to face a virtual camera,
+    rendered. Each built pixel takes the part of the nearest surface point of any source image.
+
+    Parameters
+    ----------
+    depths : list of (h, w) float, metres, 0 = nothing
+    labels : list of (h, w) uint8, part ids, 0 = background, 255 = ignore
+    intrs : list of Intrinsics
+        Of the source images; the virtual camera has the first one's.
+    world_from_cameras : list of (4, 4) float64
+        Poses of the source cameras.
+    heading_rad : float, radians
+        The facing the virtual camera is placed in front of (0 = +x).
+    view : dict
+        ``distance_m``, ``camera_height_m`` and ``pitch_deg`` of the virtual camera
+        (:func:`runtime.frontalize.virtual_pose`).
+    cloud_config, voxel, virtual_config, floor_clearance : optional
+        As :func:`built_view`.
+
+    Returns
+    -------
+    depth : (h, w) float32, metres, 0 = nothing
+    labels : (h, w) uint8, part ids, 0 = background, 255 = ignore
+    world_from_virtual : (4, 4) float64
+    """
+    if not (len(depths) == len(labels) == len(intrs) == len(world_from_cameras)) or not depths:
+        raise ValueError(f"depths, labels, intrs, world_from_cameras: expected the same number (>= 1) of each, got "
+                         f"{len(depths)}, {len(labels)}, {len(intrs)}, {len(world_from_cameras)}")
     cloud_config = CloudConfig() if cloud_config is None else cloud_config
     voxel = FuseConfig().voxel if voxel is None else float(voxel)
     virtual_config = VirtualConfig() if virtual_config is None else virtual_config
     floor_clearance = DetectConfig().floor_clearance if floor_clearance is None else float(floor_clearance)
-    depth = np.asarray(depth, dtype=np.float32)
-    person = (labels > 0) & (depth > 0)
-    out_depth = np.zeros(depth.shape, np.float32)
-    out_labels = np.zeros(depth.shape, np.uint8)
-    pose = np.asarray(world_from_camera, dtype=np.float64)
-    # the runtime's camera cloud (every stride-th pixel of the person) and its voxel grid
-    cam, _ = points_from_depth_strided(np.where(person, depth, 0.0), intr, camera_stride(cloud_config, intr),
-                                       cloud_config.min_depth, cloud_config.max_depth)
-    if len(cam) < 3:
-        return out_depth, out_labels, pose.copy()
-    world = transform_points(pose, cam)
-    # the floor is z = 0 in training worlds; detection drops what is lower than its clearance (the soles)
-    world = world[world[:, 2] >= floor_clearance]
+    intr = intrs[0]
+    out_depth = np.zeros((intr.height, intr.width), np.float32)
+    out_labels = np.zeros((intr.height, intr.width), np.uint8)
+    clouds, sources, source_parts = [], [], []
+    for k, (depth, lab, cam_intr, pose) in enumerate(zip(depths, labels, intrs, world_from_cameras, strict=True)):
+        check_shape(f"depths[{k}]", depth, (cam_intr.height, cam_intr.width))
+        check_shape(f"labels[{k}]", lab, (cam_intr.height, cam_intr.width))
+        check_shape(f"world_from_cameras[{k}]", pose, (4, 4))
+        depth = np.asarray(depth, dtype=np.float32)
+        pose = np.asarray(pose, dtype=np.float64)
+        person = (lab > 0) & (depth > 0)
+        # the runtime's camera cloud (every stride-th pixel of the person)
+        cam, _ = points_from_depth_strided(np.where(person, depth, 0.0), cam_intr,
+                                           camera_stride(cloud_config, cam_intr), cloud_config.min_depth,
+                                           cloud_config.max_depth)
+        world = transform_points(pose, cam)
+        # the floor is z = 0 in training worlds; detection drops what is lower than its clearance (the soles)
+        clouds.append(world[world[:, 2] >= floor_clearance])
+        src_pixels = np.argwhere(person)
+        sources.append(transform_points(pose, points_from_pixels(depth, src_pixels, cam_intr)))
+        source_parts.append(lab[src_pixels[:, 0], src_pixels[:, 1]])
+    world = np.concatenate(clouds)
     if len(world) < 3:
-        return out_depth, out_labels, pose.copy()
+        return out_depth, out_labels, np.asarray(world_from_cameras[0], dtype=np.float64).copy()
     cloud, _ = voxel_downsample(world, voxel)
-    heading = heading_from_yaw(torso_world[:2], pose[:2, 3], yaw_deg) + np.radians(facing_error_deg)
     centre = cloud[:, :2].mean(axis=0)
-    world_from_virtual = virtual_pose(centre, np.array([np.cos(heading), np.sin(heading)]), view)
+    world_from_virtual = virtual_pose(centre, np.array([np.cos(heading_rad), np.sin(heading_rad)]), view)
     rendered = render_virtual(cloud, world_from_virtual, intr, virtual_config)
     rows, cols = np.nonzero(rendered.depth > 0)
     if not len(rows):
         return out_depth, out_labels, world_from_virtual
-    # each built pixel takes the part of the nearest surface point of the source image
-    src_pixels = np.argwhere(person)
-    src_world = transform_points(pose, points_from_pixels(depth, src_pixels, intr))
+    # each built pixel takes the part of the nearest surface point of the source images
     built_world = transform_points(world_from_virtual,
                                    points_from_pixels(rendered.depth, np.stack([rows, cols], axis=1), intr))
-    dist, nearest = cKDTree(src_world).query(built_world, k=1)
-    part = labels[src_pixels[nearest, 0], src_pixels[nearest, 1]]
+    dist, nearest = cKDTree(np.concatenate(sources)).query(built_world, k=1)
+    part = np.concatenate(source_parts)[nearest]
     out_depth[rows, cols] = rendered.depth[rows, cols]
     out_labels[rows, cols] = np.where(dist <= LABEL_REACH_M, part, IGNORE)
     return out_depth, out_labels, world_from_virtual
@@ -197,9 +246,109 @@ def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_
     return out
 
 
+def pose_groups(arrays: dict) -> list[np.ndarray]:
+    """The indices of a shard's images that show the same posed body, one array per pose, in order.
+
+    ``synth generate`` renders the ``bodies.views_per_pose`` views of one pose one after another; they share the
+    body (``meta_json``'s ``body``) and the ground-truth joints exactly.
+    """
+    joints = np.asarray(arrays["joints_world"])
+    n = len(joints)
+    if n == 0:
+        return []
+    bodies = [json.loads(str(m)).get("body") for m in arrays["meta_json"]]
+    same = np.array([bodies[i] == bodies[i - 1] and np.array_equal(joints[i], joints[i - 1]) for i in range(1, n)],
+                    dtype=bool)
+    starts = np.concatenate([[0], np.flatnonzero(~same) + 1])
+    return [np.arange(a, b) for a, b in zip(starts, np.append(starts[1:], n), strict=True)]
+
+
+def median_view(arrays: dict) -> dict:
+    """The median camera placement of a shard's images (the runtime's virtual camera is the training set's median,
+    :func:`forest.train.training_view`)."""
+    return {k: float(np.median(arrays[k])) for k in ("distance_m", "camera_height_m", "pitch_deg")}
+
+
+def build_fused_shard(arrays: dict, depth_scale: float, shard_seed: int, cameras: tuple[int, int] = (2, 4),
+                      facing_error_deg: float = FACING_ERROR_DEG, max_source_yaw_deg: float = MAX_SOURCE_YAW_DEG,
+                      views_per_pose: int = 1) -> dict:
+    """Fused views of a shard rendered with several views per pose: a synthetic camera network per pose.
+
+    For each pose (:func:`pose_groups`), ``views_per_pose`` times: a random number of its views in
+    ``[cameras[0], cameras[1]]``, drawn at random among them, at least one within ``max_source_yaw_deg`` of the
+    front (a network every camera of which sees the back shows the person in the mirrored back view), fused as the
+    runtime fuses a person's cameras (:func:`fused_built_view`) into a virtual camera at the shard's median
+    placement (:func:`median_view`) in front of the true facing plus an error. Poses with fewer views than
+    ``cameras[0]`` give nothing.
+
+    Returns
+    -------
+    dict
+        The arrays of the built shard: one image per fused view; the joints, body and pose of its pose, the image
+        index and intrinsics of its first camera.
+    """
+    low, high = int(cameras[0]), int(cameras[1])
+    rng = np.random.default_rng(shard_seed)
+    n_src, h, w = arrays["depth"].shape
+    view = median_view(arrays) if n_src else {}
+    torso = JOINT_IDS["torso"]
+    picks = []
+    for group in pose_groups(arrays):
+        if len(group) < low:
+            continue
+        for _ in range(views_per_pose):
+            for _attempt in range(SUBSET_ATTEMPTS):
+                chosen = rng.choice(group, size=int(rng.integers(low, min(high, len(group)) + 1)), replace=False)
+                if (np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg).any():
+                    # the heading is measured from a camera that sees the front (any would do: same body)
+                    front = chosen[np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg]
+                    picks.append(np.concatenate([front[:1], chosen[chosen != front[0]]]))
+                    break
+    n = len(picks)
+    depth_out = np.zeros((n, h, w), np.uint16)
+    labels_out = np.zeros((n, h, w), np.uint8)
+    poses = np.zeros((n, 4, 4), np.float64)
+    yaws = np.zeros(n, np.float32)
+    metas = []
+    for i, chosen in enumerate(picks):
+        intrs = []
+        for k in chosen:
+            fx, fy, cx, cy = (float(v) for v in arrays["intrinsics"][k])
+            intrs.append(Intrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=depth_scale))
+        error = float(rng.normal(0.0, facing_error_deg)) if facing_error_deg > 0 else 0.0
+        first = chosen[0]
+        heading = heading_from_yaw(arrays["joints_world"][first, torso, :2].astype(np.float64),
+                                   arrays["world_from_camera"][first, :2, 3], float(arrays["yaw_deg"][first]))
+        d, lab, pose = fused_built_view([arrays["depth"][k].astype(np.float32) * depth_scale for k in chosen],
+                                        [arrays["labels"][k] for k in chosen], intrs,
+                                        [arrays["world_from_camera"][k] for k in chosen],
+                                        heading + np.radians(error), view)
+        depth_out[i] = np.clip(np.rint(d / depth_scale), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+        labels_out[i], poses[i], yaws[i] = lab, pose, -error
+        meta = json.loads(str(arrays["meta_json"][first]))
+        meta["built_view"] = {"cameras": len(chosen), "source_images": [int(arrays["image_index"][k]) for k in chosen],
+                              "source_yaw_deg": [round(float(arrays["yaw_deg"][k]), 3) for k in chosen],
+                              "facing_error_deg": round(error, 3)}
+        metas.append(json.dumps(meta, sort_keys=True))
+    first = np.array([c[0] for c in picks], dtype=np.int64)
+    out = {k: v[first] for k, v in arrays.items()}
+    out.update({"depth": depth_out, "labels": labels_out, "world_from_camera": poses, "yaw_deg": yaws,
+                "distance_m": np.full(n, view.get("distance_m", 0.0), np.float32),
+                "camera_height_m": np.full(n, view.get("camera_height_m", 0.0), np.float32),
+                "pitch_deg": np.full(n, view.get("pitch_deg", 0.0), np.float32),
+                "meta_json": np.array(metas, dtype=str)})
+    return out
+
+
 def _shard_task(src_path: Path, source_sha256: str | None, dst: Path, name: str, image_shape, depth_scale: float,
-                seed: int, facing_error_deg: float, max_source_yaw_deg: float) -> dict:
-    built = build_shard(read_shard(src_path, image_shape), depth_scale, seed, facing_error_deg, max_source_yaw_deg)
+                seed: int, facing_error_deg: float, max_source_yaw_deg: float, cameras: tuple[int, int] = (1, 1),
+                views_per_pose: int = 1) -> dict:
+    arrays = read_shard(src_path, image_shape)
+    if tuple(cameras) == (1, 1):
+        built = build_shard(arrays, depth_scale, seed, facing_error_deg, max_source_yaw_deg)
+    else:
+        built = build_fused_shard(arrays, depth_scale, seed, cameras, facing_error_deg, max_source_yaw_deg,
+                                  views_per_pose)
     data = npz_bytes(built)
     atomic_write_bytes(dst / name, data)
     # the hashes of the bytes in hand; the source's from its manifest entry (hashed only if that has none)
@@ -228,9 +377,26 @@ def _finished_shards(manifest_path: Path, settings: dict, entries: list[dict]) -
             and file_sha256(folder / e["name"]) == old[e["name"]]["sha256"]]
 
 
+def _check_arguments(max_images: int, facing_error_deg: float, max_source_yaw_deg: float, cameras,
+                     views_per_pose: int) -> tuple[int, int]:
+    """Raise ConfigError naming the first bad argument of :func:`main`; the cameras as a tuple."""
+    if facing_error_deg < 0:
+        raise ConfigError(f"facing_error_deg: expected >= 0, got {facing_error_deg}")
+    if not 0 < max_source_yaw_deg <= 180:
+        raise ConfigError(f"max_source_yaw_deg: expected in (0, 180], got {max_source_yaw_deg}")
+    if max_images < 0:
+        raise ConfigError(f"max_images: expected >= 0, got {max_images}")
+    cameras = tuple(int(c) for c in cameras)
+    if len(cameras) != 2 or not 1 <= cameras[0] <= cameras[1]:
+        raise ConfigError(f"cameras: expected (fewest, most) with 1 <= fewest <= most, got {cameras}")
+    if views_per_pose < 1:
+        raise ConfigError(f"views_per_pose: expected >= 1, got {views_per_pose}")
+    return cameras
+
+
 def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_deg: float = FACING_ERROR_DEG,
          max_source_yaw_deg: float = MAX_SOURCE_YAW_DEG, seed: int = 0, workers: int = 1,
-         progress: bool = True) -> dict:
+         progress: bool = True, cameras: tuple[int, int] = (1, 1), views_per_pose: int = 1) -> dict:
     """Rebuild the images of dataset ``source`` as the runtime's virtual views into dataset ``out``.
 
     Parameters
@@ -248,6 +414,12 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
         Root seed of the facing errors (shard ``k`` draws from ``seed + k``).
     workers : int
         Parallel processes (joblib).
+    cameras : (2,) int
+        ``(1, 1)``: every image on its own (:func:`build_shard`). Otherwise the fewest and most cameras of a fused
+        view made of several views of one pose (:func:`build_fused_shard`; the source is rendered with
+        ``bodies.views_per_pose`` >= ``cameras[0]``).
+    views_per_pose : int
+        Fused views made of each pose (with ``cameras`` other than ``(1, 1)``).
 
     Returns
     -------
@@ -256,12 +428,7 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
     """
     from joblib import Parallel, delayed
 
-    if facing_error_deg < 0:
-        raise ConfigError(f"facing_error_deg: expected >= 0, got {facing_error_deg}")
-    if not 0 < max_source_yaw_deg <= 180:
-        raise ConfigError(f"max_source_yaw_deg: expected in (0, 180], got {max_source_yaw_deg}")
-    if max_images < 0:
-        raise ConfigError(f"max_images: expected >= 0, got {max_images}")
+    cameras = _check_arguments(max_images, facing_error_deg, max_source_yaw_deg, cameras, views_per_pose)
     src, out = Dataset(Path(source)), Path(out)
     if out.resolve() == src.folder.resolve():
         raise ConfigError(f"out: {out} is the source dataset; expected another folder")
@@ -278,6 +445,8 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
     settings = {"format": FORMAT_NOTE, "source": str(src.folder), "source_fingerprint": src.fingerprint(),
                 "facing_error_deg": facing_error_deg,
                 "max_source_yaw_deg": max_source_yaw_deg, "seed": seed, "label_reach_m": LABEL_REACH_M}
+    if cameras != (1, 1):  # (single-camera folders built before these keys existed stay resumable)
+        settings.update({"cameras": list(cameras), "views_per_pose": views_per_pose})
     manifest_path = out / MANIFEST
     done = _finished_shards(manifest_path, settings, entries)
     source_count = {e["name"]: int(e["images"]) for e in entries}
@@ -298,7 +467,8 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
     start = time.perf_counter()
     index = {e["name"]: k for k, e in enumerate(entries)}
     tasks = (delayed(_shard_task)(src.folder / e["name"], e.get("sha256"), out, e["name"], src.image_shape,
-                                  src.depth_scale, seed + index[e["name"]], facing_error_deg, max_source_yaw_deg)
+                                  src.depth_scale, seed + index[e["name"]], facing_error_deg, max_source_yaw_deg,
+                                  cameras, views_per_pose)
              for e in todo)
     ticker = bar(total=sum(e["images"] for e in todo), desc="build-views", unit="img", disable=not progress)
     finished = list(done)
@@ -310,7 +480,9 @@ def main(source: str | Path, out: str | Path, max_images: int = 0, facing_error_
     seconds = time.perf_counter() - start
     read = sum(e["images"] for e in todo)
     built = sum(e["images"] for e in finished) - sum(e["images"] for e in done)
-    summary(f"forest build-views: {read} images read from {src.folder}, {built} rebuilt into {out} (the rest see "
-            f"the back), {len(done)} shards kept, in {seconds:.0f} s ({read / max(seconds, 1e-9):.1f} images/s); "
+    what = ("rebuilt into {out} (the rest see the back)" if cameras == (1, 1) else
+            f"fused views of {cameras[0]}-{cameras[1]} cameras built into {out}")
+    summary(f"forest build-views: {read} images read from {src.folder}, {built} {what.format(out=out)}, "
+            f"{len(done)} shards kept, in {seconds:.0f} s ({read / max(seconds, 1e-9):.1f} images/s); "
             f"{source_images} source images in all")
     return json.loads(manifest_path.read_text())

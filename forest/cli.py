@@ -51,7 +51,7 @@ def _build_views(args) -> None:
 
     built_views.main(args.data, args.out, max_images=args.max_images, facing_error_deg=args.facing_error_deg,
                      max_source_yaw_deg=args.max_source_yaw_deg, seed=args.seed, workers=args.workers,
-                     progress=not args.quiet)
+                     progress=not args.quiet, cameras=tuple(args.cameras), views_per_pose=args.views_per_pose)
 
 
 def _train_frontback(args) -> None:
@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="degrees: standard deviation of the error added to the true facing")
     p.add_argument("--max-source-yaw-deg", type=float, default=MAX_SOURCE_YAW_DEG,
                    help="degrees: images of a person turned farther from their camera are left out")
+    p.add_argument("--cameras", type=int, nargs=2, default=(1, 1), metavar=("FEWEST", "MOST"),
+                   help="fuse this many views of one pose (a dataset made with synth bodies.views_per_pose >= "
+                        "FEWEST) as the runtime fuses a person's cameras; 1 1 (default): every image on its own")
+    p.add_argument("--views-per-pose", type=int, default=1, help="fused views made of each pose (with --cameras)")
     p.add_argument("--seed", type=int, default=0, help="root seed of the facing errors")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -130,6 +130,18 @@ class DataConfig:
         "subjects the main pose set lacks (relative to the working directory); empty = the sampler's "
         "data.extra_kinds")
     extra_seed: int = option(900_000, "root seed of those images (disjoint from the other sets)", lo=0)
+    fused_views_images: int = option(
+        0, "training images rendered as a synthetic camera network, data.fused_views_cameras[1] views of every "
+        "pose at every yaw (synth bodies.views_per_pose, views.frontal_fraction 0), into WORK/train_network, and "
+        "fused as the runtime fuses a person's cameras into WORK/train_fused (forest.built_views."
+        "build_fused_shard), trained on beside the others: the fused virtual view of several cameras; 0 = none",
+        lo=0)
+    fused_views_cameras: list[int] = option(
+        [2, 4], "fewest and most cameras of one fused view (the number drawn uniformly per view)")
+    fused_views_per_pose: int = option(2, "fused views made of each pose (random subsets of its views)", lo=1,
+                                       hi=16)
+    fused_views_seed: int = option(450_000, "root seed of those images (a training seed, below "
+                                   "depthskel.seeds.HELDOUT_SEED_MIN, disjoint from the other sets)", lo=0)
 
 
 @dataclass
@@ -164,6 +176,10 @@ class VotesConfig:
         [], "joints whose front tables are learnt from the training images rebuilt as the runtime's views "
         "(data.built_views_images, the same number of images) instead of the rendered ones; names of "
         "depthskel.joints", choices=JOINT_NAMES)
+    built_source: str = option(
+        "built", "which rebuilt views teach votes.built_joints: built = one camera's (WORK/train_built), fused = "
+        "the synthetic camera network's fused views (WORK/train_fused, data.fused_views_images)",
+        choices=("built", "fused"))
 
 
 @dataclass
@@ -191,6 +207,13 @@ class ForestConfig:
             raise ConfigError(bad_value(where, "data.extra_kinds", self.data.extra_kinds,
                                         "the synth pose kinds of the data.extra_images images (synth.pose.POSE_KINDS) "
                                         "or a data.extra_pose_set"))
+        cams = self.data.fused_views_cameras
+        if len(cams) != 2 or not 1 <= cams[0] <= cams[1] <= 16:
+            raise ConfigError(bad_value(where, "data.fused_views_cameras", cams,
+                                        "[fewest, most] with 1 <= fewest <= most <= 16"))
+        if self.votes.built_source == "fused" and self.votes.built_joints and not self.data.fused_views_images:
+            raise ConfigError(bad_value(where, "votes.built_source", self.votes.built_source,
+                                        "'built', or data.fused_views_images > 0 (the fused views it names)"))
         if self.data.leftout_images and self.data.leftout_seed in (self.data.train_seed, self.data.heldout_seed):
             raise ConfigError(bad_value(where, "data.leftout_seed", self.data.leftout_seed,
                                         "a seed different from data.train_seed and data.heldout_seed"))

@@ -15,7 +15,11 @@ Steps, each resumable (a rerun skips finished work):
    ``data.extra_seed``) holds training images posed only from
    ``data.extra_pose_set`` or, without one, only by the sampler's
    ``data.extra_kinds`` (e.g. ``touch``), trained on beside ``WORK/train``
-   and ``WORK/train_built``.
+   and ``WORK/train_built``. With ``data.fused_views_images`` > 0,
+   ``WORK/train_network`` (seed ``data.fused_views_seed``) holds a
+   synthetic camera network's images (``data.fused_views_cameras[1]``
+   views of every pose, every yaw), fused as the runtime fuses a person's
+   cameras into ``WORK/train_fused`` and trained on beside the others.
 2. ``forest train`` writes the model ``OUT`` and ``OUT.report.json``; it is
    skipped when both exist and the report names the same datasets (shard
    hashes) and config.
@@ -159,7 +163,7 @@ def _built_views(config: ForestConfig, train_dir: Path, work: Path, times: dict,
 
 
 def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_dir: Path | None, synth_path: Path,
-           times: dict, progress: bool) -> dict:
+           times: dict, progress: bool, fused_dir: Path | None = None) -> dict:
     """Store the leaves' joint votes in ``out``, learnt from the training images; the votes' report."""
     dc = config.data
     mirror_data = None
@@ -168,9 +172,10 @@ def _votes(config: ForestConfig, out: Path, work: Path, train_dir: Path, built_d
         times["generate_votes_back"] = round(_generate(_every_yaw(synth_path), back_dir, config.votes.mirror_images,
                                                        config.votes.mirror_seed, dc.workers), 1)
         mirror_data = [back_dir]
-    # the joints of votes.built_joints from the rebuilt views, the others from the rendered images
+    # the joints of votes.built_joints from the rebuilt (or fused) views, the others from the rendered images
     built = config.votes.built_joints
-    return votes.main(out, [built_dir if built else train_dir], out,
+    rebuilt = fused_dir if config.votes.built_source == "fused" else built_dir
+    return votes.main(out, [rebuilt if built else train_dir], out,
                       pixels_per_image=config.votes.pixels_per_image, seed=config.votes.seed, progress=progress,
                       max_images=config.votes.images, mirror_data=mirror_data,
                       joint_data=[train_dir] if built else None, data_joints=built)
@@ -201,6 +206,28 @@ def _extra_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict)
     folder = work / "train_extra"
     times["generate_extra"] = round(_generate(cfg, folder, dc.extra_images, dc.extra_seed, dc.workers), 1)
     return [folder]
+
+
+def _fused_sets(config: ForestConfig, synth_path: Path, work: Path, times: dict, progress: bool) -> list[Path]:
+    """``[WORK/train_fused]``: ``data.fused_views_images`` images of a synthetic camera network (WORK/train_network:
+    ``data.fused_views_cameras[1]`` views of every pose, at every yaw) fused as the runtime fuses a person's
+    cameras (``[]`` without)."""
+    import synth.generate
+
+    dc = config.data
+    if not dc.fused_views_images:
+        return []
+    cfg = dsconfig.load(synth.generate.SynthConfig, synth_path,
+                        {"views.frontal_fraction": 0.0, "bodies.views_per_pose": dc.fused_views_cameras[1]})
+    network, fused = work / "train_network", work / "train_fused"
+    times["generate_network"] = round(_generate(cfg, network, dc.fused_views_images, dc.fused_views_seed,
+                                                dc.workers), 1)
+    start = time.perf_counter()
+    built_views.main(network, fused, facing_error_deg=dc.built_views_facing_error_deg, seed=dc.fused_views_seed,
+                     workers=dc.workers, progress=progress, cameras=tuple(dc.fused_views_cameras),
+                     views_per_pose=dc.fused_views_per_pose)
+    times["build_fused_views"] = round(time.perf_counter() - start, 1)
+    return [fused]
 
 
 def _frontback(config: ForestConfig, out: Path, work: Path, synth_path: Path, times: dict, progress: bool) -> None:
@@ -280,6 +307,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     built_dir = _built_views(config, train_dir, work, times, progress)
     train_sets = [train_dir] + ([built_dir] if built_dir else [])
     train_sets += _extra_sets(config, synth_path, work, times)
+    fused_sets = _fused_sets(config, synth_path, work, times, progress)
+    train_sets += fused_sets
     start = time.perf_counter()
     report = _trained(out, config, train_sets)
     trained_before = report is not None
@@ -292,7 +321,8 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
     resolved = dsconfig.to_dict(config)
     stale = (report.get("config") or {}).get("votes") != resolved["votes"] or "votes" not in read_metadata(out)
     if config.votes.images and stale:
-        report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress)
+        report["votes"] = _votes(config, out, work, train_dir, built_dir, synth_path, times, progress,
+                                 fused_sets[0] if fused_sets else None)
     # the report names the config its votes and figures were made with
     report["config"] = dict(report.get("config") or {}, votes=resolved["votes"], eval=resolved["eval"])
     times["votes"] = round(time.perf_counter() - start, 1)
@@ -319,7 +349,7 @@ def main(config: ForestConfig, work: str | Path, out: str | Path, backend: str =
         peak_memory_mb()
     atomic_write_json(train.report_path(out), report)
     data_s = (times["generate_train"] + times["generate_heldout"] + times.get("generate_leftout", 0.0)
-              + times.get("generate_extra", 0.0))
+              + times.get("generate_extra", 0.0) + times.get("generate_network", 0.0))
     left_txt = "" if left is None else (
         f", left-out {evaluate._fmt(left['frontal_target']['frontal_pixel_accuracy'])}")
     summary(

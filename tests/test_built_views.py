@@ -99,6 +99,67 @@ def test_a_back_view_is_left_out_and_the_facing_error_is_the_new_yaw(tmp_path):
     assert (out["labels"][0] > 0).sum() > 0.8 * (labels > 0).sum() / np.cos(np.radians(10))
 
 
+def _shard_of(images, yaws, bodies):
+    """The arrays of a shard holding the board images ``images`` ((depth, labels, intr, pose, view) tuples)."""
+    n = len(images)
+    intr, view = images[0][2], images[0][4]
+    return {
+        "depth": np.stack([np.rint(im[0] * 1000).astype(np.uint16) for im in images]),
+        "labels": np.stack([im[1] for im in images]),
+        "intrinsics": np.tile([intr.fx, intr.fy, intr.cx, intr.cy], (n, 1)),
+        "world_from_camera": np.stack([im[3] for im in images]),
+        "joints_world": np.stack([np.zeros((N_JOINTS, 3), np.float32) + np.array([0, 0, 1.0 + 0.1 * b], np.float32)
+                                  for b in bodies]),
+        "yaw_deg": np.array(yaws, np.float32),
+        "pitch_deg": np.full(n, view["pitch_deg"], np.float32),
+        "distance_m": np.full(n, DISTANCE, np.float32),
+        "camera_height_m": np.full(n, HEIGHT, np.float32),
+        "image_index": np.arange(n),
+        "meta_json": np.array([json.dumps({"body": b}) for b in bodies]),
+    }
+
+
+def test_two_cameras_that_each_see_half_the_board_fuse_into_the_whole_board():
+    # camera A (30 degrees to the board's left) misses the board's right half (an occluder), camera B (-30) the left
+    left_cam, right_cam = board_image(30.0), board_image(-30.0)
+    a_depth, a_labels = left_cam[0].copy(), left_cam[1].copy()
+    b_depth, b_labels = right_cam[0].copy(), right_cam[1].copy()
+    for depth, lab, hidden in ((a_depth, a_labels, "chest_right"), (b_depth, b_labels, "chest_left")):
+        gone = lab == PART_IDS[hidden]
+        depth[gone], lab[gone] = 0.0, 0
+    arrays = _shard_of([(a_depth, a_labels, *left_cam[2:]), (b_depth, b_labels, *right_cam[2:]), board_image(0.0)],
+                       [30.0, -30.0, 0.0], [0, 0, 1])
+    groups = built_views.pose_groups(arrays)
+    assert [g.tolist() for g in groups] == [[0, 1], [2]]
+    fused = built_views.build_fused_shard(arrays, 0.001, shard_seed=1, cameras=(2, 2), facing_error_deg=0.0)
+    alone = built_views.build_shard(arrays, 0.001, shard_seed=1, facing_error_deg=0.0)
+    # one fused view, of the pose both cameras saw (the third image's pose has one view: none)
+    assert len(fused["depth"]) == 1
+    meta = json.loads(str(fused["meta_json"][0]))["built_view"]
+    assert meta["cameras"] == 2 and sorted(meta["source_images"]) == [0, 1]
+    whole = (board_image(0.0)[1] > 0).sum()
+    for part in ("chest_left", "chest_right", "head"):
+        assert (fused["labels"][0] == PART_IDS[part]).sum() > 0.35 * whole * (0.5 if part != "head" else 0.15)
+    # each camera alone rebuilds half the board; the fused view has about the whole of it
+    assert (fused["labels"][0] > 0).sum() > 0.85 * whole
+    assert (alone["labels"][0] > 0).sum() < 0.65 * whole and (alone["labels"][1] > 0).sum() < 0.65 * whole
+    # frontal, at the board's distance: the virtual camera is in front of the true facing (+x)
+    shared = fused["depth"][0] > 0
+    assert np.median(fused["depth"][0][shared]) / 1000 == pytest.approx(DISTANCE, abs=0.08)
+    assert np.nonzero(fused["labels"][0] == PART_IDS["chest_left"])[1].mean() > \
+        np.nonzero(fused["labels"][0] == PART_IDS["chest_right"])[1].mean() + 20
+
+
+def test_fused_views_skip_a_network_that_sees_only_the_back_and_check_their_arguments(tmp_path):
+    arrays = _shard_of([board_image(170.0), board_image(-160.0)], [170.0, -160.0], [0, 0])
+    assert len(built_views.build_fused_shard(arrays, 0.001, shard_seed=0, cameras=(2, 2))["depth"]) == 0
+    src = testdata.toy_dataset(tmp_path / "src", images=2, seed=2, shard_size=2)
+    with pytest.raises(ConfigError, match="cameras"):
+        built_views.main(src, tmp_path / "built", cameras=(3, 2), progress=False)
+    with pytest.raises(ConfigError, match="views_per_pose"):
+        built_views.main(src, tmp_path / "built", cameras=(2, 3), views_per_pose=0, progress=False)
+
+
 def test_a_built_dataset_is_a_dataset_and_a_rerun_keeps_its_shards(tmp_path):
     src = testdata.toy_dataset(tmp_path / "src", images=6, seed=2, shard_size=3)
     first = built_views.main(src, tmp_path / "built", progress=False)

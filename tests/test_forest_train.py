@@ -218,3 +218,36 @@ def test_extra_images_posed_from_a_pose_set(tmp_path, monkeypatch):
             sources += [json.loads(str(m))["pose_source"] for m in z["meta_json"]]
     assert len(sources) == 3 and all(s.startswith("mocap:131_") for s in sources), sources
     assert times["generate_extra"] > 0
+
+
+def test_fused_views_of_a_synthetic_camera_network(tmp_path, monkeypatch):
+    """data.fused_views_images renders several views of every pose (WORK/train_network) and fuses random subsets
+    of them (WORK/train_fused) with the number of cameras asked for; bad camera ranges and a fused vote source
+    without fused views are named in the error."""
+    import os
+
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    pytest.importorskip("synth.generate")
+    from depthskel.dataset import Dataset
+    from depthskel.errors import ConfigError
+    from forest import make_model
+
+    monkeypatch.chdir(TINY.parents[2])
+    with pytest.raises(ConfigError, match="data.fused_views_cameras"):
+        tiny(**{"data.fused_views_cameras": [3, 2]})
+    with pytest.raises(ConfigError, match="votes.built_source"):
+        tiny(**{"votes.built_source": "fused", "votes.built_joints": ["neck"]})
+    cfg = tiny(**{"data.fused_views_images": 8, "data.fused_views_cameras": [2, 2], "data.fused_views_per_pose": 2})
+    times = {}
+    [fused] = make_model._fused_sets(cfg, Path(cfg.data.synth_config), tmp_path / "w", times, progress=False)
+    network = Dataset(tmp_path / "w" / "train_network")
+    assert network.n_images == 8 and network.manifest["config"]["bodies"]["views_per_pose"] == 2
+    metas = []
+    for shard in Dataset(fused).shards:
+        with np.load(shard) as z:
+            metas += [json.loads(str(m))["built_view"] for m in z["meta_json"]]
+            assert (z["labels"] > 0).any()
+    # 4 poses of 2 views, 2 fused views each; a pose whose two cameras both see the back gives none
+    assert 1 <= len(metas) <= 8 and all(m["cameras"] == 2 for m in metas)
+    assert all(len(set(m["source_images"])) == 2 for m in metas)
+    assert times["generate_network"] > 0 and "build_fused_views" in times
