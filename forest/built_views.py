@@ -163,7 +163,7 @@ def fused_built_view(depths: list, labels: list, intrs: list, world_from_cameras
     intr = intrs[0]
     out_depth = np.zeros((intr.height, intr.width), np.float32)
     out_labels = np.zeros((intr.height, intr.width), np.uint8)
-    clouds, sources, source_parts = [], [], []
+    clouds, seen = [], []
     for k, (depth, lab, cam_intr, pose) in enumerate(zip(depths, labels, intrs, world_from_cameras, strict=True)):
         check_shape(f"depths[{k}]", depth, (cam_intr.height, cam_intr.width))
         check_shape(f"labels[{k}]", lab, (cam_intr.height, cam_intr.width))
@@ -178,9 +178,7 @@ def fused_built_view(depths: list, labels: list, intrs: list, world_from_cameras
         world = transform_points(pose, cam)
         # the floor is z = 0 in training worlds; detection drops what is lower than its clearance (the soles)
         clouds.append(world[world[:, 2] >= floor_clearance])
-        src_pixels = np.argwhere(person)
-        sources.append(transform_points(pose, points_from_pixels(depth, src_pixels, cam_intr)))
-        source_parts.append(lab[src_pixels[:, 0], src_pixels[:, 1]])
+        seen.append((np.argwhere(person), depth, lab, cam_intr, pose))
     world = np.concatenate(clouds)
     if len(world) < 3:
         return out_depth, out_labels, np.asarray(world_from_cameras[0], dtype=np.float64).copy()
@@ -194,8 +192,10 @@ def fused_built_view(depths: list, labels: list, intrs: list, world_from_cameras
     # each built pixel takes the part of the nearest surface point of the source images
     built_world = transform_points(world_from_virtual,
                                    points_from_pixels(rendered.depth, np.stack([rows, cols], axis=1), intr))
-    dist, nearest = cKDTree(np.concatenate(sources)).query(built_world, k=1)
-    part = np.concatenate(source_parts)[nearest]
+    surface = np.concatenate([transform_points(pose, points_from_pixels(depth, px, cam_intr))
+                              for px, depth, _, cam_intr, pose in seen])
+    dist, nearest = cKDTree(surface).query(built_world, k=1)
+    part = np.concatenate([lab[px[:, 0], px[:, 1]] for px, _, lab, _, _ in seen])[nearest]
     out_depth[rows, cols] = rendered.depth[rows, cols]
     out_labels[rows, cols] = np.where(dist <= LABEL_REACH_M, part, IGNORE)
     return out_depth, out_labels, world_from_virtual
@@ -204,6 +204,49 @@ def fused_built_view(depths: list, labels: list, intrs: list, world_from_cameras
 def _view_of(arrays: dict, i: int) -> dict:
     return {"distance_m": float(arrays["distance_m"][i]), "camera_height_m": float(arrays["camera_height_m"][i]),
             "pitch_deg": float(arrays["pitch_deg"][i])}
+
+
+def _source_image(arrays: dict, i: int, depth_scale: float):
+    """Image ``i`` of a shard as :func:`fused_built_view` takes it: depth (h, w) float32 metres, labels, Intrinsics,
+    world_from_camera."""
+    h, w = arrays["depth"].shape[1:]
+    fx, fy, cx, cy = (float(v) for v in arrays["intrinsics"][i])
+    intr = Intrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=depth_scale)
+    depth = arrays["depth"][i].astype(np.float32) * depth_scale
+    return depth, arrays["labels"][i], intr, arrays["world_from_camera"][i]
+
+
+def _facing_error(rng: np.random.Generator, facing_error_deg: float) -> float:
+    return float(rng.normal(0.0, facing_error_deg)) if facing_error_deg > 0 else 0.0
+
+
+def _built_shard(arrays: dict, sources: np.ndarray, built: list, depth_scale: float, view: dict | None = None) -> dict:
+    """The arrays of a built shard.
+
+    Row ``r`` is ``built[r]`` = (depth (h, w) metres, labels, world_from_virtual, facing error degrees, what
+    ``meta_json``'s ``built_view`` says of it) and keeps the other arrays of source image ``sources[r]``; with
+    ``view``, the virtual camera's placement replaces the source camera's.
+    """
+    sources = np.asarray(sources, dtype=np.int64)
+    out = {k: v[sources] for k, v in arrays.items()}
+    n, (h, w) = len(sources), arrays["depth"].shape[1:]
+    depth_out = np.zeros((n, h, w), np.uint16)
+    labels_out = np.zeros((n, h, w), np.uint8)
+    poses = np.zeros((n, 4, 4), np.float64)
+    yaws = np.zeros(n, np.float32)
+    metas = []
+    for r, (depth, labels, world_from_virtual, error, note) in enumerate(built):
+        depth_out[r] = np.clip(np.rint(depth / depth_scale), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+        # the person's yaw relative to the virtual camera is minus the error added to the true facing
+        labels_out[r], poses[r], yaws[r] = labels, world_from_virtual, -error
+        meta = json.loads(str(out["meta_json"][r]))
+        meta["built_view"] = {**note, "facing_error_deg": round(error, 3)}
+        metas.append(json.dumps(meta, sort_keys=True))
+    out.update({"depth": depth_out, "labels": labels_out, "world_from_camera": poses, "yaw_deg": yaws,
+                "meta_json": np.array(metas, dtype=str)})
+    if view is not None:
+        out.update({k: np.full(n, view[k], np.float32) for k in ("distance_m", "camera_height_m", "pitch_deg")})
+    return out
 
 
 def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_deg: float = FACING_ERROR_DEG,
@@ -220,30 +263,15 @@ def build_shard(arrays: dict, depth_scale: float, shard_seed: int, facing_error_
     """
     rng = np.random.default_rng(shard_seed)
     keep = np.flatnonzero(np.abs(arrays["yaw_deg"]) <= max_source_yaw_deg)
-    arrays = {k: v[keep] for k, v in arrays.items()}
-    n, h, w = arrays["depth"].shape
-    depth_out = np.zeros((n, h, w), np.uint16)
-    labels_out = np.zeros((n, h, w), np.uint8)
-    poses = np.zeros((n, 4, 4), np.float64)
-    yaws = np.zeros(n, np.float32)
-    metas = []
     torso = JOINT_IDS["torso"]
-    for i in range(n):
-        fx, fy, cx, cy = (float(v) for v in arrays["intrinsics"][i])
-        intr = Intrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=depth_scale)
-        error = float(rng.normal(0.0, facing_error_deg)) if facing_error_deg > 0 else 0.0
-        d, lab, pose = built_view(arrays["depth"][i].astype(np.float32) * depth_scale, arrays["labels"][i], intr,
-                                  arrays["world_from_camera"][i], arrays["joints_world"][i, torso].astype(np.float64),
-                                  float(arrays["yaw_deg"][i]), _view_of(arrays, i), error)
-        depth_out[i] = np.clip(np.rint(d / depth_scale), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-        labels_out[i], poses[i], yaws[i] = lab, pose, -error
-        meta = json.loads(str(arrays["meta_json"][i]))
-        meta["built_view"] = {"source_yaw_deg": float(arrays["yaw_deg"][i]), "facing_error_deg": round(error, 3)}
-        metas.append(json.dumps(meta, sort_keys=True))
-    out = dict(arrays)
-    out.update({"depth": depth_out, "labels": labels_out, "world_from_camera": poses, "yaw_deg": yaws,
-                "meta_json": np.array(metas)})
-    return out
+    built = []
+    for i in keep:
+        error = _facing_error(rng, facing_error_deg)
+        depth, labels, intr, pose = _source_image(arrays, i, depth_scale)
+        view = built_view(depth, labels, intr, pose, arrays["joints_world"][i, torso].astype(np.float64),
+                          float(arrays["yaw_deg"][i]), _view_of(arrays, i), error)
+        built.append((*view, error, {"source_yaw_deg": float(arrays["yaw_deg"][i])}))
+    return _built_shard(arrays, keep, built, depth_scale)
 
 
 def pose_groups(arrays: dict) -> list[np.ndarray]:
@@ -289,8 +317,7 @@ def build_fused_shard(arrays: dict, depth_scale: float, shard_seed: int, cameras
     """
     low, high = int(cameras[0]), int(cameras[1])
     rng = np.random.default_rng(shard_seed)
-    n_src, h, w = arrays["depth"].shape
-    view = median_view(arrays) if n_src else {}
+    view = median_view(arrays) if len(arrays["depth"]) else None  # (an empty shard builds nothing)
     torso = JOINT_IDS["torso"]
     picks = []
     for group in pose_groups(arrays):
@@ -304,40 +331,19 @@ def build_fused_shard(arrays: dict, depth_scale: float, shard_seed: int, cameras
                     front = chosen[np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg]
                     picks.append(np.concatenate([front[:1], chosen[chosen != front[0]]]))
                     break
-    n = len(picks)
-    depth_out = np.zeros((n, h, w), np.uint16)
-    labels_out = np.zeros((n, h, w), np.uint8)
-    poses = np.zeros((n, 4, 4), np.float64)
-    yaws = np.zeros(n, np.float32)
-    metas = []
-    for i, chosen in enumerate(picks):
-        intrs = []
-        for k in chosen:
-            fx, fy, cx, cy = (float(v) for v in arrays["intrinsics"][k])
-            intrs.append(Intrinsics(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, depth_scale=depth_scale))
-        error = float(rng.normal(0.0, facing_error_deg)) if facing_error_deg > 0 else 0.0
+    built = []
+    for chosen in picks:
+        error = _facing_error(rng, facing_error_deg)
         first = chosen[0]
         heading = heading_from_yaw(arrays["joints_world"][first, torso, :2].astype(np.float64),
                                    arrays["world_from_camera"][first, :2, 3], float(arrays["yaw_deg"][first]))
-        d, lab, pose = fused_built_view([arrays["depth"][k].astype(np.float32) * depth_scale for k in chosen],
-                                        [arrays["labels"][k] for k in chosen], intrs,
-                                        [arrays["world_from_camera"][k] for k in chosen],
-                                        heading + np.radians(error), view)
-        depth_out[i] = np.clip(np.rint(d / depth_scale), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-        labels_out[i], poses[i], yaws[i] = lab, pose, -error
-        meta = json.loads(str(arrays["meta_json"][first]))
-        meta["built_view"] = {"cameras": len(chosen), "source_images": [int(arrays["image_index"][k]) for k in chosen],
-                              "source_yaw_deg": [round(float(arrays["yaw_deg"][k]), 3) for k in chosen],
-                              "facing_error_deg": round(error, 3)}
-        metas.append(json.dumps(meta, sort_keys=True))
-    first = np.array([c[0] for c in picks], dtype=np.int64)
-    out = {k: v[first] for k, v in arrays.items()}
-    out.update({"depth": depth_out, "labels": labels_out, "world_from_camera": poses, "yaw_deg": yaws,
-                "distance_m": np.full(n, view.get("distance_m", 0.0), np.float32),
-                "camera_height_m": np.full(n, view.get("camera_height_m", 0.0), np.float32),
-                "pitch_deg": np.full(n, view.get("pitch_deg", 0.0), np.float32),
-                "meta_json": np.array(metas, dtype=str)})
-    return out
+        depths, labels, intrs, poses = zip(*(_source_image(arrays, k, depth_scale) for k in chosen), strict=True)
+        view_arrays = fused_built_view(list(depths), list(labels), list(intrs), list(poses),
+                                       heading + np.radians(error), view)
+        built.append((*view_arrays, error, {
+            "cameras": len(chosen), "source_images": [int(arrays["image_index"][k]) for k in chosen],
+            "source_yaw_deg": [round(float(arrays["yaw_deg"][k]), 3) for k in chosen]}))
+    return _built_shard(arrays, [c[0] for c in picks], built, depth_scale, view)
 
 
 def _shard_task(src_path: Path, source_sha256: str | None, dst: Path, name: str, image_shape, depth_scale: float,
