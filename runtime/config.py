@@ -272,6 +272,13 @@ class FuseConfig:
                                       "42.01 / 42.00 / 42.45 / 43.04 mm; at 0.5 cameras_2 / 3 / 4 31.6 / 29.4 / "
                                       "25.4 -> 31.0 / 28.7 / 24.2 but two_person 38.0 -> 39.4, frontal 52.8 -> "
                                       "54.2 (RUNTIME.md, eighteenth round)", lo=0.0, hi=10.0)
+    fit_views: bool = option(True, "with camera_views, each view's joints (the fused view's and every camera's) "
+                             "are fitted on their own (their own bone lengths, the track's rules and prediction) "
+                             "before the combination, as each camera's chain fits its skeleton in "
+                             "multi-skeleton. 11 suite recordings, multi-fused: 42.01 -> 41.46 mm, better on 8 of "
+                             "the 10 multi-camera ones (cameras_2 / 3 / 4 31.6 / 29.4 / 25.4 -> 29.8 / 28.2 / 25.0, "
+                             "two_person 38.0 -> 36.3), worse on crouch 51.9 -> 54.2 and oblique 46.6 -> 47.9 "
+                             "(RUNTIME.md, twentieth round)")
     camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
                                            "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 

@@ -131,6 +131,8 @@ class Track:
     kept so (a person bending over makes the forest less sure for a while, 0.60 -> 0.48 on standing_front), and
     its detections are kept through poses the object tests reject (:class:`PeopleSnapshot`)."""
     skeleton: TrackSkeleton | None = None
+    view_skeletons: dict = field(default_factory=dict)
+    """View name ("" the fused view, else a camera's) to that view's own TrackSkeleton (``fuse.fit_views``)."""
     xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def see_head_top(self, head_top: float) -> None:
@@ -721,7 +723,8 @@ class Tracker:
         return decision.facing, done
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
-                           fused_rows: tuple, stature: float = float("nan")) -> tuple[np.ndarray, np.ndarray]:
+                           fused_rows: tuple, stature: float = float("nan"), track=None,
+                           dt: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -732,7 +735,9 @@ class Tracker:
         averaged by confidence (:func:`runtime.skeleton.fuse_joint_estimates`):
         one view's wrong blob is outvoted by the others. The fused view's
         estimates stand for ``1 + fuse.fused_view_weight x (cameras - 1)``
-        views there (one view, like each camera's, by default).
+        views there (one view, like each camera's, by default). With
+        ``fuse.fit_views`` every view's estimates are first fitted on their
+        own (:meth:`_fitted_view`).
 
         Parameters
         ----------
@@ -740,12 +745,24 @@ class Tracker:
         stature : float, metres, the person's standing height: with ``fuse.legs_below_stature`` the views' hips,
             knees and ankles higher than a standing person's are left out of the combination
             (:func:`runtime.skeleton.views_legs_below_stature`; NaN: none are)
+        track : Track, optional, the person's track (needed by ``fuse.fit_views``; None: no view is fitted)
+        dt : float, seconds since the track's last frame
         """
         scale = person.height / REFERENCE_HEIGHT
-        all_joints, all_conf = list(fused_rows[0]), list(fused_rows[1])
+        fit = self.config.fuse.fit_views and track is not None and self.config.track.skeleton
+        predicted = track.joints.predict(dt) if fit else None
+        if fit and predicted.shape != (N_JOINTS, 3):
+            predicted = np.full((N_JOINTS, 3), np.nan)
+
+        def fitted(key: str, j: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return self._fitted_view(track, key, j, c, predicted, dt, facing) if fit else (j, c)
+
+        first = fitted("", np.asarray(fused_rows[0]), np.asarray(fused_rows[1]))
+        all_joints, all_conf = list(first[0]), list(first[1])
         for det in person.detections:
             j, c = self.camera_view_estimates(det, person.corrections.get(det.camera, np.eye(4)), facing, scale,
                                               person.floor_xy)
+            j, c = fitted(det.camera, j, c)
             all_joints.extend(j)
             all_conf.extend(c)
         with self.times("joints"):
@@ -1010,13 +1027,56 @@ class Tracker:
             if self.config.fuse.camera_views and len(person.detections) > 1:
                 # the standing height, or this frame's head top when higher (a jump lifts the legs with it)
                 stature = max(track.standing_height, person.height)
-                joints, conf = self._with_camera_views(person, facing, rows, stature)
+                joints, conf = self._with_camera_views(person, facing, rows, stature, track, dt)
             else:
                 with self.times("joints"):
                     joints, conf = self._blend(*rows)
             persons.extend(self._emit(track, joints, conf, dt, view, pixels, labels, facing, len(person.detections)))
         self.times.end_frame()
         return persons
+
+    def _fitted_view(self, track: Track, key: str, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray,
+                     dt: float, facing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One view's estimates with their first row fitted on its own (``fuse.fit_views``).
+
+        The view keeps its own bone lengths (``track.view_skeletons[key]``) and is fitted against the track's
+        prediction with the track's rules, as a camera's own chain fits its skeleton before skeleton-level
+        fusion: a wrist a camera put a metre from its elbow is pulled to forearm length before the combination
+        weighs it. A view whose skeleton is implausible (head below hips, torso folded) gives no estimates.
+
+        Parameters
+        ----------
+        track : Track, the person's track
+        key : str, the view's name: "" the fused view, else the camera's
+        joints : (k, 15, 3) float64, metres, world; conf : (k, 15) float64, the view's estimates
+        predicted : (15, 3) float64, metres, the track's prediction for this frame (NaN where none)
+        dt : float, seconds
+        facing : (2,) float64, the person's facing direction on the floor
+
+        Returns
+        -------
+        joints : (k, 15, 3) float64; conf : (k, 15) float64
+        """
+        skeleton = track.view_skeletons.setdefault(key, TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s))
+        with self.times("track"):
+            out = self._fit(skeleton, joints[0], conf[0], predicted, dt, facing, False, track)
+        if out is None:
+            return np.full_like(joints, np.nan), np.zeros_like(conf)
+        joints, conf = joints.copy(), conf.copy()
+        joints[0], conf[0] = out
+        return joints, conf
+
+    def _fit(self, skeleton: TrackSkeleton, joints, conf, predicted, dt: float, facing, swaps: bool, track):
+        """:meth:`TrackSkeleton.step` with the tracker's ``track`` settings (None: the skeleton is implausible)."""
+        length = float(np.linalg.norm(facing))
+        backward = -np.asarray(facing, dtype=np.float64) / length if length > 0 else None
+        tcfg = self.config.track
+        return skeleton.step(joints, conf, predicted, dt, swaps=swaps,
+                             stature=track.standing_height if tcfg.limb_prior and track.standing_height > 0
+                             else float("nan"),
+                             backward=backward, floor=tcfg.feet_above_floor, level=tcfg.level_hips,
+                             under=tcfg.ankles_under_knees, knee_limit_deg=tcfg.knee_limit_deg,
+                             hips_cap=tcfg.hips_below_stature, apart=tcfg.legs_apart)
 
     def _emit(self, track, joints, conf, dt, view, pixels, labels, facing, n_cameras: int = 1,
               min_confidence: float | None = None) -> list[Person]:
@@ -1029,17 +1089,7 @@ class Tracker:
                 predicted = track.joints.predict(dt)
                 if predicted.shape != joints.shape:
                     predicted = np.full(joints.shape, np.nan)
-                length = float(np.linalg.norm(facing))
-                backward = -np.asarray(facing, dtype=np.float64) / length if length > 0 else None
-                fitted = track.skeleton.step(joints, conf, predicted, dt, swaps=n_cameras > 1,
-                                             stature=track.standing_height if self.config.track.limb_prior
-                                             and track.standing_height > 0 else float("nan"),
-                                             backward=backward, floor=self.config.track.feet_above_floor,
-                                             level=self.config.track.level_hips,
-                                             under=self.config.track.ankles_under_knees,
-                                             knee_limit_deg=self.config.track.knee_limit_deg,
-                                             hips_cap=self.config.track.hips_below_stature,
-                                             apart=self.config.track.legs_apart)
+                fitted = self._fit(track.skeleton, joints, conf, predicted, dt, facing, n_cameras > 1, track)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
                         # implausible: the filters coast on their prediction

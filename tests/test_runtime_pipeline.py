@@ -460,3 +460,31 @@ def test_a_lower_resolution_camera_samples_the_body_as_densely():
         points[name] = len(det.points_cam)
         assert tracker.background["cam0"].stride == {"full": 3, "half": 2}[name]
     assert 0.45 < points["half"] / points["full"] < 0.7, points
+
+
+def test_each_view_is_fitted_on_its_own_before_the_combination():
+    """``fuse.fit_views``: a view's wrist a metre from its elbow is pulled to forearm length before the views are
+    combined, an implausible view (head below the hips) gives no estimates, and each view keeps its own lengths."""
+    from runtime.skeleton import BONES, limb_prior
+
+    rig = ring_rig(3)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"track.birth_hits": 1}))
+    track = tracker.tracks._new(np.zeros(2))
+    track.standing_height = 1.75
+    truth = Mannequin(0.0, 0.0, 0.0).joints()
+    elbow, wrist = JOINT_IDS["elbow_left"], JOINT_IDS["wrist_left"]
+    far = truth.copy()
+    far[wrist] = truth[elbow] + np.array([0.0, 0.0, -1.0])  # one metre straight down from the elbow
+    conf = np.full((1, len(truth)), 0.9)
+    predicted = np.full(truth.shape, np.nan)
+    joints, out_conf = tracker._fitted_view(track, "cam1", far[None], conf, predicted, 1 / 30, np.array([1.0, 0]))
+    forearm = limb_prior(1.75)[BONES.index((elbow, wrist))]
+    assert np.linalg.norm(joints[0, wrist] - joints[0, elbow]) <= 1.15 * forearm + 1e-6
+    assert joints[0, wrist, 2] < truth[elbow, 2]  # still below the elbow, where the view saw it
+    assert np.allclose(joints[0, JOINT_IDS["head"]], far[JOINT_IDS["head"]], atol=0.05)
+    assert set(track.view_skeletons) == {"cam1"}
+    upside_down = truth.copy()
+    upside_down[:, 2] = 2.0 - upside_down[:, 2]
+    joints, out_conf = tracker._fitted_view(track, "", upside_down[None], conf, predicted, 1 / 30, np.array([1.0, 0]))
+    assert np.isnan(joints).all() and (out_conf == 0).all()
+    assert set(track.view_skeletons) == {"cam1", ""}
