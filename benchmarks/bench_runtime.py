@@ -103,9 +103,10 @@ def one_pass(rec: Recording, classifier, cfg: RuntimeConfig) -> tuple[Tracker, f
 
 
 def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: int, learned_after: int,
-        background: bool = True) -> dict:
-    """Stage medians, per-camera detection and end-to-end fps of ``cameras`` over ``rec``."""
-    cfg = load(RuntimeConfig, None, {"cameras": cameras, "background.enabled": background})
+        background: bool = True, settings: dict | None = None) -> dict:
+    """Stage medians, per-camera detection and end-to-end fps of ``cameras`` over ``rec``
+    (``settings``: RuntimeConfig overrides, dotted keys)."""
+    cfg = load(RuntimeConfig, None, {**(settings or {}), "cameras": cameras, "background.enabled": background})
     for _ in range(warmup):
         one_pass(rec, classifier, cfg)
     timed, walls, cpus, detect, detect_cpu = StageTimes(), [], [], [], []
@@ -122,6 +123,23 @@ def run(rec: Recording, classifier, cameras: list[str], warmup: int, repeats: in
             "cpu_ms": float(np.median(cpus)) / rec.n_frames * 1e3,
             "detect_per_camera": float(np.median(detect)) if detect else float("nan"),
             "detect_cpu_per_camera": float(np.median(detect_cpu)) if detect_cpu else float("nan")}
+
+
+def parse_settings(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings (TOML values) as RuntimeConfig overrides; SystemExit naming a malformed one."""
+    from depthskel.config import tomllib  # tomli on Python 3.10
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        try:
+            if not sep or not key:
+                raise ValueError
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except (ValueError, tomllib.TOMLDecodeError):
+            raise SystemExit(f"bench_runtime: --set {item!r}: expected KEY=VALUE with a TOML value, "
+                             "e.g. fuse.fit_views=false") from None
+    return out
 
 
 def line(name: str, n: int, result: dict) -> str:
@@ -148,18 +166,22 @@ def main(argv=None) -> None:
     ap.add_argument("--no-open", action="store_true", help="skip the open scene")
     ap.add_argument("--no-background", action="store_true", help="also run the furnished room without the background")
     ap.add_argument("--model", default=str(DEFAULT_MODEL))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a runtime setting for every run, TOML value (e.g. fuse.fit_views=false); repeatable")
     args = ap.parse_args(argv)
+    settings = parse_settings(args.set)
     counts = [int(c) for c in args.cameras.split(",") if c]
     classifier, kind = bench_classifier(args.model)
     print(machine_line() + f", OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     print(f"classifier: {kind}; {args.warmup} warm-up + {args.repeats} timed passes; PNG decoding included "
-          f"(reader pool of {load(RuntimeConfig, None).reader_threads} threads)")
+          f"(reader pool of {load(RuntimeConfig, None).reader_threads} threads)"
+          + (f"; settings {settings}" if settings else ""))
     rec = Recording(furnished_recording(Path(args.work) / f"furnished-{args.frames}", args.frames))
     print(f"furnished room: {FURNISHED.relative_to(REPO)} with 4 cameras, {rec.n_frames} frames, "
           f"640x480 Kinect v1 noise, in {rec.folder}")
     for n in counts:
         print(line("furnished", n, run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats,
-                                        args.learned_after)), flush=True)
+                                        args.learned_after, settings=settings)), flush=True)
         if args.no_background:
             print(line("furnished --no-background", n, run(rec, classifier, rec.rig.names[:n], args.warmup,
                                                            args.repeats, args.learned_after, False)), flush=True)
@@ -168,7 +190,7 @@ def main(argv=None) -> None:
             rec = Recording(open_recording(Path(tmp) / "rec", args.frames))
             for n in counts:
                 print(line("open scene", n, run(rec, classifier, rec.rig.names[:n], args.warmup, args.repeats,
-                                                 args.learned_after)), flush=True)
+                                                 args.learned_after, settings=settings)), flush=True)
 
 
 if __name__ == "__main__":

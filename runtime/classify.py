@@ -236,13 +236,18 @@ def classify_pixels(
     probs : (n, 24) float32, probability of each part
     """
     check_shape("pixels", pixels, (None, 2))
-    set_view = getattr(classifier, "set_view", None)
-    if set_view is not None and world_from_view is not None:
-        set_view(world_from_view, intrinsics)
+    _tell_view(classifier, world_from_view, intrinsics)
     if len(pixels) == 0:
         return np.zeros(0, np.uint8), np.zeros((0, N_PARTS), np.float32)
     labels, probs = classifier.predict(np.ascontiguousarray(depth, dtype=np.float32), pixels)
     return _checked_outputs(labels, probs, len(pixels))
+
+
+def _tell_view(classifier: PartClassifierLike, world_from_view, intrinsics) -> None:
+    """Tell a classifier that has ``set_view`` where its next image was seen from."""
+    set_view = getattr(classifier, "set_view", None)
+    if set_view is not None and world_from_view is not None:
+        set_view(world_from_view, intrinsics)
 
 
 def _checked_outputs(labels, probs, n: int, votes=None) -> tuple:
@@ -284,6 +289,7 @@ def classify_with_votes(
     if predict_votes is None or not getattr(classifier, "has_votes", False) or len(pixels) == 0:
         return (*classify_pixels(classifier, depth, pixels, world_from_view, intrinsics), None)
     check_shape("pixels", pixels, (None, 2))
+    _tell_view(classifier, world_from_view, intrinsics)
     mirrored = world_from_view is not None and is_reflection(world_from_view)
     if mirrored and getattr(classifier, "has_mirror_votes", False):
         labels, probs, votes = predict_votes(np.ascontiguousarray(depth, dtype=np.float32), pixels, mirrored=True)

@@ -5,6 +5,7 @@
 - ``runtime eval --pred skeletons.jsonl RECORDING --out DIR [--name NAME]``: score an existing output;
 - ``runtime eval-suite [--config configs/eval/suite.toml] --out reports/eval [--model M]``: the whole suite;
 - ``runtime fidelity RECORDING --out DIR``: the virtual view against the ideal one (true body, same camera).
+- ``runtime oracle RECORDING... --out DIR``: the pipeline's error with ground-truth labels and offset votes.
 - ``runtime import rosbag|realsense|tum SOURCE... --out REC``, ``runtime calibrate-floor REC``,
   ``runtime export SKELETONS --format bvh|csv --out FILE``: see runtime/formats/.
 - ``runtime node --connect tcp://MASTER:PORT (--replay REC --camera NAME [--realtime] | --realsense [SERIAL]
@@ -103,6 +104,19 @@ def _fidelity(args) -> int:
         "max_frames": args.max_frames,
     }
     fidelity.main(load(fidelity.FidelityConfig, args.config, overrides))
+    return 0
+
+
+def _oracle(args) -> int:
+    from runtime.evaluation import oracle
+
+    overrides = {
+        "recordings": list(args.recordings) or None,
+        "out": args.out,
+        "frames": args.frames,
+        "modes": [m for m in args.modes.split(",") if m] if args.modes else None,
+    }
+    oracle.main(load(oracle.OracleConfig, args.config, overrides))
     return 0
 
 
@@ -230,6 +244,14 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--max-frames", type=int, help="only the first this many frames")
     f.add_argument("--config", help="TOML config of runtime.evaluation.fidelity.FidelityConfig")
     f.set_defaults(handler=_fidelity)
+
+    o = sub.add_parser("oracle", help="the pipeline's error with ground-truth labels (and offset votes)")
+    o.add_argument("recordings", nargs="*", help="recordings written by synth record")
+    o.add_argument("--out", required=True, help="report folder (oracle.md, oracle.json, config.toml)")
+    o.add_argument("--frames", type=int, help="the first this many frames of each recording (0: all)")
+    o.add_argument("--modes", help="comma-separated: labels, votes (default: both)")
+    o.add_argument("--config", help="TOML config of runtime.evaluation.oracle.OracleConfig")
+    o.set_defaults(handler=_oracle)
     from runtime.formats import cli as formats_cli
 
     formats_cli.add_parsers(sub)

@@ -103,3 +103,82 @@ def test_oracle_labels_are_the_true_parts():
     labels, probs = oracle.predict(depth, pixels)
     assert labels.tolist() == [5, 6]
     assert probs.shape == (2, 24) and np.allclose(probs.sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_oracle_votes_land_on_the_joints_of_the_body_a_pixel_shows(mirrored):
+    """``votes``: each pixel on a body votes the true offset from its surface point to that body's joints, in the
+    image's camera frame, so that point plus offset, taken to the world, is the joint, for a view seen straight
+    or mirrored (a back view); a point 5 cm off the surface lands its votes 5 cm off; pixels far from every body
+    vote with weight 0."""
+    from types import SimpleNamespace
+
+    from depthskel.camera import KINECT_V1, points_from_pixels, transform_points, world_from_camera_look_at
+    from runtime.classify import classify_with_votes
+    from runtime.evaluation.oracle import OracleClassifier
+
+    # two bodies: a small square of faces 2 m ahead of the camera, another 1 m to its side
+    def body(y, shift):
+        verts = np.array([[2.0, y - 0.1, 0.9], [2.0, y + 0.1, 0.9], [2.0, y + 0.1, 1.1], [2.0, y - 0.1, 1.1]])
+        joints = np.zeros((15, 3)) + np.array([2.1, y, 1.0]) + np.arange(15)[:, None] * np.array([0, 0, shift])
+        return SimpleNamespace(vertices=verts, faces=np.array([[0, 1, 2], [0, 2, 3]]),
+                               face_parts=np.array([2, 2], np.uint8), joints=joints)
+
+    bodies = [body(0.0, 0.01), body(1.0, -0.02)]
+    oracle = OracleClassifier(KINECT_V1, votes=True)
+    assert oracle.has_votes and not OracleClassifier(KINECT_V1).has_votes
+    oracle.set_bodies(bodies)
+    world_from_view = world_from_camera_look_at(np.array([0.0, 0.0, 1.0]), np.array([2.0, 0.0, 1.0]))
+    if mirrored:  # a back view: x of the image flipped, as runtime.frontalize mirrors one
+        world_from_view = world_from_view @ np.diag([-1.0, 1.0, 1.0, 1.0])
+    view_from_world = np.linalg.inv(world_from_view)
+
+    def pixel_of(world_point):
+        x, y, z = transform_points(view_from_world, np.asarray(world_point, dtype=np.float64)[None])[0]
+        return [int(round(KINECT_V1.fy * y / z + KINECT_V1.cy)), int(round(KINECT_V1.fx * x / z + KINECT_V1.cx))]
+
+    # on the first body; 5 cm behind the second's plane; on a wall 2 m behind the first
+    pixels = np.array([pixel_of([2.0, 0.0, 1.0]), pixel_of([2.05, 1.0, 1.0]), pixel_of([4.0, 0.3, 1.0])])
+    depth = np.zeros((KINECT_V1.height, KINECT_V1.width), np.float32)
+    depth[tuple(pixels.T)] = [2.0, 2.05, 4.0]
+    labels, probs, votes = classify_with_votes(oracle, depth, pixels, world_from_view, KINECT_V1)
+    assert votes.offsets.shape == (3, 1, 15, 3) and votes.joints.shape == (3, 1, 15)
+    points = transform_points(world_from_view, points_from_pixels(depth, pixels, KINECT_V1))
+    landed = np.stack([transform_points(world_from_view, points_from_pixels(depth, pixels, KINECT_V1)[i]
+                                        + votes.offsets[i, 0]) for i in range(3)])
+    nearest = oracle._centres[oracle._last_nearest]
+    for i, b in enumerate(bodies):
+        assert np.allclose(landed[i], b.joints + (points[i] - nearest[i]), atol=1e-5)
+    assert np.abs(landed[0] - bodies[0].joints).max() < 0.1  # within a face's size of the joints
+    assert np.allclose(landed[1, :, 0] - bodies[1].joints[:, 0], 0.05, atol=1e-4)  # 5 cm off, as the point is
+    assert votes.weights[:2].min() == 1.0 and votes.weights[2].max() == 0.0
+    assert votes.joints[0, 0].tolist() == list(range(15))
+
+
+def test_oracle_command_writes_both_floors(tiny_recording, tmp_path, capsys):
+    """``runtime oracle``: the floor with true labels and with true votes too, per recording, in oracle.md and
+    oracle.json with its config; bad input is named before anything is written."""
+    import json
+
+    from runtime import cli
+
+    out = tmp_path / "oracle"
+    args = ["oracle", str(tiny_recording), "--out", str(out), "--frames", "4"]
+    overrides = {"cloud.pixel_stride": 1, "classify.stride": 1, "fuse.camera_views_stride": 0,
+                 "virtual.intrinsics": "reference"}
+    config = tmp_path / "oracle.toml"
+    config.write_text("[runtime]\n" + "".join(
+        f"{k.split('.')[0]}.{k.split('.')[1]} = {json.dumps(v)}\n" for k, v in overrides.items()))
+    assert cli.main(args + ["--config", str(config)]) == 0
+    report = json.loads((out / "oracle.json").read_text())
+    row = report["recordings"][Path(tiny_recording).name]
+    assert set(row) == {"labels", "votes"} and row["labels"]["frames"] == 4
+    # the true votes leave only the geometry's error: far below the blob rules' on true labels
+    assert row["votes"]["overall_error_mm"] < 0.6 * row["labels"]["overall_error_mm"]
+    assert (out / "oracle.md").read_text().count("|") > 8 and (out / "config.toml").is_file()
+    capsys.readouterr()
+    assert cli.main(["oracle", "--out", str(tmp_path / "none")]) != 0
+    assert "'recordings' is empty" in capsys.readouterr().err
+    assert cli.main(["oracle", str(tmp_path), "--out", str(tmp_path / "none")]) != 0
+    assert f"{tmp_path}: no gt.jsonl" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()

@@ -18,18 +18,31 @@ inputs, the function the tracker itself calls) and, on each ``process``,
 the frame's bodies; ``single-raw`` trackers classify the reference camera's
 raw image, whose pose is the camera's. :func:`oracle_tracker` builds such a
 tracker for a recording written by ``synth record``.
+
+With ``votes`` the oracle is a perfect forest with offset votes too: each
+pixel on a body votes, for every joint of that body, the true offset from
+the surface point that labelled it (the nearest true surface point) to the
+joint. A pixel whose back-projected point lies where the body is lands its
+votes on the true joints; one that fusion, noise or calibration put off the
+surface lands them off by as much. The voted joints then measure what the
+fused geometry costs the voted pipeline, as the labels alone measure it for
+the blob rules. :func:`main` (``runtime oracle``) runs it over recordings.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
-from depthskel.errors import DataError, check_shape
+from depthskel.config import option
+from depthskel.errors import ConfigError, DataError, check_shape
+from depthskel.joints import N_JOINTS
 from depthskel.parts import N_PARTS
+from runtime.config import RuntimeConfig
 
 DEFAULT_TRAINING_VIEW = {
     "distance_m": 3.13,
@@ -59,6 +72,8 @@ class OracleClassifier:
     training_view : dict, optional
         Returned as :attr:`training_view` so the tracker places its virtual
         camera as for the real forest (default :data:`DEFAULT_TRAINING_VIEW`).
+    votes : bool
+        Give offset joint votes too (:attr:`has_votes`, :meth:`predict_votes`).
 
     Attributes
     ----------
@@ -70,13 +85,20 @@ class OracleClassifier:
         point that labelled it (a check that the pose was right).
     """
 
-    def __init__(self, intrinsics: Intrinsics, training_view: dict | None = None):
+    has_mirror_votes = False
+    """The true offsets need no tables of their own for mirrored back views."""
+
+    def __init__(self, intrinsics: Intrinsics, training_view: dict | None = None, votes: bool = False):
         self.intrinsics = intrinsics
+        self.has_votes = bool(votes)
         self.training_view = dict(training_view or DEFAULT_TRAINING_VIEW)
         self.world_from_view: np.ndarray | None = None
         self.last_distances = np.zeros(0)
         self._tree: cKDTree | None = None
         self._parts = np.zeros(0, np.uint8)
+        self._centres = np.zeros((0, 3))
+        self._body_of = np.zeros(0, np.int64)
+        self._joints = np.zeros((0, N_JOINTS, 3))
 
     def set_view(self, world_from_view: np.ndarray, intrinsics: Intrinsics | None = None) -> None:
         """Where the next image is seen from (called by runtime.classify.classify_pixels)."""
@@ -85,18 +107,23 @@ class OracleClassifier:
             self.intrinsics = intrinsics
 
     def set_bodies(self, bodies) -> None:
-        """The true posed bodies of the current frame (objects with vertices, faces, face_parts)."""
-        centres, parts = [], []
-        for b in bodies:
+        """The true posed bodies of the current frame (objects with vertices, faces, face_parts, joints)."""
+        centres, parts, body_of, joints = [], [], [], []
+        for k, b in enumerate(bodies):
             v = np.asarray(b.vertices, dtype=np.float64)
             f = np.asarray(b.faces, dtype=np.int64)
             centres.append(v[f].mean(axis=1))
             parts.append(np.asarray(b.face_parts, dtype=np.uint8))
+            body_of.append(np.full(len(f), k, np.int64))
+            joints.append(np.asarray(b.joints, dtype=np.float64) if self.has_votes else np.zeros((N_JOINTS, 3)))
         if not centres:
             self._tree, self._parts = None, np.zeros(0, np.uint8)
             return
-        self._tree = cKDTree(np.concatenate(centres))
+        self._centres = np.concatenate(centres)
+        self._tree = cKDTree(self._centres)
         self._parts = np.concatenate(parts)
+        self._body_of = np.concatenate(body_of)
+        self._joints = np.stack(joints)
 
     def predict(self, depth: np.ndarray, pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth labels of pixels of a depth image seen from :attr:`world_from_view`.
@@ -126,7 +153,36 @@ class OracleClassifier:
         probs[near] = (1.0 - CONFIDENT_PROB) / (N_PARTS - 1)
         probs[np.nonzero(near)[0], labels[near].astype(np.int64) - 1] = CONFIDENT_PROB
         self.last_distances = dist
+        self._last_nearest = idx
         return labels.astype(np.uint8), probs
+
+    def predict_votes(self, depth: np.ndarray, pixels: np.ndarray, mirrored: bool = False):
+        """:meth:`predict` and the true offset votes (``votes``; the forest's ``predict_votes`` contract).
+
+        Each pixel within :data:`FAR_DISTANCE` of a body votes once for every joint of that body, weight 1,
+        with the offset from the surface point that labelled it to the joint, in the image's camera frame
+        (mirrored or not: the offset is a rotation of the world's). Other pixels vote with weight 0.
+
+        Returns
+        -------
+        labels : (n,) uint8; probs : (n, 24) float32, as :meth:`predict`
+        votes : forest.classifier.Votes, ``offsets`` (n, 1, 15, 3) float32 metres, ``weights`` (n, 1, 15)
+            float32, ``joints`` (n, 1, 15) int32
+        """
+        from forest.classifier import Votes
+
+        if not self.has_votes:
+            raise ConfigError("oracle: predict_votes of an oracle made without votes (OracleClassifier(votes=True))")
+        labels, probs = self.predict(depth, pixels)
+        idx = self._last_nearest
+        offsets_world = self._joints[self._body_of[idx]] - self._centres[idx][:, None, :]
+        # row vectors: the camera frame's offset is R^T applied to the world's, for a rotation or a reflection
+        offsets = offsets_world @ self.world_from_view[:3, :3]
+        near = (self.last_distances <= FAR_DISTANCE).astype(np.float32)
+        n = len(pixels)
+        weights = np.repeat(near[:, None], N_JOINTS, axis=1)[:, None, :]
+        joints = np.broadcast_to(np.arange(N_JOINTS, dtype=np.int32), (n, 1, N_JOINTS)).copy()
+        return labels, probs, Votes(offsets[:, None].astype(np.float32), weights, joints)
 
 
 def attach(tracker, oracle: OracleClassifier, bodies_of_frame) -> None:
@@ -173,7 +229,7 @@ class SceneBodies:
 
 
 def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi-fused",
-                   training_view: dict | None = None):
+                   training_view: dict | None = None, votes: bool = False):
     """A tracker of ``runtime.evaluation.methods.make(method)`` whose classifier is the oracle of ``recording``.
 
     Parameters
@@ -183,6 +239,7 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     config : RuntimeConfig, optional
     method : str, one of ``runtime.evaluation.methods.METHODS``
     training_view : dict, optional (default :data:`DEFAULT_TRAINING_VIEW`)
+    votes : bool, the oracle gives the true offset votes too (:meth:`OracleClassifier.predict_votes`)
 
     Returns
     -------
@@ -190,13 +247,87 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     """
     import dataclasses
 
-    from runtime.config import RuntimeConfig
     from runtime.evaluation import methods
 
     config = config or RuntimeConfig()
     # the labels are exact: averaging them over neighbours would only blur the parts' boundaries
     config = dataclasses.replace(config, classify=dataclasses.replace(config.classify, smooth_radius_m=0.0))
-    oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view)
+    oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view, votes)
     tracker = methods.make(method, rig, oracle, config)
     attach(tracker, oracle, SceneBodies(recording))
     return tracker
+
+
+ORACLE_MODES = ("labels", "votes")
+"""``labels``: true part labels, joints from the blob rules only; ``votes``: true labels and true offset votes
+(the voted joints as the pipeline has them, :meth:`OracleClassifier.predict_votes`)."""
+
+
+@dataclass
+class OracleConfig:
+    """``runtime oracle``: the multi-fused pipeline's error with a ground-truth classifier."""
+
+    recordings: list[str] = option([], "depth-rig/1 recordings written by synth record (their config.toml "
+                                   "rebuilds the true bodies)")
+    out: str = option("", "output folder: oracle.json, oracle.md, config.toml")
+    frames: int = option(30, "the first this many frames of each recording (0: all)", lo=0)
+    modes: list[str] = option(list(ORACLE_MODES), "what the oracle gives: labels (blob rules only) and/or votes "
+                              "(labels and true offset votes)", choices=ORACLE_MODES)
+    runtime: RuntimeConfig = option(RuntimeConfig(), "settings of the multi-fused pipeline")
+
+
+def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, progress: bool = True) -> dict:
+    """The pipeline's scores on one recording with the oracle of ``mode`` (:func:`runtime.evaluation.scoring.score`).
+
+    Returns
+    -------
+    dict: ``overall_error_mm``, ``group_error_mm``, ``missed``, ``spurious``, ``frames``
+    """
+    from depthskel.rig import Recording
+    from runtime.evaluation.evaluate import _read_gt, run_methods, score_config
+    from runtime.evaluation.scoring import ScoreConfig, score, yaw_rig
+
+    folder = Path(folder)
+    rec = Recording(folder)
+    gt = _read_gt(folder)
+    n = rec.n_frames if config.frames == 0 else min(config.frames, rec.n_frames)
+    tracker = oracle_tracker(rec.rig, folder, config.runtime, votes=mode == "votes")
+    frames, _, _ = run_methods(rec, {"multi-fused": tracker}, n, f"oracle {mode} {folder.name}", progress)
+    s = score(frames["multi-fused"], [f for f in gt if f.frame < n], yaw_rig(folder, rec.rig),
+              config=score_config("multi-fused", ScoreConfig()))
+    return {"overall_error_mm": s["overall_error_mm"], "group_error_mm": s["group_error_mm"],
+            "joint_error_mm": s["joint_error_mm"], "missed": s["missed"], "spurious": s["spurious"], "frames": n}
+
+
+def main(config: OracleConfig, progress: bool = True) -> dict:
+    """Run the oracle of every mode over every recording; write oracle.json, oracle.md and config.toml."""
+    from depthskel import config as dconfig
+    from depthskel.io import atomic_write_json, atomic_write_text, check_writable_dir
+    from depthskel.progress import summary
+    from depthskel.provenance import git_commit
+
+    if not config.recordings:
+        raise ConfigError("oracle: 'recordings' is empty; expected recording folders written by synth record")
+    if not config.out:
+        raise ConfigError("oracle: 'out' is empty; expected an output folder")
+    for r in config.recordings:
+        if not (Path(r) / "gt.jsonl").is_file():
+            raise DataError(f"{r}: no gt.jsonl; the oracle needs a recording written by synth record")
+        SceneBodies(r)  # its config.toml must rebuild the scene, before anything runs
+    out = check_writable_dir(config.out)
+    rows = {}
+    for r in config.recordings:
+        rows[Path(r).name] = {m: floor_of_recording(r, config, m, progress) for m in config.modes}
+    report = {"git_commit": git_commit(), "frames": config.frames, "modes": list(config.modes), "recordings": rows}
+    lines = [f"# The ground-truth classifier's error (runtime oracle, multi-fused, {config.frames or 'all'} frames)",
+             "", "| recording | " + " | ".join(f"{m}, mm" for m in config.modes) + " |",
+             "|---|" + "---:|" * len(config.modes)]
+    for name, row in rows.items():
+        lines.append(f"| {name} | " + " | ".join(f"{row[m]['overall_error_mm']:.1f}" for m in config.modes) + " |")
+    atomic_write_json(out / "oracle.json", report)
+    atomic_write_text(out / "oracle.md", "\n".join(lines) + "\n")
+    dconfig.save(config, out / "config.toml")
+    worst = {m: max(row[m]["overall_error_mm"] for row in rows.values()) for m in config.modes}
+    summary(f"runtime oracle: {len(rows)} recordings; worst " +
+            ", ".join(f"{m} {v:.1f} mm" for m, v in worst.items()) + f" -> {out / 'oracle.md'}")
+    return report
