@@ -279,6 +279,13 @@ class FuseConfig:
                              "the 10 multi-camera ones (cameras_2 / 3 / 4 31.6 / 29.4 / 25.4 -> 29.8 / 28.2 / 25.0, "
                              "two_person 38.0 -> 36.3), worse on crouch 51.9 -> 54.2 and oblique 46.6 -> 47.9 "
                              "(RUNTIME.md, twentieth round)")
+    view_agreement_m: float = option(0.05, "metres: with camera_views, the views are combined a second time, each "
+                                     "standing for 1 / (1 + (d / this)^2), d the median distance of its joints "
+                                     "from the first combination's (runtime.skeleton.view_agreement; 0: once). 11 "
+                                     "suite recordings, multi-fused: 41.46 mm once, 0.02 / 0.03 / 0.05 / 0.10 gave "
+                                     "41.16 / 41.21 / 41.06 / 41.29 (at 0.05 calibration 49.0 -> 46.0, crouch 54.2 "
+                                     "-> 51.9, cameras_4 25.0 -> 24.1, frontal 52.3 -> 53.9, turn_arms 49.7 -> 50.8; "
+                                     "RUNTIME.md, twentieth round)", lo=0.0, hi=1.0)
     camera_views_outlier_m: float = option(0.15, "metres: with camera_views, estimates farther than this from "
                                            "the joint's weighted median are dropped", lo=0.01, hi=2.0)
 

@@ -544,6 +544,10 @@ def knees_within_limit(joints: np.ndarray, conf: np.ndarray, predicted: np.ndarr
     return out, c
 
 
+_BONE_FIRST, _BONE_SECOND = (np.ascontiguousarray(a, dtype=np.int64) for a in np.array(BONES).T)
+"""Parent and child joint index of each bone of :data:`BONES` (the kernel's arrays)."""
+
+
 def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
     """Move joints so that every bone has its length, confident joints the least.
 
@@ -566,22 +570,14 @@ def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, round
     True
     """
     check_shape("joints", joints, (N_JOINTS, 3))
-    x = np.asarray(joints, dtype=np.float64).copy()
+    from runtime import _fit_kernel
+
+    x = np.array(joints, dtype=np.float64)  # a C-contiguous copy
+    lengths = np.asarray(lengths, dtype=np.float64)
+    check_shape("lengths", lengths, (len(BONES),))
     # inverse weight of each joint: how much of a correction it takes (unknown-ish joints take it all)
     give = 1.0 / np.maximum(np.asarray(conf, dtype=np.float64), MIN_CONFIDENCE)
-    for _ in range(rounds):
-        for (a, b), length in zip(BONES, lengths, strict=True):
-            if not np.isfinite(length):
-                continue
-            d = x[b] - x[a]
-            cur = float(np.linalg.norm(d))
-            if not np.isfinite(cur) or cur < 1e-9:
-                continue
-            corr = (cur - length) / cur * d
-            wa, wb = give[a], give[b]
-            x[a] += corr * wa / (wa + wb)
-            x[b] -= corr * wb / (wa + wb)
-    return x
+    return _fit_kernel.project_lengths(x, np.ascontiguousarray(give), _BONE_FIRST, _BONE_SECOND, lengths, int(rounds))
 
 
 def plausible(joints: np.ndarray, torso_length: float) -> bool:
@@ -827,6 +823,46 @@ def fuse_joint_estimates(
         fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
         fused_conf[j] = float(np.clip(c[keep].max(), 0.0, 1.0))
     return fused, fused_conf
+
+
+def view_agreement(estimates: np.ndarray, combined: np.ndarray, scale_m: float) -> np.ndarray:
+    """Each view's standing by how well its skeleton agrees with the combination of all of them.
+
+    A view whose joints lie, at the median, ``d`` from the combined ones gets ``1 / (1 + (d / scale_m)^2)``: a
+    view wrong as a whole (a camera that sees the person side-on and guesses the far limbs, a view turned the
+    wrong way) is wrong by less than the per-joint outlier distance at many joints, where the outlier test of
+    :func:`fuse_joint_estimates` keeps it.
+
+    Parameters
+    ----------
+    estimates : (k, 15, 3) float64, metres, world; NaN where a view has no estimate
+    combined : (15, 3) float64, metres, world (:func:`fuse_joint_estimates` of them)
+    scale_m : float, metres, > 0
+
+    Returns
+    -------
+    (k,) float64 in (0, 1]; 1 for a view that shares no joint with the combination
+
+    Examples
+    --------
+    >>> combined = np.zeros((15, 3))
+    >>> views = np.stack([combined, combined + [0.05, 0, 0], combined + [0.1, 0, 0]])
+    >>> view_agreement(views, combined, 0.05).round(2).tolist()
+    [1.0, 0.5, 0.2]
+    """
+    estimates = np.asarray(estimates, dtype=np.float64)
+    check_shape("estimates", estimates, (None, N_JOINTS, 3))
+    check_shape("combined", combined, (N_JOINTS, 3))
+    if not scale_m > 0:
+        raise ValueError(f"view_agreement: scale_m must be > 0, got {scale_m}")
+    distance = np.linalg.norm(estimates - np.asarray(combined, dtype=np.float64)[None], axis=2)
+    distance[~np.isfinite(distance)] = np.nan
+    out = np.ones(len(estimates))
+    shared = np.isfinite(distance).any(axis=1)
+    if shared.any():
+        median = np.nanmedian(distance[shared], axis=1)
+        out[shared] = 1.0 / (1.0 + (median / scale_m) ** 2)
+    return out
 
 
 FEET_TOGETHER_M = 0.08

@@ -44,6 +44,7 @@ from runtime.skeleton import (
     TrackSkeleton,
     fuse_joint_estimates,
     separate_feet,
+    view_agreement,
     views_legs_below_stature,
     views_within_knee_limit,
 )
@@ -736,6 +737,9 @@ class Tracker:
         one view's wrong blob is outvoted by the others. The fused view's
         estimates stand for ``1 + fuse.fused_view_weight x (cameras - 1)``
         views there (one view, like each camera's, by default). With
+        ``fuse.view_agreement_m`` the combination is made again, each view
+        standing also for how well its skeleton agrees with the first one
+        (:func:`runtime.skeleton.view_agreement`). With
         ``fuse.fit_views`` every view's estimates are first fitted on their
         own (:meth:`_fitted_view`).
 
@@ -773,6 +777,11 @@ class Tracker:
                 estimates_conf = views_legs_below_stature(estimates, estimates_conf, stature)
             joints, conf = fuse_joint_estimates(estimates, estimates_conf, self.config.fuse.camera_views_outlier_m,
                                                 weights=standing)
+            agreement = self.config.fuse.view_agreement_m
+            if agreement > 0:  # again, each view standing for how well it agrees with the first combination
+                standing = standing * view_agreement(estimates, joints, agreement)
+                joints, conf = fuse_joint_estimates(estimates, estimates_conf,
+                                                    self.config.fuse.camera_views_outlier_m, weights=standing)
             limit = self.config.track.knee_limit_deg
             if limit > 0:
                 kept = views_within_knee_limit(estimates, estimates_conf, joints, facing, limit)

@@ -398,3 +398,58 @@ def test_a_view_that_votes_the_knees_at_chest_height_is_left_out_of_the_combinat
     assert np.linalg.norm(fused[wrong] - truth[wrong], axis=1).max() < 0.03
     unguarded, _ = fuse_joint_estimates(views, conf)
     assert np.linalg.norm(unguarded[wrong] - truth[wrong], axis=1).max() > 0.3
+
+
+def test_fit_lengths_kernel_is_the_projection_bone_after_bone():
+    """The numba kernel does what the Python loop it replaced did: each bone in turn, round after round, the
+    correction shared by the inverse confidences; unknown joints and lengths are left alone."""
+    from runtime.skeleton import BONES, MIN_CONFIDENCE, fit_lengths
+
+    def reference(joints, conf, lengths, rounds):
+        x = joints.copy()
+        give = 1.0 / np.maximum(conf, MIN_CONFIDENCE)
+        for _ in range(rounds):
+            for (a, b), length in zip(BONES, lengths, strict=True):
+                d = x[b] - x[a]
+                cur = float(np.linalg.norm(d))
+                if not np.isfinite(length) or not np.isfinite(cur) or cur < 1e-9:
+                    continue
+                corr = (cur - length) / cur * d
+                x[a] += corr * give[a] / (give[a] + give[b])
+                x[b] -= corr * give[b] / (give[a] + give[b])
+        return x
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        joints = rng.normal(0.0, 0.3, (15, 3)) + [2.0, 1.0, 1.0]
+        joints[rng.uniform(size=15) < 0.1] = np.nan
+        conf = rng.uniform(0.0, 1.0, 15)
+        lengths = rng.uniform(0.1, 0.5, len(BONES))
+        lengths[rng.uniform(size=len(BONES)) < 0.2] = np.nan
+        got, want = fit_lengths(joints, conf, lengths, rounds=10), reference(joints, conf, lengths, 10)
+        assert np.array_equal(np.isnan(got), np.isnan(want))
+        assert np.allclose(got, want, atol=1e-12, equal_nan=True)
+    with pytest.raises(ValueError, match="lengths"):
+        fit_lengths(joints, conf, lengths[:-1])
+
+
+def test_a_view_wrong_as_a_whole_stands_for_less_in_the_second_combination():
+    """``fuse.view_agreement_m``: three views, one shifted 10 cm at every joint (inside the 15 cm outlier
+    distance, so the per-joint test keeps it): once combined it pulls every joint 3.3 cm its way; weighted by
+    its agreement with that first combination (the two right views 3.3 cm from it, standing 1 / (1 + (3.3 / 5)^2)
+    = 0.69; the shifted one 6.7 cm, 0.36) it pulls 2.1 cm."""
+    from runtime.skeleton import fuse_joint_estimates, view_agreement
+
+    truth = Mannequin(2.0, 1.0, 30.0).joints()
+    views = np.stack([truth, truth, truth + [0.1, 0.0, 0.0]])
+    conf = np.full((3, 15), 0.8)
+    once, _ = fuse_joint_estimates(views, conf, 0.15)
+    assert np.allclose(once - truth, [0.1 / 3, 0.0, 0.0])
+    standing = view_agreement(views, once, 0.05)
+    right, shifted = 1 / (1 + (0.1 / 3 / 0.05) ** 2), 1 / (1 + (0.2 / 3 / 0.05) ** 2)
+    assert np.allclose(standing, [right, right, shifted])
+    twice, _ = fuse_joint_estimates(views, conf, 0.15, weights=standing)
+    assert np.allclose(twice - truth, [0.1 * shifted / (2 * right + shifted), 0.0, 0.0])  # 2.1 cm
+    assert view_agreement(np.full((1, 15, 3), np.nan), once, 0.05).tolist() == [1.0]
+    with pytest.raises(ValueError, match="scale_m"):
+        view_agreement(views, once, 0.0)
