@@ -570,14 +570,15 @@ def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, round
     True
     """
     check_shape("joints", joints, (N_JOINTS, 3))
-    from runtime import _fit_kernel
+    from runtime import _skeleton_kernel
 
     x = np.array(joints, dtype=np.float64)  # a C-contiguous copy
     lengths = np.asarray(lengths, dtype=np.float64)
     check_shape("lengths", lengths, (len(BONES),))
     # inverse weight of each joint: how much of a correction it takes (unknown-ish joints take it all)
     give = 1.0 / np.maximum(np.asarray(conf, dtype=np.float64), MIN_CONFIDENCE)
-    return _fit_kernel.project_lengths(x, np.ascontiguousarray(give), _BONE_FIRST, _BONE_SECOND, lengths, int(rounds))
+    return _skeleton_kernel.project_lengths(x, np.ascontiguousarray(give), _BONE_FIRST, _BONE_SECOND, lengths,
+                                            int(rounds))
 
 
 def plausible(joints: np.ndarray, torso_length: float) -> bool:
@@ -805,24 +806,11 @@ def fuse_joint_estimates(
     check_shape("confidence", confidence, (joints.shape[0], N_JOINTS))
     standing = np.ones(joints.shape[0]) if weights is None else np.asarray(weights, dtype=np.float64)
     check_shape("weights", standing, (joints.shape[0],))
-    fused = np.full((N_JOINTS, 3), np.nan)
-    fused_conf = np.zeros(N_JOINTS)
-    usable = np.isfinite(joints).all(axis=2) & np.isfinite(confidence) & (confidence > min_confidence)
-    for j in range(N_JOINTS):
-        idx = np.flatnonzero(usable[:, j])
-        if len(idx) == 0:
-            continue
-        p, c = joints[idx, j], confidence[idx, j]
-        w = c * standing[idx]
-        centre = weighted_median(p, w)
-        keep = np.linalg.norm(p - centre, axis=1) <= outlier_m
-        if not keep.any():
-            best = int(np.argmax(w))
-            fused[j], fused_conf[j] = p[best], c[best] * DISPUTED_CONFIDENCE
-            continue
-        fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
-        fused_conf[j] = float(np.clip(c[keep].max(), 0.0, 1.0))
-    return fused, fused_conf
+    from runtime import _skeleton_kernel
+
+    return _skeleton_kernel.fuse_estimates(np.ascontiguousarray(joints), np.ascontiguousarray(confidence),
+                                           np.ascontiguousarray(standing), float(outlier_m), float(min_confidence),
+                                           TIE_RTOL, DISPUTED_CONFIDENCE)
 
 
 def view_agreement(estimates: np.ndarray, combined: np.ndarray, scale_m: float) -> np.ndarray:

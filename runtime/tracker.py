@@ -24,7 +24,7 @@ import numpy as np
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
-from depthskel.joints import JOINT_IDS, JOINT_NAMES, N_JOINTS
+from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from forest.frontback import crop_features, load_frontback
@@ -42,6 +42,7 @@ from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
 from runtime.skeleton import (
     ANKLES,
     TrackSkeleton,
+    fit_lengths,
     fuse_joint_estimates,
     separate_feet,
     view_agreement,
@@ -371,6 +372,8 @@ class Tracker:
 
             fill_holes(np.eye(8, dtype=np.float32), 2.0)
             strongest_modes(np.zeros((2, 3)), np.ones(2), np.zeros(2, np.int64), 1, 0.06)
+            fit_lengths(np.zeros((N_JOINTS, 3)), np.ones(N_JOINTS), np.full(len(BONES), 0.3), rounds=1)
+            fuse_joint_estimates(np.zeros((2, N_JOINTS, 3)), np.ones((2, N_JOINTS)))
 
     # -- stages ---------------------------------------------------------------------------------
     def _background_models(self) -> dict[str, BackgroundModel]:

@@ -453,3 +453,44 @@ def test_a_view_wrong_as_a_whole_stands_for_less_in_the_second_combination():
     assert view_agreement(np.full((1, 15, 3), np.nan), once, 0.05).tolist() == [1.0]
     with pytest.raises(ValueError, match="scale_m"):
         view_agreement(views, once, 0.0)
+
+
+def test_fuse_joint_estimates_kernel_is_the_loop_over_joints():
+    """The numba kernel of the combination gives exactly what the loop over the joints it replaced gave: per
+    joint the weighted median, the estimates within the outlier distance of it averaged by weight, the surest
+    of the first most weighted estimate when all are dropped; ties, NaN joints and low confidences included."""
+    from runtime.skeleton import DISPUTED_CONFIDENCE, fuse_joint_estimates, weighted_median
+
+    def reference(joints, confidence, outlier_m, min_confidence, standing):
+        fused, fused_conf = np.full((15, 3), np.nan), np.zeros(15)
+        usable = np.isfinite(joints).all(axis=2) & np.isfinite(confidence) & (confidence > min_confidence)
+        for j in range(15):
+            idx = np.flatnonzero(usable[:, j])
+            if len(idx) == 0:
+                continue
+            p, c = joints[idx, j], confidence[idx, j]
+            w = c * standing[idx]
+            keep = np.linalg.norm(p - weighted_median(p, w), axis=1) <= outlier_m
+            if not keep.any():
+                best = int(np.argmax(w))
+                fused[j], fused_conf[j] = p[best], c[best] * DISPUTED_CONFIDENCE
+                continue
+            fused[j] = (w[keep, None] * p[keep]).sum(axis=0) / w[keep].sum()
+            fused_conf[j] = float(np.clip(c[keep].max(), 0.0, 1.0))
+        return fused, fused_conf
+
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        k = int(rng.integers(1, 7))
+        joints = rng.normal(0.0, 0.1, (k, 15, 3)) + [2.0, 1.0, 1.0]
+        if trial % 3 == 0:  # views that mostly agree
+            joints[1:] = joints[:1] + rng.normal(0.0, 0.02, (k - 1, 15, 3))
+        conf = rng.uniform(0.0, 1.0, (k, 15))
+        if trial % 5 == 0:
+            conf[:] = 0.5  # equal weights: the median's ties
+        conf[rng.uniform(size=(k, 15)) < 0.1] = 0.01
+        joints[rng.uniform(size=(k, 15)) < 0.1] = np.nan
+        standing = rng.uniform(0.2, 2.0, k) if trial % 2 else np.ones(k)
+        got = fuse_joint_estimates(joints, conf, 0.15, 0.05, standing)
+        want = reference(joints, conf, 0.15, 0.05, standing)
+        assert np.array_equal(got[0], want[0], equal_nan=True) and np.array_equal(got[1], want[1])
