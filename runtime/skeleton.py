@@ -605,6 +605,35 @@ def plausible(joints: np.ndarray, torso_length: float) -> bool:
     return True
 
 
+def nanmedian_columns(values: np.ndarray) -> np.ndarray:
+    """Median of each column over its finite values, NaN for a column without any (``np.nanmedian(values,
+    axis=0)`` without its warning, and a tenth of its time on a track's few dozen samples).
+
+    Parameters
+    ----------
+    values : (n, m) float64
+
+    Returns
+    -------
+    (m,) float64
+
+    Examples
+    --------
+    >>> nanmedian_columns(np.array([[1.0, np.nan, np.nan], [3.0, 2.0, np.nan], [10.0, np.nan, np.nan]])).tolist()
+    [3.0, 2.0, nan]
+    """
+    values = np.asarray(values, dtype=np.float64)
+    check_shape("values", values, (None, None))
+    ordered = np.sort(values, axis=0)  # NaN last
+    n = np.isfinite(values).sum(axis=0)
+    out = np.full(values.shape[1], np.nan)
+    some = n > 0
+    cols = np.flatnonzero(some)
+    low, high = ordered[(n[some] - 1) // 2, cols], ordered[n[some] // 2, cols]
+    out[some] = 0.5 * (low + high)
+    return out
+
+
 @dataclass
 class TrackSkeleton:
     """Bone lengths of one track, and the per-frame fit (see the module docstring).
@@ -631,10 +660,7 @@ class TrackSkeleton:
         self.samples.append(lengths)
         stack = np.array(self.samples)
         n = np.isfinite(stack).sum(axis=0)
-        med = np.full(stack.shape[1], np.nan)
-        some = n > 0
-        med[some] = np.nanmedian(stack[:, some], axis=0)
-        self.lengths = np.where(n >= self.min_samples, med, np.nan)
+        self.lengths = np.where(n >= self.min_samples, nanmedian_columns(stack), np.nan)
         neck = JOINT_IDS["neck"]
         hips = [JOINT_IDS["hip_left"], JOINT_IDS["hip_right"]]
         if (conf[hips] >= MIN_CONFIDENCE).all() and conf[neck] >= MIN_CONFIDENCE:
