@@ -326,9 +326,9 @@ def build_fused_shard(arrays: dict, depth_scale: float, shard_seed: int, cameras
         for _ in range(views_per_pose):
             for _attempt in range(SUBSET_ATTEMPTS):
                 chosen = rng.choice(group, size=int(rng.integers(low, min(high, len(group)) + 1)), replace=False)
-                if (np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg).any():
+                front = chosen[np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg]
+                if len(front):
                     # the heading is measured from a camera that sees the front (any would do: same body)
-                    front = chosen[np.abs(arrays["yaw_deg"][chosen]) <= max_source_yaw_deg]
                     picks.append(np.concatenate([front[:1], chosen[chosen != front[0]]]))
                     break
     built = []

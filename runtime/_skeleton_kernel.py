@@ -45,10 +45,12 @@ def project_lengths(x, give, first, second, lengths, rounds):
 
 
 @nb.njit(cache=True, nogil=True)
-def _weighted_median_column(v, w, tie_rtol):
-    """Weighted median of the values ``v`` (n,) with weights ``w`` (n,): :func:`runtime.skeleton.weighted_median`
-    of one column."""
-    order = np.argsort(v, kind="mergesort")  # stable, as the numpy version's
+def weighted_median_column(v, w, tie_rtol):
+    """Weighted median of the values ``v`` (n >= 1,) with weights ``w`` (n,) > 0, the one implementation
+    (:func:`runtime.skeleton.weighted_median` calls it column by column): the value at which the cumulative weight
+    of the sorted values first reaches half the total, the midpoint with the next one where it reaches exactly half
+    (within ``tie_rtol``)."""
+    order = np.argsort(v, kind="mergesort")  # stable: equal values keep their order
     half = 0.0
     for i in range(w.shape[0]):
         half += w[i]
@@ -96,7 +98,7 @@ def fuse_estimates(joints, confidence, standing, outlier_m, min_confidence, tie_
             w[i] = c[i] * standing[idx[i]]
         centre = np.empty(3)
         for d in range(3):
-            centre[d] = _weighted_median_column(p[:, d].copy(), w, tie_rtol)
+            centre[d] = weighted_median_column(p[:, d].copy(), w, tie_rtol)
         sw = 0.0
         s0 = 0.0
         s1 = 0.0

@@ -781,17 +781,11 @@ def weighted_median(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     check_shape("weights", weights, (values.shape[0],))
     if len(values) == 0:
         return np.full(values.shape[1], np.nan)
-    order = np.argsort(values, axis=0, kind="stable")
-    half = 0.5 * weights.sum()
-    out = np.empty(values.shape[1])
-    for col in range(values.shape[1]):
-        v = values[order[:, col], col]
-        cum = np.cumsum(weights[order[:, col]])
-        k = int(np.searchsorted(cum, half - TIE_RTOL * half, side="left"))
-        k = min(k, len(v) - 1)
-        tie = abs(cum[k] - half) <= TIE_RTOL * half and k + 1 < len(v)
-        out[col] = 0.5 * (v[k] + v[k + 1]) if tie else v[k]
-    return out
+    from runtime import _skeleton_kernel
+
+    weights = np.ascontiguousarray(weights)
+    column = _skeleton_kernel.weighted_median_column
+    return np.array([column(np.ascontiguousarray(values[:, c]), weights, TIE_RTOL) for c in range(values.shape[1])])
 
 
 def fuse_joint_estimates(
@@ -874,7 +868,7 @@ def view_agreement(estimates: np.ndarray, combined: np.ndarray, scale_m: float) 
     out = np.ones(len(estimates))
     shared = np.isfinite(distance).any(axis=1)
     if shared.any():
-        median = np.nanmedian(distance[shared], axis=1)
+        median = nanmedian_columns(distance[shared].T)
         out[shared] = 1.0 / (1.0 + (median / scale_m) ** 2)
     return out
 

@@ -727,8 +727,8 @@ class Tracker:
         return decision.facing, done
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
-                           fused_rows: tuple, stature: float = float("nan"), track=None,
-                           dt: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                           fused_rows: tuple, stature: float, track: Track,
+                           dt: float) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -752,14 +752,12 @@ class Tracker:
         stature : float, metres, the person's standing height: with ``fuse.legs_below_stature`` the views' hips,
             knees and ankles higher than a standing person's are left out of the combination
             (:func:`runtime.skeleton.views_legs_below_stature`; NaN: none are)
-        track : Track, optional, the person's track (needed by ``fuse.fit_views``; None: no view is fitted)
+        track : Track, the person's track (its prediction and bone lengths for ``fuse.fit_views``)
         dt : float, seconds since the track's last frame
         """
         scale = person.height / REFERENCE_HEIGHT
-        fit = self.config.fuse.fit_views and track is not None and self.config.track.skeleton
-        predicted = track.joints.predict(dt) if fit else None
-        if fit and predicted.shape != (N_JOINTS, 3):
-            predicted = np.full((N_JOINTS, 3), np.nan)
+        fit = self.config.fuse.fit_views and self.config.track.skeleton
+        predicted = _prediction(track, dt) if fit else None
 
         def fitted(key: str, j: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return self._fitted_view(track, key, j, c, predicted, dt, facing) if fit else (j, c)
@@ -1098,9 +1096,7 @@ class Tracker:
             if self.config.track.skeleton:
                 if track.skeleton is None:
                     track.skeleton = TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s)
-                predicted = track.joints.predict(dt)
-                if predicted.shape != joints.shape:
-                    predicted = np.full(joints.shape, np.nan)
+                predicted = _prediction(track, dt)
                 fitted = self._fit(track.skeleton, joints, conf, predicted, dt, facing, n_cameras > 1, track)
                 if fitted is None:
                     if np.isfinite(predicted[JOINT_IDS["torso"]]).all() or not self.config.track.emit_implausible:
@@ -1152,6 +1148,12 @@ class Tracker:
             (track,) = self.tracks.step(xy[None], dt)
         # the whole image is classified, floor and walls too: the forest's confidence says nothing of a body there
         return self._emit(track, joints, conf, dt, view, pixels, labels, np.zeros(2), min_confidence=0.0)
+
+
+def _prediction(track: Track, dt: float) -> np.ndarray:
+    """(15, 3) float64, metres: the track's joints predicted ``dt`` seconds on, NaN before its first update."""
+    predicted = track.joints.predict(dt)
+    return predicted if predicted.shape == (N_JOINTS, 3) else np.full((N_JOINTS, 3), np.nan)
 
 
 def sure_of_birth(track: Track, tracks: list[Track], sure: float) -> bool:

@@ -94,6 +94,7 @@ class OracleClassifier:
         self.training_view = dict(training_view or DEFAULT_TRAINING_VIEW)
         self.world_from_view: np.ndarray | None = None
         self.last_distances = np.zeros(0)
+        self._last_nearest = np.zeros(0, np.int64)  # the surface point of each pixel of the last predict
         self._tree: cKDTree | None = None
         self._parts = np.zeros(0, np.uint8)
         self._centres = np.zeros((0, 3))
