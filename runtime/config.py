@@ -546,6 +546,11 @@ class TrackConfig:
     limb_prior: bool = option(True, "limbs are fitted to lengths within 15 % of their anthropometric share of the "
                               "track's standing height (runtime.skeleton.LIMB_FRACTION_OF_STATURE; off for "
                               "bodies far from adult proportions, e.g. small children)")
+    limb_proportions: bool = option(
+        True, "each limb's two bones share the sum of their learnt lengths in Winter's proportions (thigh : shin "
+        "0.245 : 0.246, upper arm : forearm 0.186 : 0.146; runtime.skeleton.limb_proportions): the votes put "
+        "knees and elbows off along their limbs, and the learnt lengths kept it. 11 suite recordings, multi-fused: "
+        "41.06 -> 39.75 mm, cameras_4 24.1 -> 20.1")
     hips_below_stature: bool = option(
         True, "hips higher than 0.6 of the track's stature (a standing adult's are at 0.53) are put down to 0.53 "
         "of it (runtime.skeleton.hips_below_stature). 60 frames, multi-fused: the fresh suite 55.3 -> 54.4 mm "

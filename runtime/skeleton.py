@@ -61,6 +61,52 @@ def limb_prior(stature: float) -> np.ndarray:
     return _BONE_FRACTIONS * stature
 
 
+_LIMB_BONE_PAIRS = tuple((BONES.index((JOINT_IDS[a], JOINT_IDS[b])), BONES.index((JOINT_IDS[b], JOINT_IDS[c])))
+                         for pair in LIMBS for a, b, c in pair)
+"""(upper bone, lower bone) indices into :data:`depthskel.joints.BONES` of the four limbs (arms, then legs)."""
+
+
+def limb_proportions(lengths: np.ndarray) -> np.ndarray:
+    """Each limb's two bones given the sum of their lengths in :data:`LIMB_FRACTION_OF_STATURE`'s proportions.
+
+    The forest's votes place the elbows and the knees along their limbs with
+    a bias that the two bones' learnt lengths keep: with four cameras the
+    suite's thighs were learnt 4 cm too long and the shins 3-4 cm too short
+    (knees 3 cm low), the forearms 5 cm too long. The whole limb's length,
+    shoulder to wrist or hip to ankle, is learnt well, and the split of a
+    limb between its two bones varies little between adults (Winter: thigh
+    0.245 and leg 0.246 of stature; the suite's bodies 0.48-0.49 of the leg
+    for the thigh), so the bones share the learnt sum in those proportions.
+
+    Parameters
+    ----------
+    lengths : (n_bones,) float64, metres, one per bone of :data:`depthskel.joints.BONES` (NaN: not learnt)
+
+    Returns
+    -------
+    lengths : (n_bones,) float64, metres; a limb with a bone not learnt is left as it is
+
+    Examples
+    --------
+    >>> from depthskel.joints import BONES, JOINT_IDS
+    >>> thigh = BONES.index((JOINT_IDS["hip_left"], JOINT_IDS["knee_left"]))
+    >>> shin = BONES.index((JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"]))
+    >>> lengths = np.full(len(BONES), np.nan)
+    >>> lengths[thigh], lengths[shin] = 0.45, 0.39
+    >>> out = limb_proportions(lengths)
+    >>> round(float(out[thigh]), 4), round(float(out[shin]), 4)
+    (0.4191, 0.4209)
+    """
+    check_shape("lengths", lengths, (len(BONES),))
+    out = np.array(lengths, dtype=np.float64)
+    for upper, lower in _LIMB_BONE_PAIRS:
+        total = out[upper] + out[lower]
+        if np.isfinite(total):
+            share = _BONE_FRACTIONS[upper] / (_BONE_FRACTIONS[upper] + _BONE_FRACTIONS[lower])
+            out[upper], out[lower] = share * total, (1.0 - share) * total
+    return out
+
+
 ANKLE_HEIGHT_FRACTION = 0.039
 """Height of the ankle joint above the floor, standing, as a fraction of stature (Winter 2009, fig. 4.1)."""
 
@@ -157,6 +203,14 @@ within 2 cm of its length after 6 rounds, 7 mm after 10, 0.5 mm after 20."""
 
 MIN_CONFIDENCE = 0.05
 """Joints below this confidence count as unknown for the bone statistics and move freely in the fit."""
+
+SHOULDER_GIVE = 0.25
+"""Factor on the shoulders' share of the fit's corrections: a shoulder sits on the trunk, which the votes place
+well, and an arm fitted to a longer upper arm (:func:`limb_proportions`) otherwise lifts it off the trunk
+(11 suite recordings, multi-fused, shoulders 35.4 -> 31.2 mm with limb_proportions; all joints 39.75 -> 39.45;
+0.1: 39.44)."""
+
+_SHOULDERS = [JOINT_IDS["shoulder_left"], JOINT_IDS["shoulder_right"]]
 
 FOLDED_FRACTION = 0.6
 """A torso (neck to mid-hip) shorter than this fraction of its held length is folded: not a person's."""
@@ -549,7 +603,7 @@ _BONE_FIRST, _BONE_SECOND = (np.ascontiguousarray(a, dtype=np.int64) for a in np
 
 
 def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, rounds: int = FIT_ROUNDS) -> np.ndarray:
-    """Move joints so that every bone has its length, confident joints the least.
+    """Move joints so that every bone has its length, confident joints and the shoulders the least.
 
     Parameters
     ----------
@@ -577,6 +631,7 @@ def fit_lengths(joints: np.ndarray, conf: np.ndarray, lengths: np.ndarray, round
     check_shape("lengths", lengths, (len(BONES),))
     # inverse weight of each joint: how much of a correction it takes (unknown-ish joints take it all)
     give = 1.0 / np.maximum(np.asarray(conf, dtype=np.float64), MIN_CONFIDENCE)
+    give[_SHOULDERS] *= SHOULDER_GIVE
     return _skeleton_kernel.project_lengths(x, np.ascontiguousarray(give), _BONE_FIRST, _BONE_SECOND, lengths,
                                             int(rounds))
 
@@ -672,7 +727,7 @@ class TrackSkeleton:
     def step(self, joints: np.ndarray, conf: np.ndarray, predicted: np.ndarray, dt: float, swaps: bool = True,
              stature: float = float("nan"), backward: np.ndarray | None = None, floor: bool = False,
              level: bool = False, under: bool = False, knee_limit_deg: float = 0.0, hips_cap: bool = False,
-             apart: bool = False):
+             apart: bool = False, proportions: bool = False):
         """One frame: swap limbs, learn or hold lengths, fit; None when the frame's skeleton is implausible.
 
         Parameters
@@ -702,6 +757,8 @@ class TrackSkeleton:
             (:func:`knees_within_limit`; 0: not checked; needs ``backward``)
         apart : bool
             Knees (ankles) measured at one place: one takes its prediction (:func:`legs_apart`)
+        proportions : bool
+            Each limb's two bones share their summed length in Winter's proportions (:func:`limb_proportions`)
 
         Returns
         -------
@@ -734,6 +791,8 @@ class TrackSkeleton:
             lengths = lengths.copy()
             lengths[limb] = np.clip(np.where(np.isfinite(lengths[limb]), lengths[limb], prior[limb]),
                                     LIMB_BOUNDS[0] * prior[limb], LIMB_BOUNDS[1] * prior[limb])
+        if proportions:
+            lengths = limb_proportions(lengths)
         known = np.isfinite(joints).all(axis=1)
         fitted = fit_lengths(np.where(known[:, None], joints, np.nan), conf, lengths)
         if floor and np.isfinite(stature) and stature > 0:

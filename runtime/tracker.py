@@ -1086,7 +1086,8 @@ class Tracker:
                              else float("nan"),
                              backward=backward, floor=tcfg.feet_above_floor, level=tcfg.level_hips,
                              under=tcfg.ankles_under_knees, knee_limit_deg=tcfg.knee_limit_deg,
-                             hips_cap=tcfg.hips_below_stature, apart=tcfg.legs_apart)
+                             hips_cap=tcfg.hips_below_stature, apart=tcfg.legs_apart,
+                             proportions=tcfg.limb_proportions)
 
     def _emit(self, track, joints, conf, dt, view, pixels, labels, facing, n_cameras: int = 1,
               min_confidence: float | None = None) -> list[Person]:

@@ -15,6 +15,7 @@ from runtime.skeleton import (
     hips_below_stature,
     legs_apart,
     level_hips,
+    limb_proportions,
     plausible,
     swap_limbs,
     views_legs_below_stature,
@@ -157,6 +158,44 @@ def test_limb_prior_is_winters_fractions_of_stature():
     assert names[(JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"])] == 2.0 * 0.246
     assert names[(JOINT_IDS["shoulder_right"], JOINT_IDS["elbow_right"])] == 2.0 * 0.186
     assert np.isnan(names[(JOINT_IDS["neck"], JOINT_IDS["head"])])
+
+
+def test_limb_proportions_split_the_learnt_limb_in_winters_proportions():
+    lengths = np.full(len(BONES), np.nan)
+    bone = {(a, b): k for k, (a, b) in enumerate(BONES)}
+    thigh = bone[(JOINT_IDS["hip_left"], JOINT_IDS["knee_left"])]
+    shin = bone[(JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"])]
+    upper = bone[(JOINT_IDS["shoulder_right"], JOINT_IDS["elbow_right"])]
+    fore = bone[(JOINT_IDS["elbow_right"], JOINT_IDS["wrist_right"])]
+    neck = bone[(JOINT_IDS["neck"], JOINT_IDS["head"])]
+    lengths[[thigh, shin, upper, fore, neck]] = [0.45, 0.39, 0.28, 0.31, 0.2]
+    out = limb_proportions(lengths)
+    # 0.84 m of leg in 0.245 : 0.246, 0.59 m of arm in 0.186 : 0.146 (Winter); the neck is not a limb
+    assert out[thigh] == pytest.approx(0.84 * 0.245 / 0.491) and out[shin] == pytest.approx(0.84 * 0.246 / 0.491)
+    assert out[upper] == pytest.approx(0.59 * 0.186 / 0.332) and out[fore] == pytest.approx(0.59 * 0.146 / 0.332)
+    assert out[neck] == 0.2
+    # a limb with one bone not learnt is left as it is
+    assert np.isnan(out[bone[(JOINT_IDS["hip_right"], JOINT_IDS["knee_right"])]])
+    with pytest.raises(ValueError, match="lengths"):
+        limb_proportions(lengths[:5])
+
+
+def test_knees_voted_low_along_the_leg_are_put_back_with_limb_proportions():
+    # a walk whose knees are measured 4 cm low every frame: the thighs are learnt 4 cm long, the shins 4 cm short
+    rng = np.random.default_rng(3)
+    truth, measured = _walk(60, rng, noise=0.005)
+    knees = [JOINT_IDS["knee_left"], JOINT_IDS["knee_right"]]
+    measured[:, knees, 2] -= 0.04
+    error = {}
+    for proportions in (False, True):
+        skel = TrackSkeleton(hold_after_s=1.0)
+        fitted = [skel.step(measured[f], np.full(15, 0.8), np.full((15, 3), np.nan), 1.0 / FPS,
+                            proportions=proportions)[0] for f in range(60)]
+        error[proportions] = np.abs(np.array(fitted)[31:, knees, 2] - truth[31:, knees, 2]).mean()
+    assert error[False] > 0.035  # the learnt lengths keep the knees low
+    # right lengths: the fit shares the knee's 4 cm with the hip and the ankle (equal confidences), and the
+    # mannequin's legs split 0.5 : 0.5 where Winter's split 0.499 : 0.501: the knees within a centimetre
+    assert error[True] < 0.01
 
 
 def test_an_ankle_through_the_floor_is_put_back_on_it():
@@ -402,12 +441,14 @@ def test_a_view_that_votes_the_knees_at_chest_height_is_left_out_of_the_combinat
 
 def test_fit_lengths_kernel_is_the_projection_bone_after_bone():
     """The numba kernel does what the Python loop it replaced did: each bone in turn, round after round, the
-    correction shared by the inverse confidences; unknown joints and lengths are left alone."""
-    from runtime.skeleton import BONES, MIN_CONFIDENCE, fit_lengths
+    correction shared by the inverse confidences (the shoulders' scaled by SHOULDER_GIVE); unknown joints and
+    lengths are left alone."""
+    from runtime.skeleton import BONES, MIN_CONFIDENCE, SHOULDER_GIVE, fit_lengths
 
     def reference(joints, conf, lengths, rounds):
         x = joints.copy()
         give = 1.0 / np.maximum(conf, MIN_CONFIDENCE)
+        give[[JOINT_IDS["shoulder_left"], JOINT_IDS["shoulder_right"]]] *= SHOULDER_GIVE
         for _ in range(rounds):
             for (a, b), length in zip(BONES, lengths, strict=True):
                 d = x[b] - x[a]
@@ -431,6 +472,20 @@ def test_fit_lengths_kernel_is_the_projection_bone_after_bone():
         assert np.allclose(got, want, atol=1e-12, equal_nan=True)
     with pytest.raises(ValueError, match="lengths"):
         fit_lengths(joints, conf, lengths[:-1])
+
+
+def test_an_upper_arm_fitted_longer_moves_the_elbow_more_than_the_shoulder():
+    from runtime.skeleton import BONES, SHOULDER_GIVE, fit_lengths
+
+    joints = np.full((15, 3), np.nan)
+    shoulder, elbow = JOINT_IDS["shoulder_left"], JOINT_IDS["elbow_left"]
+    joints[shoulder], joints[elbow] = [0.0, 0.2, 1.4], [0.0, 0.2, 1.1]  # 0.30 m, hanging
+    lengths = np.full(len(BONES), np.nan)
+    lengths[BONES.index((shoulder, elbow))] = 0.35
+    out = fit_lengths(joints, np.full(15, 0.8), lengths, rounds=1)
+    # equal confidences: the shoulder takes 0.25 / 1.25 of the 5 cm, the elbow the rest
+    assert SHOULDER_GIVE == 0.25
+    assert out[shoulder][2] == pytest.approx(1.41) and out[elbow][2] == pytest.approx(1.06)
 
 
 def test_a_view_wrong_as_a_whole_stands_for_less_in_the_second_combination():
