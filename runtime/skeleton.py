@@ -61,9 +61,13 @@ def limb_prior(stature: float) -> np.ndarray:
     return _BONE_FRACTIONS * stature
 
 
-_LIMB_BONE_PAIRS = tuple((BONES.index((JOINT_IDS[a], JOINT_IDS[b])), BONES.index((JOINT_IDS[b], JOINT_IDS[c])))
-                         for pair in LIMBS for a, b, c in pair)
-"""(upper bone, lower bone) indices into :data:`depthskel.joints.BONES` of the four limbs (arms, then legs)."""
+_LIMB_BONE_PAIRS = np.array([(BONES.index((JOINT_IDS[a], JOINT_IDS[b])), BONES.index((JOINT_IDS[b], JOINT_IDS[c])))
+                             for pair in LIMBS for a, b, c in pair])
+"""(4, 2) int: (upper bone, lower bone) indices into :data:`depthskel.joints.BONES` of the four limbs (arms, then
+legs)."""
+
+_UPPER_SHARE = _BONE_FRACTIONS[_LIMB_BONE_PAIRS[:, 0]] / _BONE_FRACTIONS[_LIMB_BONE_PAIRS].sum(axis=1)
+"""(4,) float64: the upper bone's share of each limb of :data:`_LIMB_BONE_PAIRS` in Winter's proportions."""
 
 
 def limb_proportions(lengths: np.ndarray) -> np.ndarray:
@@ -75,8 +79,9 @@ def limb_proportions(lengths: np.ndarray) -> np.ndarray:
     (knees 3 cm low), the forearms 5 cm too long. The whole limb's length,
     shoulder to wrist or hip to ankle, is learnt well, and the split of a
     limb between its two bones varies little between adults (Winter: thigh
-    0.245 and leg 0.246 of stature; the suite's bodies 0.48-0.49 of the leg
-    for the thigh), so the bones share the learnt sum in those proportions.
+    0.245 and leg 0.246 of stature; the suite's cameras_4 and frontal bodies
+    0.489 of the leg for the thigh, 0.545 of the arm for the upper arm), so
+    the bones share the learnt sum in those proportions.
 
     Parameters
     ----------
@@ -99,11 +104,10 @@ def limb_proportions(lengths: np.ndarray) -> np.ndarray:
     """
     check_shape("lengths", lengths, (len(BONES),))
     out = np.array(lengths, dtype=np.float64)
-    for upper, lower in _LIMB_BONE_PAIRS:
-        total = out[upper] + out[lower]
-        if np.isfinite(total):
-            share = _BONE_FRACTIONS[upper] / (_BONE_FRACTIONS[upper] + _BONE_FRACTIONS[lower])
-            out[upper], out[lower] = share * total, (1.0 - share) * total
+    total = out[_LIMB_BONE_PAIRS].sum(axis=1)
+    learnt = np.isfinite(total)
+    out[_LIMB_BONE_PAIRS[learnt, 0]] = _UPPER_SHARE[learnt] * total[learnt]
+    out[_LIMB_BONE_PAIRS[learnt, 1]] = (1.0 - _UPPER_SHARE[learnt]) * total[learnt]
     return out
 
 
