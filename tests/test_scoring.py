@@ -303,3 +303,17 @@ def test_facing_backwards_is_counted_beyond_90_degrees(rig):
     s = scoring.score(blind, gt, rig)
     assert s["matched"] == 10
     assert s["facing_off_fraction"] == pytest.approx(3 / 6)
+
+
+def test_error_axis_turns_log_when_one_method_is_metres_off_and_stays_linear_otherwise():
+    from runtime.evaluation.report import LOG_SCALE_RANGE, _error_axis, _figure
+
+    assert LOG_SCALE_RANGE == 10.0
+    # single-raw's 2.9 m beside multi-fused's 20 mm: 145 times; a missing value and a zero are ignored
+    ax = _figure(4, 3).add_subplot(1, 1, 1)
+    _error_axis(ax, [20.2, None, 0.0, 2855.7], "error (mm)")
+    assert ax.get_yscale() == "log" and ax.get_ylabel() == "error (mm), log scale"
+    # 20-150 mm: 7.5 times, linear
+    ax = _figure(4, 3).add_subplot(1, 1, 1)
+    _error_axis(ax, [20.2, 150.0, None], "error (mm)")
+    assert ax.get_yscale() == "linear" and ax.get_ylabel() == "error (mm)"

@@ -129,6 +129,21 @@ def _figure(width: float, height: float):
     return fig
 
 
+LOG_SCALE_RANGE = 10.0
+"""A plot whose largest error is more than this many times its smallest gets a log error axis: single-raw's
+metres-off skeletons otherwise flatten every other method's bars and lines to the axis."""
+
+
+def _error_axis(ax, values, label: str) -> None:
+    """Label the error axis, in log scale when the finite positive ``values`` span more than LOG_SCALE_RANGE."""
+    v = np.asarray([x for x in values if x is not None], dtype=np.float64)
+    v = v[np.isfinite(v) & (v > 0)]
+    if len(v) and v.max() > LOG_SCALE_RANGE * v.min():
+        ax.set_yscale("log")
+        label += ", log scale"
+    ax.set_ylabel(label)
+
+
 def _save_png(fig, path: Path) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -142,12 +157,14 @@ def plot_joint_errors(scores_by_method: dict[str, dict], path: Path) -> Path:
     cols = list(GROUPS) + ["overall"]
     x = np.arange(len(cols))
     width = 0.8 / max(len(scores_by_method), 1)
+    shown = []
     for k, (method, s) in enumerate(scores_by_method.items()):
         vals = [s["group_error_mm"].get(g) for g in GROUPS] + [s["overall_error_mm"]]
         ax.bar(x + (k - (len(scores_by_method) - 1) / 2) * width,
                [np.nan if v is None else v for v in vals], width, label=method)
+        shown += vals
     ax.set_xticks(x, cols)
-    ax.set_ylabel("mean 3D error (mm)")
+    _error_axis(ax, shown, "mean 3D error (mm)")
     ax.set_title("Error per joint")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize="small")
@@ -159,6 +176,7 @@ def plot_error_vs_yaw(scores_by_method: dict[str, dict], path: Path) -> Path:
     """Overall error against |yaw relative to the reference camera| per method."""
     fig = _figure(6.5, 4.5)
     ax = fig.add_subplot(1, 1, 1)
+    shown = []
     for method, s in scores_by_method.items():
         edges = s.get("settings", {}).get("yaw_bin_edges_deg")
         by_yaw = s.get("by_yaw", {})
@@ -167,8 +185,9 @@ def plot_error_vs_yaw(scores_by_method: dict[str, dict], path: Path) -> Path:
         centres = 0.5 * (np.asarray(edges[:-1]) + np.asarray(edges[1:]))
         vals = [by_yaw[b]["overall_error_mm"] for b in by_yaw]
         ax.plot(centres, [np.nan if v is None else v for v in vals], marker="o", label=method)
+        shown += vals
     ax.set_xlabel("|yaw| relative to the reference camera (degrees, bin centres)")
-    ax.set_ylabel("overall mean 3D error (mm)")
+    _error_axis(ax, shown, "overall mean 3D error (mm)")
     ax.set_xlim(0, 180)
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
@@ -180,12 +199,14 @@ def plot_error_over_time(scores_by_method: dict[str, dict], path: Path) -> Path:
     """Per-frame mean joint error of the matched persons, per method."""
     fig = _figure(10, 4)
     ax = fig.add_subplot(1, 1, 1)
+    shown = []
     for method, s in scores_by_method.items():
         pf = s.get("per_frame", [])
-        ax.plot([f["frame"] for f in pf], [np.nan if f["error_mm"] is None else f["error_mm"] for f in pf],
-                label=method, linewidth=1.2)
+        vals = [f["error_mm"] for f in pf]
+        ax.plot([f["frame"] for f in pf], [np.nan if v is None else v for v in vals], label=method, linewidth=1.2)
+        shown += vals
     ax.set_xlabel("frame")
-    ax.set_ylabel("mean 3D error of matched joints (mm)")
+    _error_axis(ax, shown, "mean 3D error of matched joints (mm)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
@@ -336,11 +357,13 @@ def write_summary(reports, out_dir: str | os.PathLike, meta: dict | None = None)
     ax = fig.add_subplot(1, 1, 1)
     x = np.arange(len(loaded))
     width = 0.8 / max(len(methods), 1)
+    shown = []
     for k, m in enumerate(methods):
         vals = [(loaded[r].get(m) or {}).get("overall_error_mm") for r in loaded]
         ax.bar(x + (k - (len(methods) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=m)
+        shown += vals
     ax.set_xticks(x, list(loaded), rotation=20, ha="right")
-    ax.set_ylabel("overall mean 3D error (mm)")
+    _error_axis(ax, shown, "overall mean 3D error (mm)")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
