@@ -510,10 +510,6 @@ class TrackConfig:
     beta: float = option(0.15, "alpha-beta filter velocity gain of the joints", lo=0.0, hi=2.0)
     hand_alpha: float = option(0.8, "position gain of the wrists (hands move fast)", lo=0.0, hi=1.0)
     hand_beta: float = option(0.3, "velocity gain of the wrists", lo=0.0, hi=2.0)
-    leg_alpha: float = option(0.9, "position gain of the knees and ankles (a walking foot swings at several m/s; "
-                              "11 suite recordings, multi-fused, with leg_beta: 0.6 / 0.15 39.45 mm, 0.8 / 0.3 "
-                              "39.29, 0.9 / 0.5 39.09, 1.0 / 0.4 39.33)", lo=0.0, hi=1.0)
-    leg_beta: float = option(0.5, "velocity gain of the knees and ankles", lo=0.0, hi=2.0)
     joint_gate: float = option(0.5, "metres: a joint measurement this far from its prediction is an outlier",
                                lo=0.01, hi=5.0)
     skeleton: bool = option(True, "a skeleton per track (runtime.skeleton): bone lengths held, left/right of "

@@ -67,9 +67,6 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
-LEG_JOINTS = tuple(JOINT_IDS[n] for n in ("knee_left", "knee_right", "ankle_left", "ankle_right"))
-"""Joints filtered with the leg alpha and beta."""
-
 HEAD = JOINT_IDS["head"]
 
 HEAD_JOINT_BELOW_TOP = 0.07
@@ -224,8 +221,6 @@ class TrackSet:
         beta = np.full(N_JOINTS, c.beta)
         alpha[list(HAND_JOINTS)] = c.hand_alpha
         beta[list(HAND_JOINTS)] = c.hand_beta
-        alpha[list(LEG_JOINTS)] = c.leg_alpha
-        beta[list(LEG_JOINTS)] = c.leg_beta
         track = Track(
             id=self._next_id,
             position=AlphaBetaFilter([c.alpha], [c.beta], gate=np.inf, max_coast=c.death_misses),

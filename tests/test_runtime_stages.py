@@ -365,25 +365,6 @@ def test_hand_gains_differ_and_track_a_step_faster(cfg):
     assert x[JOINT_IDS["head"], 0] == pytest.approx(0.1 * cfg.track.alpha)
 
 
-def test_leg_gains_follow_a_swinging_foot_closer_than_the_trunks(cfg):
-    from runtime.tracker import LEG_JOINTS
-
-    tracks = TrackSet(cfg.track)
-    (t,) = tracks.step(np.zeros((1, 2)), 1 / 15)
-    assert np.all(t.joints.alpha[list(LEG_JOINTS)] == cfg.track.leg_alpha)
-    assert np.all(t.joints.beta[list(LEG_JOINTS)] == cfg.track.leg_beta)
-    # every joint measured still for 5 frames, then moving at 3 m/s along x (a foot in swing) for 5 frames, at 15 fps
-    dt, z = 1 / 15, np.zeros((15, 3))
-    for _ in range(5):
-        t.joints.update(z, None, dt)
-    for k in range(1, 6):
-        x, _ = t.joints.update(z + [3.0 * k * dt, 0, 0], None, dt)
-    lag_ankle, lag_hip = 1.0 - x[JOINT_IDS["ankle_left"], 0], 1.0 - x[JOINT_IDS["hip_left"], 0]
-    # after 1 m of swing the trunk's 0.6 / 0.15 trails by 5.8 cm, the legs' 0.9 / 0.5 by under a millimetre
-    assert lag_hip > 0.05 and lag_ankle < 0.001
-    assert cfg.track.leg_alpha > cfg.track.alpha
-
-
 def test_missing_joint_coasts_then_is_null():
     f = AlphaBetaFilter([0.5], [0.1], max_coast=2)
     f.update(np.zeros((1, 3)), [0.8], 0.1)
