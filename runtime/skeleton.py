@@ -122,7 +122,7 @@ _LEG_CHAINS = tuple(tuple(JOINT_IDS[n] for n in chain) for chain in LIMBS[1])
 """(hip, knee, ankle) joint indices of the left and the right leg."""
 _HIPS, _KNEES, ANKLES = zip(*_LEG_CHAINS, strict=True)  # each (left, right)
 _LEGS = tuple(zip(_KNEES, ANKLES, strict=True))
-_SHINS = [BONES.index(leg) for leg in _LEGS]
+_SHINS = _LIMB_BONE_PAIRS[2:, 1]  # the legs' lower bones, left then right
 
 
 def feet_above_floor(joints: np.ndarray, shin_lengths: np.ndarray, stature: float,
@@ -926,8 +926,7 @@ def view_agreement(estimates: np.ndarray, combined: np.ndarray, scale_m: float) 
     check_shape("combined", combined, (N_JOINTS, 3))
     if not scale_m > 0:
         raise ValueError(f"view_agreement: scale_m must be > 0, got {scale_m}")
-    distance = np.linalg.norm(estimates - np.asarray(combined, dtype=np.float64)[None], axis=2)
-    distance[~np.isfinite(distance)] = np.nan
+    distance = np.linalg.norm(estimates - np.asarray(combined, dtype=np.float64)[None], axis=2)  # NaN: unshared
     out = np.ones(len(estimates))
     shared = np.isfinite(distance).any(axis=1)
     if shared.any():

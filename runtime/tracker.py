@@ -1067,7 +1067,9 @@ class Tracker:
         -------
         joints : (k, 15, 3) float64; conf : (k, 15) float64
         """
-        skeleton = track.view_skeletons.setdefault(key, TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s))
+        skeleton = track.view_skeletons.get(key)
+        if skeleton is None:
+            skeleton = track.view_skeletons[key] = self._new_skeleton()
         with self.times("track"):
             out = self._fit(skeleton, joints[0], conf[0], predicted, dt, facing, False, track)
         if out is None:
@@ -1075,6 +1077,10 @@ class Tracker:
         joints, conf = joints.copy(), conf.copy()
         joints[0], conf[0] = out
         return joints, conf
+
+    def _new_skeleton(self) -> TrackSkeleton:
+        """A track's (or one of its views') skeleton, learning its bone lengths for ``track.hold_lengths_s``."""
+        return TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s)
 
     def _fit(self, skeleton: TrackSkeleton, joints, conf, predicted, dt: float, facing, swaps: bool, track):
         """:meth:`TrackSkeleton.step` with the tracker's ``track`` settings (None: the skeleton is implausible)."""
@@ -1096,7 +1102,7 @@ class Tracker:
         with self.times("track"):
             if self.config.track.skeleton:
                 if track.skeleton is None:
-                    track.skeleton = TrackSkeleton(hold_after_s=self.config.track.hold_lengths_s)
+                    track.skeleton = self._new_skeleton()
                 predicted = _prediction(track, dt)
                 fitted = self._fit(track.skeleton, joints, conf, predicted, dt, facing, n_cameras > 1, track)
                 if fitted is None:

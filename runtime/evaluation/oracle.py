@@ -230,7 +230,7 @@ class SceneBodies:
 
 
 def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi-fused",
-                   training_view: dict | None = None, votes: bool = False):
+                   training_view: dict | None = None, votes: bool = False, bodies: SceneBodies | None = None):
     """A tracker of ``runtime.evaluation.methods.make(method)`` whose classifier is the oracle of ``recording``.
 
     Parameters
@@ -241,6 +241,8 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     method : str, one of ``runtime.evaluation.methods.METHODS``
     training_view : dict, optional (default :data:`DEFAULT_TRAINING_VIEW`)
     votes : bool, the oracle gives the true offset votes too (:meth:`OracleClassifier.predict_votes`)
+    bodies : SceneBodies, optional
+        The recording's true bodies, when already built (building them rebuilds the scene, about a second)
 
     Returns
     -------
@@ -255,7 +257,7 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     config = dataclasses.replace(config, classify=dataclasses.replace(config.classify, smooth_radius_m=0.0))
     oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view, votes)
     tracker = methods.make(method, rig, oracle, config)
-    attach(tracker, oracle, SceneBodies(recording))
+    attach(tracker, oracle, bodies if bodies is not None else SceneBodies(recording))
     return tracker
 
 
@@ -277,8 +279,10 @@ class OracleConfig:
     runtime: RuntimeConfig = option(RuntimeConfig(), "settings of the multi-fused pipeline")
 
 
-def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, progress: bool = True) -> dict:
-    """The pipeline's scores on one recording with the oracle of ``mode`` (:func:`runtime.evaluation.scoring.score`).
+def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, progress: bool = True,
+                       bodies: SceneBodies | None = None) -> dict:
+    """The pipeline's scores on one recording with the oracle of ``mode`` (:func:`runtime.evaluation.scoring.score`);
+    ``bodies``: the recording's :class:`SceneBodies` when already built.
 
     Returns
     -------
@@ -292,7 +296,7 @@ def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, prog
     rec = Recording(folder)
     gt = _read_gt(folder)
     n = rec.n_frames if config.frames == 0 else min(config.frames, rec.n_frames)
-    tracker = oracle_tracker(rec.rig, folder, config.runtime, votes=mode == "votes")
+    tracker = oracle_tracker(rec.rig, folder, config.runtime, votes=mode == "votes", bodies=bodies)
     frames, _, _ = run_methods(rec, {"multi-fused": tracker}, n, f"oracle {mode} {folder.name}", progress)
     s = score(frames["multi-fused"], [f for f in gt if f.frame < n], yaw_rig(folder, rec.rig),
               config=score_config("multi-fused", ScoreConfig()))
@@ -318,7 +322,8 @@ def main(config: OracleConfig, progress: bool = True) -> dict:
     out = check_writable_dir(config.out)
     rows = {}
     for r in config.recordings:
-        rows[Path(r).name] = {m: floor_of_recording(r, config, m, progress) for m in config.modes}
+        bodies = SceneBodies(r)  # one scene for every mode (the checks above built and dropped theirs)
+        rows[Path(r).name] = {m: floor_of_recording(r, config, m, progress, bodies) for m in config.modes}
     report = {"git_commit": git_commit(), "frames": config.frames, "modes": list(config.modes), "recordings": rows}
     lines = [f"# The ground-truth classifier's error (runtime oracle, multi-fused, {config.frames or 'all'} frames)",
              "", "| recording | " + " | ".join(f"{m}, mm" for m in config.modes) + " |",
