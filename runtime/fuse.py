@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from depthskel.camera import transform_points
+from depthskel.camera import Intrinsics, project, transform_points
 from depthskel.errors import check_shape
 from runtime.assignment import gated_assignment
 from runtime.cloud import voxel_downsample
@@ -32,6 +32,9 @@ SHIN_BAND = (0.12, 0.4)
 FOOT_REACH = 0.25
 """metres: farthest a foot point lies from the nearest shin point on the floor plane
 (the toes reach ~0.2 m ahead of the ankle)."""
+CUT_ABOVE_FLOOR = 0.15
+"""metres: a person whose pixels on a camera's bottom image row are higher than this runs off the image above
+the feet (the ankles are 8-13 cm high); lower, the camera sees the feet at its image's edge."""
 MIN_SHIN_POINTS = 5
 """Fewer shin points than this (legs hidden) and the low points are all kept."""
 
@@ -63,6 +66,76 @@ def drop_floor_spill(cloud: np.ndarray, shins_of: np.ndarray | None = None) -> n
     dist, _ = cKDTree(shins).query(cloud[low, :2], k=1, distance_upper_bound=FOOT_REACH)
     keep[np.nonzero(low)[0][~np.isfinite(dist)]] = False
     return keep
+
+
+def joints_at_image_edge(joints: np.ndarray, camera_from_world: np.ndarray, intrinsics: Intrinsics,
+                         pixels: np.ndarray, heights: np.ndarray, stride: int, edge_m: float) -> np.ndarray:
+    """Which joint estimates lie where a camera's image cuts the person off.
+
+    A person near a camera runs off its image (the legs at the bottom of a
+    camera 1.5 m away, 2.4 m up). The joints of that camera's own view that
+    lie beyond the cut are voted from the pixels at the cut: the ankles of
+    the suite's frontal recording at knee height, 0.5 m above the floor. An
+    estimate is at the edge when it projects within ``edge_m`` (measured at its
+    own depth) of, or beyond, an image border that the person's pixels reach,
+    or lies behind the camera. The bottom border counts only where the
+    person's pixels on it are higher than :data:`CUT_ABOVE_FLOOR`: a camera
+    that sees the feet down to the floor's edge of its image sees the ankles.
+
+    Parameters
+    ----------
+    joints : (k, 15, 3) float, metres, world frame; NaN where unknown
+    camera_from_world : (4, 4) float, the camera's pose inverted (OpenCV camera frame)
+    intrinsics : Intrinsics, the camera's
+    pixels : (n, 2) int, (row, col) of the person's pixels in the camera image
+    heights : (n,) float, metres, those pixels' heights above the floor
+    stride : int, pixels, the grid ``pixels`` were taken on (a border is reached within one step of it)
+    edge_m : float, metres (0: no estimate is at the edge)
+
+    Returns
+    -------
+    (k, 15) bool
+
+    Examples
+    --------
+    A camera 1.5 m from a person, 2.4 m up, looking 30 degrees down: the
+    person's pixels reach the image's bottom row, and the ankle (0.1 m up)
+    projects below the image while the head (1.6 m) projects inside.
+
+    >>> from depthskel.camera import world_from_camera_look_at
+    >>> pose = world_from_camera_look_at(np.array([1.5, 0.0, 2.4]), np.array([0.0, 0.0, 1.53]))
+    >>> intr = Intrinsics()
+    >>> j = np.zeros((1, 15, 3)); j[0, :, 2] = 0.1; j[0, 0, 2] = 1.6
+    >>> px = np.array([[100, 320], [479, 320]])
+    >>> out = joints_at_image_edge(j, np.linalg.inv(pose), intr, px, np.array([1.4, 0.6]), 2, 0.15)
+    >>> bool(out[0, 0]), bool(out[0, 13])
+    (False, True)
+    """
+    check_shape("joints", joints, (None, 15, 3))
+    check_shape("camera_from_world", camera_from_world, (4, 4))
+    check_shape("pixels", pixels, (None, 2))
+    check_shape("heights", heights, (len(pixels),))
+    out = np.zeros(joints.shape[:2], dtype=bool)
+    if edge_m <= 0 or len(pixels) == 0:
+        return out
+    h, w = intrinsics.height, intrinsics.width
+    reach = stride + 1  # pixels within one grid step of a border reach it
+    on_bottom = pixels[:, 0] > h - 1 - reach
+    top = pixels[:, 0].min() < reach
+    bottom = bool(on_bottom.any()) and float(np.median(heights[on_bottom])) > CUT_ABOVE_FLOOR
+    left, right = pixels[:, 1].min() < reach, pixels[:, 1].max() > w - 1 - reach
+    if not (top or bottom or left or right):
+        return out
+    flat = joints.reshape(-1, 3)
+    known = np.isfinite(flat).all(axis=1)
+    cam = transform_points(camera_from_world, np.where(known[:, None], flat, 0.0))
+    uv = project(cam, intrinsics)
+    behind = ~np.isfinite(uv).all(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        band_u, band_v = intrinsics.fx * edge_m / cam[:, 2], intrinsics.fy * edge_m / cam[:, 2]
+        edge = ((top & (uv[:, 1] < band_v)) | (bottom & (uv[:, 1] > h - 1 - band_v))
+                | (left & (uv[:, 0] < band_u)) | (right & (uv[:, 0] > w - 1 - band_u)))
+    return ((edge | behind) & known).reshape(out.shape)
 
 
 def union_cloud(clouds: list[np.ndarray], voxel: float) -> np.ndarray:

@@ -37,7 +37,7 @@ from runtime.cloud import camera_cloud, camera_stride, fit_floor
 from runtime.config import RuntimeConfig, TrackConfig
 from runtime.detect import Detection, detect_people
 from runtime.frontalize import decide_facing, frontalize
-from runtime.fuse import FusedPerson, drop_floor_spill, fuse, union_cloud
+from runtime.fuse import FusedPerson, drop_floor_spill, fuse, joints_at_image_edge, union_cloud
 from runtime.joints import REFERENCE_HEIGHT, extract_joints, set_torso
 from runtime.skeleton import (
     ANKLES,
@@ -765,9 +765,11 @@ class Tracker:
         first = fitted("", np.asarray(fused_rows[0]), np.asarray(fused_rows[1]))
         all_joints, all_conf = list(first[0]), list(first[1])
         for det in person.detections:
-            j, c = self.camera_view_estimates(det, person.corrections.get(det.camera, np.eye(4)), facing, scale,
-                                              person.floor_xy)
+            correction = person.corrections.get(det.camera, np.eye(4))
+            j, c = self.camera_view_estimates(det, correction, facing, scale, person.floor_xy)
+            cut = self._at_image_edge(det, correction, j)
             j, c = fitted(det.camera, j, c)
+            c = np.where(cut, 0.0, c)
             all_joints.extend(j)
             all_conf.extend(c)
         with self.times("joints"):
@@ -797,6 +799,15 @@ class Tracker:
                 joints, conf = separate_feet(joints, conf, estimates, estimates_conf,
                                              self.config.fuse.camera_views_outlier_m)
             return joints, conf
+
+    def _at_image_edge(self, det: Detection, correction: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        """(k, 15) bool: ``joints`` of ``det``'s camera's own view where its image cuts the person off
+        (:func:`runtime.fuse.joints_at_image_edge` with ``fuse.view_edge_m``)."""
+        cam = self.rig.camera(det.camera)
+        world_from_camera = correction @ self.floor_correction.get(det.camera, np.eye(4)) @ cam.world_from_camera
+        return joints_at_image_edge(joints, np.linalg.inv(world_from_camera), cam.intrinsics, det.pixels,
+                                    det.points_world[:, 2], self.cloud_stride(det.camera),
+                                    self.config.fuse.view_edge_m)
 
     def camera_view_estimates(self, det: Detection, correction: np.ndarray, facing: np.ndarray, scale: float,
                               floor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

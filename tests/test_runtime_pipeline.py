@@ -462,6 +462,28 @@ def test_a_lower_resolution_camera_samples_the_body_as_densely():
     assert 0.45 < points["half"] / points["full"] < 0.7, points
 
 
+def test_a_camera_that_cuts_the_legs_off_gives_no_legs_to_the_combination():
+    """``fuse.view_edge_m``: a camera 1.5 m from the person, 1.4 m up, sees them down to about 0.5 m; its own
+    view's knees and ankles are at its image's edge (in the world frame the tracker fused, floor correction
+    included), the far camera's and the cut camera's upper body are not."""
+    from depthskel.camera import KINECT_V1, world_from_camera_look_at
+    from depthskel.rig import CameraSpec, Rig
+
+    far = ring_rig(2).cameras[1]
+    near = CameraSpec("cam0", KINECT_V1,
+                      world_from_camera_look_at(np.array([0.0, -1.5, 1.4]), np.array([0.0, 0.0, 1.2])))
+    rig = Rig(cameras=(near, far), fps=30.0, reference="cam0")
+    m = Mannequin(0.0, 0.0, -90.0)
+    tracker = Tracker(rig, SilhouetteClassifier(), load(RuntimeConfig, None, {"track.birth_hits": 1}))
+    (p,) = tracker.process(_frames(rig, Scene(people=[m])), 0, 0.0)
+    (person,) = tracker.last_fused
+    legs = [JOINT_IDS[n] for n in ("knee_left", "knee_right", "ankle_left", "ankle_right")]
+    cut = {d.camera: tracker._at_image_edge(d, np.eye(4), m.joints()[None])[0] for d in person.detections}
+    assert np.nonzero(cut["cam0"])[0].tolist() == legs
+    assert not cut["cam1"].any()
+    assert np.linalg.norm(p.joints[legs] - m.joints()[legs], axis=1).max() < 0.1  # from the far camera
+
+
 def test_each_view_is_fitted_on_its_own_before_the_combination():
     """``fuse.fit_views``: a view's wrist a metre from its elbow is pulled to forearm length before the views are
     combined, an implausible view (head below the hips) gives no estimates, and each view keeps its own lengths."""

@@ -490,6 +490,43 @@ def test_floor_spill_is_dropped_and_the_feet_are_kept():
     assert drop_floor_spill(np.vstack([feet, floor])).all()
 
 
+def test_joints_where_the_image_cuts_the_person_off():
+    """A camera 1 m from a person, 1 m up, looking level (fy 525, 480 rows): at 1 m its bottom row sees
+    1 - 240 / 525 = 0.544 m up. A person cut there: the ankle (0.1 m) projects beyond the image, the knee
+    (0.62 m, row 439) within 0.15 m (79 px at 1 m) of its bottom, the hip (0.9 m, row 292) is seen."""
+    from runtime.fuse import joints_at_image_edge
+
+    pose = world_from_camera_look_at(np.array([0.0, -1.0, 1.0]), np.array([0.0, 0.0, 1.0]))
+    camera_from_world = np.linalg.inv(pose)
+    knee, ankle, hip = JOINT_IDS["knee_left"], JOINT_IDS["ankle_left"], JOINT_IDS["hip_left"]
+    joints = np.full((1, 15, 3), np.nan)
+    joints[0, [hip, knee, ankle]] = [[0.0, 0.0, 0.9], [0.0, 0.0, 0.62], [0.0, 0.0, 0.1]]
+    joints[0, JOINT_IDS["head"]] = [0.0, 0.0, 1.6]
+    pixels = np.array([[120, 300], [300, 320], [477, 310], [477, 330]])  # down to the last row of a 3-px grid
+    cut = joints_at_image_edge(joints, camera_from_world, KINECT_V1, pixels, np.array([1.5, 1.0, 0.55, 0.56]),
+                               3, 0.15)
+    assert cut[0].tolist() == [j in (knee, ankle) for j in range(15)]
+    # a tighter band: the knee 40 px above the bottom row is seen
+    cut = joints_at_image_edge(joints, camera_from_world, KINECT_V1, pixels, np.array([1.5, 1.0, 0.55, 0.56]),
+                               3, 0.05)
+    assert np.nonzero(cut[0])[0].tolist() == [ankle]
+    # the camera's bottom row shows the feet on the floor: it sees the legs, nothing is cut
+    feet = np.array([1.5, 1.0, 0.06, 0.08])
+    assert not joints_at_image_edge(joints, camera_from_world, KINECT_V1, pixels, feet, 3, 0.15).any()
+    # the person does not reach the bottom: the ankle beyond the image is not at an edge the person runs off
+    inside = pixels[:2]
+    assert not joints_at_image_edge(joints, camera_from_world, KINECT_V1, inside, feet[:2], 3, 0.15).any()
+    # a person running off the image's left side: a wrist within 0.15 m of it is at the edge
+    wrist = JOINT_IDS["wrist_right"]
+    joints[0, wrist] = [-0.5, 0.0, 1.0]  # column 319.5 - 525 * 0.5 = 57: 0.11 m from the left border at 1 m
+    side = np.array([[200, 1], [240, 100]])
+    cut = joints_at_image_edge(joints, camera_from_world, KINECT_V1, side, np.array([1.0, 1.0]), 3, 0.15)
+    assert np.nonzero(cut[0])[0].tolist() == [wrist]
+    assert not joints_at_image_edge(joints, camera_from_world, KINECT_V1, pixels, np.full(4, 0.55), 3, 0.0).any()
+    with pytest.raises(ValueError, match="heights"):
+        joints_at_image_edge(joints, camera_from_world, KINECT_V1, pixels, np.ones(3), 3, 0.15)
+
+
 def test_leg_parts_height_prior():
     from depthskel.parts import PART_IDS
     from runtime.joints import HEIGHT_REJECT, HEIGHT_SPREAD, height_factor
