@@ -115,6 +115,7 @@ def _oracle(args) -> int:
         "out": args.out,
         "frames": args.frames,
         "modes": [m for m in args.modes.split(",") if m] if args.modes else None,
+        "methods": [m for m in args.methods.split(",") if m] if args.methods else None,
     }
     oracle.main(load(oracle.OracleConfig, args.config, overrides))
     return 0
@@ -250,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--out", required=True, help="report folder (oracle.md, oracle.json, config.toml)")
     o.add_argument("--frames", type=int, help="the first this many frames of each recording (0: all)")
     o.add_argument("--modes", help="comma-separated: labels, votes (default: both)")
+    o.add_argument("--methods", help="comma-separated: multi-fused, multi-skeleton (default: multi-fused)")
     o.add_argument("--config", help="TOML config of runtime.evaluation.oracle.OracleConfig")
     o.set_defaults(handler=_oracle)
     from runtime.formats import cli as formats_cli

@@ -156,14 +156,16 @@ def test_oracle_votes_land_on_the_joints_of_the_body_a_pixel_shows(mirrored):
 
 
 def test_oracle_command_writes_both_floors(tiny_recording, tmp_path, capsys):
-    """``runtime oracle``: the floor with true labels and with true votes too, per recording, in oracle.md and
-    oracle.json with its config; bad input is named before anything is written."""
+    """``runtime oracle``: the floor with true labels and with true votes too, per recording and method
+    (multi-fused, and multi-skeleton: every camera's chain with the oracle, then the skeletons fused), in
+    oracle.md and oracle.json with its config; bad input is named before anything is written."""
     import json
 
     from runtime import cli
 
     out = tmp_path / "oracle"
-    args = ["oracle", str(tiny_recording), "--out", str(out), "--frames", "4"]
+    args = ["oracle", str(tiny_recording), "--out", str(out), "--frames", "4",
+            "--methods", "multi-fused,multi-skeleton"]
     overrides = {"cloud.pixel_stride": 1, "classify.stride": 1, "fuse.camera_views_stride": 0,
                  "virtual.intrinsics": "reference"}
     config = tmp_path / "oracle.toml"
@@ -171,11 +173,15 @@ def test_oracle_command_writes_both_floors(tiny_recording, tmp_path, capsys):
         f"{k.split('.')[0]}.{k.split('.')[1]} = {json.dumps(v)}\n" for k, v in overrides.items()))
     assert cli.main(args + ["--config", str(config)]) == 0
     report = json.loads((out / "oracle.json").read_text())
-    row = report["recordings"][Path(tiny_recording).name]
-    assert set(row) == {"labels", "votes"} and row["labels"]["frames"] == 4
-    # the true votes leave only the geometry's error: far below the blob rules' on true labels
-    assert row["votes"]["overall_error_mm"] < 0.6 * row["labels"]["overall_error_mm"]
-    assert (out / "oracle.md").read_text().count("|") > 8 and (out / "config.toml").is_file()
+    rows = report["recordings"][Path(tiny_recording).name]
+    assert set(rows) == {"multi-fused", "multi-skeleton"} and report["methods"] == list(rows)
+    for method, row in rows.items():
+        assert set(row) == {"labels", "votes"} and row["labels"]["frames"] == 4
+        # the true votes leave only the geometry's error: far below the blob rules' on true labels
+        assert row["votes"]["overall_error_mm"] < 0.6 * row["labels"]["overall_error_mm"], method
+    assert rows["multi-skeleton"]["votes"] != rows["multi-fused"]["votes"]  # two pipelines, not one run twice
+    md = (out / "oracle.md").read_text()
+    assert "multi-skeleton votes, mm" in md and md.count("|") > 12 and (out / "config.toml").is_file()
     capsys.readouterr()
     assert cli.main(["oracle", "--out", str(tmp_path / "none")]) != 0
     assert "'recordings' is empty" in capsys.readouterr().err

@@ -238,7 +238,9 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     rig : Rig, the recording's rig (``depthskel.rig.Recording(recording).rig``)
     recording : path of a ``synth record`` recording
     config : RuntimeConfig, optional
-    method : str, one of ``runtime.evaluation.methods.METHODS``
+    method : str, one of ``runtime.evaluation.methods.METHODS``, or ``multi-skeleton`` (every camera's
+        single-view chain with the oracle, then the skeletons fused:
+        :class:`runtime.evaluation.skeleton_fusion.SkeletonFusionTracker`)
     training_view : dict, optional (default :data:`DEFAULT_TRAINING_VIEW`)
     votes : bool, the oracle gives the true offset votes too (:meth:`OracleClassifier.predict_votes`)
     bodies : SceneBodies, optional
@@ -246,7 +248,7 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
 
     Returns
     -------
-    Tracker, with ``.classifier`` the :class:`OracleClassifier`
+    Tracker (a SkeletonFusionTracker for ``multi-skeleton``), with ``.classifier`` the :class:`OracleClassifier`
     """
     import dataclasses
 
@@ -256,8 +258,19 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
     # the labels are exact: averaging them over neighbours would only blur the parts' boundaries
     config = dataclasses.replace(config, classify=dataclasses.replace(config.classify, smooth_radius_m=0.0))
     oracle = OracleClassifier(rig.reference_camera.intrinsics, training_view, votes)
+    bodies = bodies if bodies is not None else SceneBodies(recording)
+    if method == "multi-skeleton":
+        from runtime.evaluation.skeleton_fusion import SkeletonFusionTracker
+
+        # each camera's single-view chain with the oracle: the skeletons' fusion gets perfect skeletons of each
+        per_camera = methods.per_camera(rig, oracle, config)
+        for tracker in per_camera.values():
+            attach(tracker, oracle, bodies)
+        fused = SkeletonFusionTracker(rig, oracle, config, trackers=per_camera)
+        fused.classifier = oracle
+        return fused
     tracker = methods.make(method, rig, oracle, config)
-    attach(tracker, oracle, bodies if bodies is not None else SceneBodies(recording))
+    attach(tracker, oracle, bodies)
     return tracker
 
 
@@ -266,9 +279,14 @@ ORACLE_MODES = ("labels", "votes")
 (the voted joints as the pipeline has them, :meth:`OracleClassifier.predict_votes`)."""
 
 
+ORACLE_METHODS = ("multi-fused", "multi-skeleton")
+"""The methods ``runtime oracle`` can run with the ground-truth classifier: fusing the cameras' depth before
+classification, or each camera's skeleton after it."""
+
+
 @dataclass
 class OracleConfig:
-    """``runtime oracle``: the multi-fused pipeline's error with a ground-truth classifier."""
+    """``runtime oracle``: the pipeline's error with a ground-truth classifier."""
 
     recordings: list[str] = option([], "depth-rig/1 recordings written by synth record (their config.toml "
                                    "rebuilds the true bodies)")
@@ -276,12 +294,15 @@ class OracleConfig:
     frames: int = option(30, "the first this many frames of each recording (0: all)", lo=0)
     modes: list[str] = option(list(ORACLE_MODES), "what the oracle gives: labels (blob rules only) and/or votes "
                               "(labels and true offset votes)", choices=ORACLE_MODES)
-    runtime: RuntimeConfig = option(RuntimeConfig(), "settings of the multi-fused pipeline")
+    methods: list[str] = option(["multi-fused"], "the methods run with the oracle: multi-fused, and multi-skeleton "
+                                "(the floor of fusing skeletons, to compare with multi-fused's)",
+                                choices=ORACLE_METHODS)
+    runtime: RuntimeConfig = option(RuntimeConfig(), "settings of the pipelines")
 
 
 def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, progress: bool = True,
-                       bodies: SceneBodies | None = None) -> dict:
-    """The pipeline's scores on one recording with the oracle of ``mode`` (:func:`runtime.evaluation.scoring.score`);
+                       bodies: SceneBodies | None = None, method: str = "multi-fused") -> dict:
+    """``method``'s scores on one recording with the oracle of ``mode`` (:func:`runtime.evaluation.scoring.score`);
     ``bodies``: the recording's :class:`SceneBodies` when already built.
 
     Returns
@@ -296,10 +317,10 @@ def floor_of_recording(folder: str | Path, config: OracleConfig, mode: str, prog
     rec = Recording(folder)
     gt = _read_gt(folder)
     n = rec.n_frames if config.frames == 0 else min(config.frames, rec.n_frames)
-    tracker = oracle_tracker(rec.rig, folder, config.runtime, votes=mode == "votes", bodies=bodies)
-    frames, _, _ = run_methods(rec, {"multi-fused": tracker}, n, f"oracle {mode} {folder.name}", progress)
-    s = score(frames["multi-fused"], [f for f in gt if f.frame < n], yaw_rig(folder, rec.rig),
-              config=score_config("multi-fused", ScoreConfig()))
+    tracker = oracle_tracker(rec.rig, folder, config.runtime, method, votes=mode == "votes", bodies=bodies)
+    frames, _, _ = run_methods(rec, {method: tracker}, n, f"oracle {method} {mode} {folder.name}", progress)
+    s = score(frames[method], [f for f in gt if f.frame < n], yaw_rig(folder, rec.rig),
+              config=score_config(method, ScoreConfig()))
     return {"overall_error_mm": s["overall_error_mm"], "group_error_mm": s["group_error_mm"],
             "joint_error_mm": s["joint_error_mm"], "missed": s["missed"], "spurious": s["spurious"], "frames": n}
 
@@ -323,17 +344,21 @@ def main(config: OracleConfig, progress: bool = True) -> dict:
     rows = {}
     for r in config.recordings:
         bodies = SceneBodies(r)  # one scene for every mode (the checks above built and dropped theirs)
-        rows[Path(r).name] = {m: floor_of_recording(r, config, m, progress, bodies) for m in config.modes}
-    report = {"git_commit": git_commit(), "frames": config.frames, "modes": list(config.modes), "recordings": rows}
-    lines = [f"# The ground-truth classifier's error (runtime oracle, multi-fused, {config.frames or 'all'} frames)",
-             "", "| recording | " + " | ".join(f"{m}, mm" for m in config.modes) + " |",
-             "|---|" + "---:|" * len(config.modes)]
+        rows[Path(r).name] = {method: {m: floor_of_recording(r, config, m, progress, bodies, method)
+                                       for m in config.modes} for method in config.methods}
+    report = {"git_commit": git_commit(), "frames": config.frames, "methods": list(config.methods),
+              "modes": list(config.modes), "recordings": rows}
+    columns = [(method, m) for method in config.methods for m in config.modes]
+    lines = [f"# The ground-truth classifier's error (runtime oracle, {config.frames or 'all'} frames)",
+             "", "| recording | " + " | ".join(f"{method} {m}, mm" for method, m in columns) + " |",
+             "|---|" + "---:|" * len(columns)]
     for name, row in rows.items():
-        lines.append(f"| {name} | " + " | ".join(f"{row[m]['overall_error_mm']:.1f}" for m in config.modes) + " |")
+        lines.append(f"| {name} | " + " | ".join(f"{row[method][m]['overall_error_mm']:.1f}" for method, m in columns)
+                     + " |")
     atomic_write_json(out / "oracle.json", report)
     atomic_write_text(out / "oracle.md", "\n".join(lines) + "\n")
     dconfig.save(config, out / "config.toml")
-    worst = {m: max(row[m]["overall_error_mm"] for row in rows.values()) for m in config.modes}
+    worst = {c: max(row[c[0]][c[1]]["overall_error_mm"] for row in rows.values()) for c in columns}
     summary(f"runtime oracle: {len(rows)} recordings; worst " +
-            ", ".join(f"{m} {v:.1f} mm" for m, v in worst.items()) + f" -> {out / 'oracle.md'}")
+            ", ".join(f"{method} {m} {v:.1f} mm" for (method, m), v in worst.items()) + f" -> {out / 'oracle.md'}")
     return report
