@@ -49,7 +49,7 @@ lint: setup
 DOCTEST_MODULES := depthskel/errors.py depthskel/config.py forest/model.py forest/features.py forest/evaluate.py forest/smoothing.py forest/built_views.py \
 	synth/body.py synth/generate.py synth/bvh.py \
 	depthskel/camera.py depthskel/rig.py runtime/virtual.py runtime/votes.py runtime/skeleton.py runtime/evaluation/fidelity.py \
-	runtime/frontalize.py depthskel/joints.py runtime/cloud.py
+	runtime/frontalize.py depthskel/joints.py runtime/cloud.py runtime/fuse.py
 test: setup lint
 	$(PY) -m pytest tests
 	$(PY) -m pytest --doctest-modules $(DOCTEST_MODULES)
