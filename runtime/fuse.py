@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from depthskel.camera import Intrinsics, project, transform_points
 from depthskel.errors import check_shape
+from depthskel.joints import N_JOINTS
 from runtime.assignment import gated_assignment
 from runtime.cloud import voxel_downsample
 from runtime.config import FuseConfig
@@ -111,7 +112,7 @@ def joints_at_image_edge(joints: np.ndarray, camera_from_world: np.ndarray, intr
     >>> bool(out[0, 0]), bool(out[0, 13])
     (False, True)
     """
-    check_shape("joints", joints, (None, 15, 3))
+    check_shape("joints", joints, (None, N_JOINTS, 3))
     check_shape("camera_from_world", camera_from_world, (4, 4))
     check_shape("pixels", pixels, (None, 2))
     check_shape("heights", heights, (len(pixels),))

@@ -802,7 +802,10 @@ class Tracker:
 
     def _at_image_edge(self, det: Detection, correction: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """(k, 15) bool: ``joints`` of ``det``'s camera's own view where its image cuts the person off
-        (:func:`runtime.fuse.joints_at_image_edge` with ``fuse.view_edge_m``)."""
+        (:func:`runtime.fuse.joints_at_image_edge` with ``fuse.view_edge_m``; none without the detection's
+        world points, which give the pixels' heights)."""
+        if len(det.points_world) != len(det.pixels):
+            return np.zeros(joints.shape[:2], dtype=bool)
         cam = self.rig.camera(det.camera)
         world_from_camera = correction @ self.floor_correction.get(det.camera, np.eye(4)) @ cam.world_from_camera
         return joints_at_image_edge(joints, np.linalg.inv(world_from_camera), cam.intrinsics, det.pixels,
