@@ -249,8 +249,10 @@ class FuseConfig:
     view_edge_m: float = option(0.15, "metres: with camera_views, a camera's own view's joint estimates within "
                                 "this of an image border the person runs off (the legs of a person near a camera), "
                                 "or beyond it, are left out: they are voted from the pixels at the cut "
-                                "(runtime.fuse.joints_at_image_edge; 0: none are). 11 suite recordings, multi-fused: "
-                                "0 39.45 mm, 0.1 39.19, 0.15 39.10, 0.2 39.29, 0.25 39.26", lo=0.0, hi=1.0)
+                                "(runtime.fuse.joints_at_image_edge); so are the fused view's knees and ankles where "
+                                "every camera on the view's side cuts them off (0: none are). 11 suite recordings, "
+                                "multi-fused, cameras' views only: 0 39.45 mm, 0.1 39.19, 0.15 39.10, 0.2 39.29, "
+                                "0.25 39.26; with the fused view's legs at 0.15: 38.93", lo=0.0, hi=1.0)
     camera_views_stride: int = option(6, "with camera_views, classify every k-th pixel of the cameras' views "
                                       "(0: classify.stride, as the fused view; they only add votes and blobs to "
                                       "the fused view's, so a coarser grid does; 11 suite recordings 64.4 mm at "

@@ -67,6 +67,11 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
+_KNEES_AND_ANKLES = np.isin(np.arange(N_JOINTS), [JOINT_IDS[n] for n in ("knee_left", "knee_right", "ankle_left",
+                                                                         "ankle_right")])
+"""(15,) bool: the joints the fused view loses where the cameras on its side cut the legs off
+(:meth:`Tracker._fused_legs_cut`)."""
+
 HEAD = JOINT_IDS["head"]
 
 HEAD_JOINT_BELOW_TOP = 0.07
@@ -728,7 +733,7 @@ class Tracker:
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
                            fused_rows: tuple, stature: float, track: Track,
-                           dt: float) -> tuple[np.ndarray, np.ndarray]:
+                           dt: float, view_side: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -754,6 +759,8 @@ class Tracker:
             (:func:`runtime.skeleton.views_legs_below_stature`; NaN: none are)
         track : Track, the person's track (its prediction and bone lengths for ``fuse.fit_views``)
         dt : float, seconds since the track's last frame
+        view_side : (2,) float, optional, the floor direction from the person to the fused view's virtual camera
+            (``facing``, or its opposite for a mirrored back view; default ``facing``)
         """
         scale = person.height / REFERENCE_HEIGHT
         fit = self.config.fuse.fit_views and self.config.track.skeleton
@@ -763,7 +770,8 @@ class Tracker:
             return self._fitted_view(track, key, j, c, predicted, dt, facing) if fit else (j, c)
 
         first = fitted("", np.asarray(fused_rows[0]), np.asarray(fused_rows[1]))
-        all_joints, all_conf = list(first[0]), list(first[1])
+        legs_cut = self._fused_legs_cut(person, np.asarray(fused_rows[0]), facing if view_side is None else view_side)
+        all_joints, all_conf = list(first[0]), list(np.where(legs_cut, 0.0, first[1]))
         for det in person.detections:
             correction = person.corrections.get(det.camera, np.eye(4))
             j, c = self.camera_view_estimates(det, correction, facing, scale, person.floor_xy)
@@ -811,6 +819,24 @@ class Tracker:
         return joints_at_image_edge(joints, np.linalg.inv(world_from_camera), cam.intrinsics, det.pixels,
                                     det.points_world[:, 2], self.cloud_stride(det.camera),
                                     self.config.fuse.view_edge_m)
+
+    def _fused_legs_cut(self, person: FusedPerson, joints: np.ndarray, view_side: np.ndarray) -> np.ndarray:
+        """(k, 15) bool: the fused view's knees and ankles (``joints``, (k, 15, 3)) that every camera on its virtual
+        camera's side has at its image's edge (:meth:`_at_image_edge`), while one camera at least cuts them off.
+
+        There the fused view has the legs only from the cameras on the other side, which see their far surface:
+        in the view it is seen from inside, relief inverted, and the forest misplaces the joints on it (frontal,
+        frames 27-36: the ankles at the near camera's cut, 0.5 m up, or 0.15-0.2 m behind). The cameras' own views,
+        that far camera's mirrored back view among them, still give them.
+        """
+        cut = np.zeros(joints.shape[:2], dtype=bool)
+        seen = np.zeros(joints.shape[:2], dtype=bool)
+        for det in person.detections:
+            at_edge = self._at_image_edge(det, person.corrections.get(det.camera, np.eye(4)), joints)
+            cut |= at_edge
+            if float((self._camera_xy(det.camera) - person.floor_xy) @ view_side) > 0:
+                seen |= ~at_edge
+        return cut & ~seen & _KNEES_AND_ANKLES
 
     def camera_view_estimates(self, det: Detection, correction: np.ndarray, facing: np.ndarray, scale: float,
                               floor_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -1051,7 +1077,8 @@ class Tracker:
             if self.config.fuse.camera_views and len(person.detections) > 1:
                 # the standing height, or this frame's head top when higher (a jump lifts the legs with it)
                 stature = max(track.standing_height, person.height)
-                joints, conf = self._with_camera_views(person, facing, rows, stature, track, dt)
+                side = -facing if frontal.mirrored else facing
+                joints, conf = self._with_camera_views(person, facing, rows, stature, track, dt, side)
             else:
                 with self.times("joints"):
                     joints, conf = self._blend(*rows)

@@ -465,7 +465,8 @@ def test_a_lower_resolution_camera_samples_the_body_as_densely():
 def test_a_camera_that_cuts_the_legs_off_gives_no_legs_to_the_combination():
     """``fuse.view_edge_m``: a camera 1.5 m from the person, 1.4 m up, sees them down to about 0.5 m; its own
     view's knees and ankles are at its image's edge (in the world frame the tracker fused, floor correction
-    included), the far camera's and the cut camera's upper body are not."""
+    included), the far camera's and the cut camera's upper body are not; the fused view's knees and ankles are
+    lost only when that camera is the one on the view's side."""
     from depthskel.camera import KINECT_V1, world_from_camera_look_at
     from depthskel.rig import CameraSpec, Rig
 
@@ -482,6 +483,11 @@ def test_a_camera_that_cuts_the_legs_off_gives_no_legs_to_the_combination():
     assert np.nonzero(cut["cam0"])[0].tolist() == legs
     assert not cut["cam1"].any()
     assert np.linalg.norm(p.joints[legs] - m.joints()[legs], axis=1).max() < 0.1  # from the far camera
+    # the fused view's legs: lost where the one camera on the virtual camera's side cuts them off (the far
+    # camera sees their back), kept where the camera on that side sees them
+    toward = {c.name: c.world_from_camera[:2, 3] - person.floor_xy for c in rig.cameras}
+    assert np.nonzero(tracker._fused_legs_cut(person, m.joints()[None], toward["cam0"])[0])[0].tolist() == legs
+    assert not tracker._fused_legs_cut(person, m.joints()[None], toward["cam1"]).any()
 
 
 def test_each_view_is_fitted_on_its_own_before_the_combination():
