@@ -78,6 +78,11 @@ class Frontal:
         return is_reflection(self.world_from_virtual)
 
     @property
+    def side(self) -> np.ndarray:
+        """(2,) float64: the person's side the virtual camera stands on (``-facing`` for a mirrored back view)."""
+        return -self.facing if self.mirrored else self.facing
+
+    @property
     def yaw_deg(self) -> float:
         """Facing direction as an angle about z, degrees in (-180, 180]."""
         return float(np.degrees(np.arctan2(self.facing[1], self.facing[0])))

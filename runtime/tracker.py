@@ -563,8 +563,7 @@ class Tracker:
             frontal = frontalize(person.cloud, facing, self.training_view, self._seen_by(person))
         with self.times("virtual"):
             # the cameras kept are those on the virtual camera's side (behind the person in a mirrored back view)
-            side = -facing if frontal.mirrored else facing
-            view = self._virtual_view(person, side, frontal.world_from_virtual, cull)
+            view = self._virtual_view(person, frontal.side, frontal.world_from_virtual, cull)
         with self.times("classify"):
             stride = stride or self.config.classify.stride
             pixels = foreground_pixels(view.depth, stride)
@@ -1077,8 +1076,7 @@ class Tracker:
             if self.config.fuse.camera_views and len(person.detections) > 1:
                 # the standing height, or this frame's head top when higher (a jump lifts the legs with it)
                 stature = max(track.standing_height, person.height)
-                side = -facing if frontal.mirrored else facing
-                joints, conf = self._with_camera_views(person, facing, rows, stature, track, dt, side)
+                joints, conf = self._with_camera_views(person, facing, rows, stature, track, dt, frontal.side)
             else:
                 with self.times("joints"):
                     joints, conf = self._blend(*rows)
