@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from depthskel.errors import check_shape
-from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS
+from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS, TABLE1_GROUPS
 from runtime.joints import set_torso
 
 LIMBS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
@@ -214,7 +214,7 @@ well, and an arm fitted to a longer upper arm (:func:`limb_proportions`) otherwi
 (11 suite recordings, multi-fused, shoulders 35.4 -> 31.2 mm with limb_proportions; all joints 39.75 -> 39.45;
 0.1: 39.44)."""
 
-_SHOULDERS = [JOINT_IDS["shoulder_left"], JOINT_IDS["shoulder_right"]]
+_SHOULDERS = list(TABLE1_GROUPS["shoulder"])
 
 FOLDED_FRACTION = 0.6
 """A torso (neck to mid-hip) shorter than this fraction of its held length is folded: not a person's."""

@@ -24,7 +24,7 @@ import numpy as np
 from depthskel.camera import Intrinsics, points_from_pixels, transform_points
 from depthskel.config import load
 from depthskel.errors import ConfigError, DataError, bad_value
-from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS
+from depthskel.joints import BONES, JOINT_IDS, JOINT_NAMES, N_JOINTS, TABLE1_GROUPS
 from depthskel.rig import Rig
 from depthskel.skeletons import Person
 from forest.frontback import crop_features, load_frontback
@@ -67,8 +67,7 @@ CAMERA_TIMES_KEPT = 10_000
 HAND_JOINTS = (JOINT_IDS["wrist_left"], JOINT_IDS["wrist_right"])
 """Joints filtered with the hand alpha and beta."""
 
-_KNEES_AND_ANKLES = np.isin(np.arange(N_JOINTS), [JOINT_IDS[n] for n in ("knee_left", "knee_right", "ankle_left",
-                                                                         "ankle_right")])
+_KNEES_AND_ANKLES = np.isin(np.arange(N_JOINTS), TABLE1_GROUPS["knee"] + TABLE1_GROUPS["ankle"])
 """(15,) bool: the joints the fused view loses where the cameras on its side cut the legs off
 (:meth:`Tracker._fused_legs_cut`)."""
 
@@ -732,7 +731,7 @@ class Tracker:
 
     def _with_camera_views(self, person: FusedPerson, facing: np.ndarray,
                            fused_rows: tuple, stature: float, track: Track,
-                           dt: float, view_side: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                           dt: float, view_side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The fused view's joints combined, joint by joint, with those of each camera's own view.
 
         Each camera's detection alone is frontalized (its mirrored back view
@@ -758,8 +757,8 @@ class Tracker:
             (:func:`runtime.skeleton.views_legs_below_stature`; NaN: none are)
         track : Track, the person's track (its prediction and bone lengths for ``fuse.fit_views``)
         dt : float, seconds since the track's last frame
-        view_side : (2,) float, optional, the floor direction from the person to the fused view's virtual camera
-            (``facing``, or its opposite for a mirrored back view; default ``facing``)
+        view_side : (2,) float, the floor direction from the person to the fused view's virtual camera
+            (:attr:`runtime.frontalize.Frontal.side`: ``facing``, or its opposite for a mirrored back view)
         """
         scale = person.height / REFERENCE_HEIGHT
         fit = self.config.fuse.fit_views and self.config.track.skeleton
@@ -769,7 +768,7 @@ class Tracker:
             return self._fitted_view(track, key, j, c, predicted, dt, facing) if fit else (j, c)
 
         first = fitted("", np.asarray(fused_rows[0]), np.asarray(fused_rows[1]))
-        legs_cut = self._fused_legs_cut(person, np.asarray(fused_rows[0]), facing if view_side is None else view_side)
+        legs_cut = self._fused_legs_cut(person, np.asarray(fused_rows[0]), view_side)
         all_joints, all_conf = list(first[0]), list(np.where(legs_cut, 0.0, first[1]))
         for det in person.detections:
             correction = person.corrections.get(det.camera, np.eye(4))

@@ -266,9 +266,7 @@ def oracle_tracker(rig, recording: str | Path, config=None, method: str = "multi
         per_camera = methods.per_camera(rig, oracle, config)
         for tracker in per_camera.values():
             attach(tracker, oracle, bodies)
-        fused = SkeletonFusionTracker(rig, oracle, config, trackers=per_camera)
-        fused.classifier = oracle
-        return fused
+        return SkeletonFusionTracker(rig, oracle, config, trackers=per_camera)
     tracker = methods.make(method, rig, oracle, config)
     attach(tracker, oracle, bodies)
     return tracker

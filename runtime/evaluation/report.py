@@ -134,6 +134,11 @@ LOG_SCALE_RANGE = 10.0
 metres-off skeletons otherwise flatten every other method's bars and lines to the axis."""
 
 
+def _nan_for_none(values) -> list:
+    """``values`` with None (no error measured) as NaN, which matplotlib leaves out."""
+    return [np.nan if v is None else v for v in values]
+
+
 def _error_axis(ax, values, label: str) -> None:
     """Label the error axis, in log scale when the finite positive ``values`` span more than LOG_SCALE_RANGE."""
     v = np.asarray([x for x in values if x is not None], dtype=np.float64)
@@ -161,7 +166,7 @@ def plot_joint_errors(scores_by_method: dict[str, dict], path: Path) -> Path:
     for k, (method, s) in enumerate(scores_by_method.items()):
         vals = [s["group_error_mm"].get(g) for g in GROUPS] + [s["overall_error_mm"]]
         ax.bar(x + (k - (len(scores_by_method) - 1) / 2) * width,
-               [np.nan if v is None else v for v in vals], width, label=method)
+               _nan_for_none(vals), width, label=method)
         shown += vals
     ax.set_xticks(x, cols)
     _error_axis(ax, shown, "mean 3D error (mm)")
@@ -184,7 +189,7 @@ def plot_error_vs_yaw(scores_by_method: dict[str, dict], path: Path) -> Path:
             continue
         centres = 0.5 * (np.asarray(edges[:-1]) + np.asarray(edges[1:]))
         vals = [by_yaw[b]["overall_error_mm"] for b in by_yaw]
-        ax.plot(centres, [np.nan if v is None else v for v in vals], marker="o", label=method)
+        ax.plot(centres, _nan_for_none(vals), marker="o", label=method)
         shown += vals
     ax.set_xlabel("|yaw| relative to the reference camera (degrees, bin centres)")
     _error_axis(ax, shown, "overall mean 3D error (mm)")
@@ -203,7 +208,7 @@ def plot_error_over_time(scores_by_method: dict[str, dict], path: Path) -> Path:
     for method, s in scores_by_method.items():
         pf = s.get("per_frame", [])
         vals = [f["error_mm"] for f in pf]
-        ax.plot([f["frame"] for f in pf], [np.nan if v is None else v for v in vals], label=method, linewidth=1.2)
+        ax.plot([f["frame"] for f in pf], _nan_for_none(vals), label=method, linewidth=1.2)
         shown += vals
     ax.set_xlabel("frame")
     _error_axis(ax, shown, "mean 3D error of matched joints (mm)")
@@ -360,7 +365,7 @@ def write_summary(reports, out_dir: str | os.PathLike, meta: dict | None = None)
     shown = []
     for k, m in enumerate(methods):
         vals = [(loaded[r].get(m) or {}).get("overall_error_mm") for r in loaded]
-        ax.bar(x + (k - (len(methods) - 1) / 2) * width, [np.nan if v is None else v for v in vals], width, label=m)
+        ax.bar(x + (k - (len(methods) - 1) / 2) * width, _nan_for_none(vals), width, label=m)
         shown += vals
     ax.set_xticks(x, list(loaded), rotation=20, ha="right")
     _error_axis(ax, shown, "overall mean 3D error (mm)")

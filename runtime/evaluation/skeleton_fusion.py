@@ -125,6 +125,8 @@ class SkeletonFusionTracker:
 
     Attributes
     ----------
+    classifier : PartClassifierLike
+        The one the per-camera chains were made with (as :class:`runtime.tracker.Tracker` keeps its own).
     times : StageTimes
         ``per_camera`` (all single-view chains), ``fuse`` and ``track`` ms per frame.
     last_fused : list of (joints, confidence, cameras)
@@ -134,6 +136,7 @@ class SkeletonFusionTracker:
     def __init__(self, rig: Rig, classifier: PartClassifierLike, config: RuntimeConfig | None = None,
                  fusion: SkeletonFusionConfig | None = None, trackers: dict[str, Tracker] | None = None):
         self.config = config if config is not None else load(RuntimeConfig, None)
+        self.classifier = classifier
         self.fusion = fusion if fusion is not None else SkeletonFusionConfig()
         self.per_camera = trackers if trackers is not None else methods.per_camera(rig, classifier, self.config)
         names = list(self.per_camera)
